@@ -1,0 +1,34 @@
+"""Shared argument handling for jobs: ``[--config FILE] [key.sub=value ...]``."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TypeVar
+
+from labelformer_core.config import ConfigError, load_config, to_dict
+
+T = TypeVar("T")
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+
+def parse_job_args(job: str, cls: type[T], argv: Sequence[str] | None) -> T:
+    """Parse a job's command line into its frozen config. Default file: ``configs/<job>.yaml``."""
+    parser = argparse.ArgumentParser(prog=f"labelformer {job}", description=(cls.__doc__ or "").strip())
+    parser.add_argument("--config", default=None, help=f"YAML config (default: configs/{job}.yaml)")
+    parser.add_argument("--log-level", default="INFO")
+    parser.add_argument("overrides", nargs="*", help="dotted overrides, e.g. num_snippets=8 sensor.dropout=0.1")
+    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    path = Path(args.config) if args.config else CONFIG_DIR / f"{job}.yaml"
+    if args.config is None and not path.is_file():
+        path = None
+    try:
+        cfg = load_config(cls, path, args.overrides)
+    except ConfigError as err:
+        parser.error(str(err))
+    logging.getLogger(f"jobs.{job}").info("config: %s", to_dict(cfg))
+    return cfg
