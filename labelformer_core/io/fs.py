@@ -1,0 +1,53 @@
+"""fsspec helpers: resolve a URL once, read and write Feather files atomically."""
+
+from __future__ import annotations
+
+import posixpath
+import uuid
+
+import fsspec
+import pyarrow as pa
+import pyarrow.feather as feather
+from fsspec import AbstractFileSystem
+
+from labelformer_core.io.errors import AV2FormatError
+
+
+def resolve(url: str) -> tuple[AbstractFileSystem, str]:
+    """A URL or local path -> (filesystem, path inside it)."""
+    fs, path = fsspec.core.url_to_fs(str(url))
+    return fs, path.rstrip("/") if path not in ("/", "") else path
+
+
+def join(*parts: str) -> str:
+    return posixpath.join(*parts)
+
+
+def read_feather(fs: AbstractFileSystem, path: str, display: str | None = None) -> pa.Table:
+    """Read a whole Feather (Arrow IPC) file; zero-byte, truncated or garbled files raise AV2FormatError."""
+    name = display or fs.unstrip_protocol(path)
+    if not fs.exists(path):
+        raise AV2FormatError(name, "file not found")
+    size = fs.size(path)
+    if size == 0:
+        raise AV2FormatError(name, "empty file (0 bytes)")
+    try:
+        with fs.open(path, "rb") as f:
+            return feather.read_table(f)
+    except (pa.ArrowInvalid, pa.ArrowIOError, OSError, ValueError) as err:
+        raise AV2FormatError(name, f"not a readable Feather file ({size} bytes; truncated?): {err}") from err
+
+
+def write_feather_atomic(fs: AbstractFileSystem, path: str, table: pa.Table) -> None:
+    """Write to a temporary sibling, then rename, so readers never see a half-written file."""
+    parent = posixpath.dirname(path)
+    if parent:
+        fs.makedirs(parent, exist_ok=True)
+    tmp = join(parent, f".{posixpath.basename(path)}.tmp-{uuid.uuid4().hex}")
+    try:
+        with fs.open(tmp, "wb") as f:
+            feather.write_feather(table, f, compression="uncompressed")
+        fs.mv(tmp, path)
+    finally:
+        if fs.exists(tmp):
+            fs.rm(tmp)

@@ -1,0 +1,71 @@
+"""The Arrow schemas of the AV2 sensor-log layout, in one place.
+
+    <root>/<log_id>/sensors/lidar/<timestamp_ns>.feather   LIDAR_SWEEP
+    <root>/<log_id>/city_SE3_egovehicle.feather            EGO_POSES
+    <root>/<log_id>/annotations.feather                    ANNOTATIONS (+ optional ANNOTATION_EXTRAS)
+    <root>/<log_id>/calibration/egovehicle_SE3_sensor.feather  CALIBRATION
+"""
+
+from __future__ import annotations
+
+import pyarrow as pa
+
+LIDAR_DIR = "sensors/lidar"
+POSES_FILE = "city_SE3_egovehicle.feather"
+ANNOTATIONS_FILE = "annotations.feather"
+CALIBRATION_FILE = "calibration/egovehicle_SE3_sensor.feather"
+
+LIDAR_SWEEP = pa.schema(
+    [
+        ("x", pa.float16()),
+        ("y", pa.float16()),
+        ("z", pa.float16()),
+        ("intensity", pa.uint8()),
+        ("laser_number", pa.uint8()),
+        ("offset_ns", pa.int32()),
+    ]
+)
+
+_SE3_COLUMNS = [
+    ("qw", pa.float64()),
+    ("qx", pa.float64()),
+    ("qy", pa.float64()),
+    ("qz", pa.float64()),
+    ("tx_m", pa.float64()),
+    ("ty_m", pa.float64()),
+    ("tz_m", pa.float64()),
+]
+
+EGO_POSES = pa.schema([("timestamp_ns", pa.int64()), *_SE3_COLUMNS])
+
+ANNOTATIONS = pa.schema(
+    [
+        ("timestamp_ns", pa.int64()),
+        ("track_uuid", pa.string()),
+        ("category", pa.string()),
+        ("length_m", pa.float64()),
+        ("width_m", pa.float64()),
+        ("height_m", pa.float64()),
+        *_SE3_COLUMNS,
+        ("num_interior_pts", pa.int64()),
+    ]
+)
+# Columns an auto-labelled annotations file may add (written by the labelling job).
+ANNOTATION_EXTRAS = pa.schema([("score", pa.float64()), ("refiner", pa.string())])
+
+CALIBRATION = pa.schema([("sensor_name", pa.string()), *_SE3_COLUMNS])
+
+# AV2 vehicle categories; the detector and refiners label these as "VEHICLE" (DESIGN.md, Classes).
+VEHICLE_CATEGORIES = (
+    "REGULAR_VEHICLE",
+    "LARGE_VEHICLE",
+    "BUS",
+    "BOX_TRUCK",
+    "TRUCK",
+    "TRUCK_CAB",
+    "VEHICULAR_TRAILER",
+    "SCHOOL_BUS",
+    "ARTICULATED_BUS",
+    "MESSAGE_BOARD_TRAILER",
+    "RAILED_VEHICLE",
+)
