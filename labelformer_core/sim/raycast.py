@@ -1,0 +1,163 @@
+"""The ray caster: nearest hit of each LiDAR ray against a sloped ground plane and upright
+oriented boxes (world structure and actors), all in the ego frame of one sweep, with motion
+during the sweep (rolling shutter) and porous volumes (vegetation).
+
+Boxes are rows of ``PRIM_FIELDS``; rays are culled through azimuth bins built per sensor origin,
+so each ray tests only the boxes whose azimuth span covers it. Numba-compiled, parallel over rays,
+deterministic: every random draw is a hash of (seed, ray, box), independent of threading.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+# Columns of a primitive (one upright box) row.
+PRIM_FIELDS = ("cx", "cy", "z_bottom", "z_top", "half_l", "half_w", "cos", "sin", "vx", "vy", "hit_prob", "kind")
+KIND_SOLID, KIND_POROUS, KIND_VEHICLE, KIND_GLASS, KIND_OTHER_ACTOR, KIND_EGO = 0, 1, 2, 3, 4, 5
+HIT_GROUND, HIT_NONE = -1, -2
+N_BINS = 1440
+
+
+@nb.njit(cache=True)
+def _mix(seed: np.uint64, a: np.uint64, b: np.uint64) -> float:
+    """splitmix64 of (seed, a, b) -> uniform [0, 1)."""
+    z = seed ^ (a * np.uint64(0x9E3779B97F4A7C15)) ^ (b * np.uint64(0xBF58476D1CE4E5B9))
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    z = z ^ (z >> np.uint64(31))
+    return float(z >> np.uint64(11)) / 9007199254740992.0
+
+
+@nb.njit(cache=True)
+def build_bins(prims: np.ndarray, origin: np.ndarray, ego_v: np.ndarray, duration_s: float, n_bins: int):
+    """CSR lists of the primitives whose azimuth span (seen from ``origin``, over the sweep) covers each bin."""
+    k = prims.shape[0]
+    lo_bin = np.empty(k, np.int64)
+    n_span = np.empty(k, np.int64)
+    bw = 2 * np.pi / n_bins
+    for i in range(k):
+        cx, cy, hl, hw, c, s = prims[i, 0], prims[i, 1], prims[i, 4], prims[i, 5], prims[i, 6], prims[i, 7]
+        dx_m = (prims[i, 8] - ego_v[0]) * duration_s
+        dy_m = (prims[i, 9] - ego_v[1]) * duration_s
+        ox, oy = cx - origin[0], cy - origin[1]
+        radius = np.sqrt(hl * hl + hw * hw) + np.sqrt(dx_m * dx_m + dy_m * dy_m)
+        if ox * ox + oy * oy <= radius * radius * 1.0001:
+            lo_bin[i] = 0
+            n_span[i] = n_bins
+            continue
+        ac = np.arctan2(oy, ox)
+        dmin, dmax = 1e9, -1e9
+        for step in range(2):
+            sx, sy = ox + step * dx_m, oy + step * dy_m
+            for cl in (-1.0, 1.0):
+                for cw in (-1.0, 1.0):
+                    px = sx + cl * hl * c - cw * hw * s
+                    py = sy + cl * hl * s + cw * hw * c
+                    d = np.arctan2(py, px) - ac
+                    d = (d + np.pi) % (2 * np.pi) - np.pi
+                    dmin = min(dmin, d)
+                    dmax = max(dmax, d)
+        b0 = int(np.floor((ac + dmin + np.pi) / bw))
+        b1 = int(np.floor((ac + dmax + np.pi) / bw))
+        lo_bin[i] = b0
+        n_span[i] = min(b1 - b0 + 1, n_bins)
+    counts = np.zeros(n_bins + 1, np.int64)
+    for i in range(k):
+        for j in range(n_span[i]):
+            counts[(lo_bin[i] + j) % n_bins + 1] += 1
+    start = np.cumsum(counts)
+    items = np.empty(start[-1], np.int64)
+    fill = start[:-1].copy()
+    for i in range(k):
+        for j in range(n_span[i]):
+            b = (lo_bin[i] + j) % n_bins
+            items[fill[b]] = i
+            fill[b] += 1
+    return start, items
+
+
+@nb.njit(parallel=True, cache=True)
+def cast_rays(
+    origin: np.ndarray,  # (3,) sensor origin at the sweep start, ego frame
+    dirs: np.ndarray,  # (R, 3) unit directions, ego frame
+    t_s: np.ndarray,  # (R,) firing time since the sweep start
+    ego_v: np.ndarray,  # (3,) ego velocity in the sweep's ego frame
+    prims: np.ndarray,  # (K, 12) PRIM_FIELDS rows
+    bin_start: np.ndarray,
+    bin_items: np.ndarray,
+    ground: np.ndarray,  # (3,) ground z = g0 + gx * x + gy * y
+    max_range: float,
+    seed: np.uint64,
+):
+    """-> (range_m (R,), hit (R,)): ``hit`` is a primitive index, HIT_GROUND or HIT_NONE."""
+    n = dirs.shape[0]
+    n_bins = bin_start.shape[0] - 1
+    bw = 2 * np.pi / n_bins
+    out_t = np.full(n, np.inf)
+    out_id = np.full(n, HIT_NONE, np.int64)
+    for r in nb.prange(n):
+        dx, dy, dz = dirs[r, 0], dirs[r, 1], dirs[r, 2]
+        ox = origin[0] + ego_v[0] * t_s[r]
+        oy = origin[1] + ego_v[1] * t_s[r]
+        oz = origin[2] + ego_v[2] * t_s[r]
+        best = max_range
+        best_id = HIT_NONE
+        den = dz - ground[1] * dx - ground[2] * dy
+        if den < -1e-12:
+            tg = (ground[0] + ground[1] * ox + ground[2] * oy - oz) / den
+            if 0.0 < tg < best:
+                best = tg
+                best_id = HIT_GROUND
+        b = int(np.floor((np.arctan2(dy, dx) + np.pi) / bw)) % n_bins
+        for q in range(bin_start[b], bin_start[b + 1]):
+            i = bin_items[q]
+            cx = prims[i, 0] + prims[i, 8] * t_s[r] - ox
+            cy = prims[i, 1] + prims[i, 9] * t_s[r] - oy
+            c, s = prims[i, 6], prims[i, 7]
+            # ray in the box frame (origin relative to the box centre)
+            lx, ly = -(c * cx + s * cy), -(-s * cx + c * cy)
+            ldx, ldy = c * dx + s * dy, -s * dx + c * dy
+            tmin, tmax = 0.0, best
+            hl, hw = prims[i, 4], prims[i, 5]
+            if abs(ldx) < 1e-12:
+                if abs(lx) > hl:
+                    continue
+            else:
+                t1, t2 = (-hl - lx) / ldx, (hl - lx) / ldx
+                if t1 > t2:
+                    t1, t2 = t2, t1
+                tmin, tmax = max(tmin, t1), min(tmax, t2)
+            if abs(ldy) < 1e-12:
+                if abs(ly) > hw:
+                    continue
+            else:
+                t1, t2 = (-hw - ly) / ldy, (hw - ly) / ldy
+                if t1 > t2:
+                    t1, t2 = t2, t1
+                tmin, tmax = max(tmin, t1), min(tmax, t2)
+            zb, zt = prims[i, 2], prims[i, 3]
+            if abs(dz) < 1e-12:
+                if oz < zb or oz > zt:
+                    continue
+            else:
+                t1, t2 = (zb - oz) / dz, (zt - oz) / dz
+                if t1 > t2:
+                    t1, t2 = t2, t1
+                tmin, tmax = max(tmin, t1), min(tmax, t2)
+            if tmin > tmax or tmin <= 0.0:
+                continue
+            p = prims[i, 10]
+            if p < 1.0:
+                u = _mix(seed, np.uint64(r), np.uint64(i))
+                if u >= p:
+                    continue
+                if prims[i, 11] == KIND_POROUS:  # a return from inside the canopy, not its hull
+                    tmin = tmin + (tmax - tmin) * _mix(seed, np.uint64(r), np.uint64(i + 7919))
+            if tmin < best:
+                best = tmin
+                best_id = i
+        if best_id != HIT_NONE:
+            out_t[r] = best
+            out_id[r] = best_id
+    return out_t, out_id
