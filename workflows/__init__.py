@@ -1,0 +1,1 @@
+"""Ray pipelines composing labelformer_core functions. No algorithm lives here."""
