@@ -96,6 +96,10 @@ class SensorNoise:
     ground_falloff_start_m: float = 35.0
     ground_falloff_span_m: float = 45.0
     ground_return_floor: float = 0.05
+    # Static structure (walls, poles, vegetation) fades the same way, more slowly.
+    static_falloff_start_m: float = 40.0
+    static_falloff_span_m: float = 80.0
+    static_return_floor: float = 0.2
 
 
 @dataclass(frozen=True)

@@ -145,6 +145,8 @@ def render_sweep(scenario: Scenario, frame: int, rig: LidarRig, rays: _RigRays) 
         p_ret = np.where(kind == rc.KIND_GLASS, noise.glass_return * falloff, p_ret)
         ground_p = np.clip(1 - (rng_m - noise.ground_falloff_start_m) / noise.ground_falloff_span_m, noise.ground_return_floor, 1.0)
         p_ret = np.where(hit == rc.HIT_GROUND, ground_p, p_ret)
+        static_p = np.clip(1 - (rng_m - noise.static_falloff_start_m) / noise.static_falloff_span_m, noise.static_return_floor, 1.0)
+        p_ret = np.where((kind == rc.KIND_SOLID) | (kind == rc.KIND_POROUS), static_p, p_ret)
         keep &= rng.uniform(size=len(hit)) < p_ret
         r_noisy = rng_m[keep] + rng.normal(0.0, noise.range_noise_m, int(keep.sum()))
         xyz = origin + ego_v * t_s[keep, None] + dirs[keep] * r_noisy[:, None]

@@ -20,22 +20,25 @@ from labelformer_core.sim.scenario import StaticWorld
 class WorldStyle:
     """Parameters of the roadside world, per side of the road."""
 
-    facade_offset_m: tuple[float, float] = (6.0, 11.0)  # lateral distance of building fronts from the path
+    facade_offset_m: tuple[float, float] = (10.5, 15.0)  # lateral distance of building fronts from the path
     facade_length_m: tuple[float, float] = (10.0, 45.0)
-    facade_gap_m: tuple[float, float] = (0.5, 5.0)
+    facade_gap_m: tuple[float, float] = (0.5, 4.0)
     facade_height_m: tuple[float, float] = (6.0, 25.0)
     facade_prob: float = 0.97  # chance a block frontage is built up (else an open lot)
     street_end_m: tuple[float, float] = (70.0, 160.0)  # the street bends: structure across it this far out
     kerb_offset_m: float = 6.5
-    clutter_offset_m: tuple[float, float] = (6.5, 10.0)  # hedges, fences, low walls, shop fronts
+    clutter_offset_m: tuple[float, float] = (7.0, 10.0)  # hedges, fences, low walls, shop fronts
     clutter_length_m: tuple[float, float] = (3.0, 15.0)
     clutter_gap_m: tuple[float, float] = (1.0, 8.0)
-    clutter_height_m: tuple[float, float] = (1.0, 3.0)
+    clutter_height_m: tuple[float, float] = (0.8, 1.8)
     tree_spacing_m: tuple[float, float] = (7.0, 25.0)
     tree_prob: float = 0.6
     pole_spacing_m: tuple[float, float] = (15.0, 40.0)
     barrier_offset_m: float = 0.0  # > 0: highway jersey barriers at this lateral offset
     extend_m: float = 120.0  # world beyond the ends of the path
+    block_density_per_km2: float = 2500.0  # buildings filling the land off the road (outside turns, corners)
+    block_clearance_m: float = 7.0  # the nearest a block comes to the path
+    block_size_m: tuple[float, float] = (8.0, 25.0)
 
 
 URBAN_STYLE = WorldStyle()
@@ -52,6 +55,8 @@ HIGHWAY_STYLE = WorldStyle(
     barrier_offset_m=1.0,
     street_end_m=(300.0, 400.0),
     clutter_length_m=(0.0, 0.0),
+    block_density_per_km2=60.0,
+    block_clearance_m=35.0,
 )
 
 
@@ -166,6 +171,18 @@ def build_world(
             if _clear_of(c, 0.3, keepout_xy, keepout_radius_m):
                 add(c, float(heading[i]), 0.25, 0.25, rng.uniform(4.0, 9.0), -0.2, KIND_SOLID, 1.0)
             i += int(rng.uniform(*style.pole_spacing_m) / step)
+    # buildings on the land off the road: fill the outside of turns and corners the frontages miss
+    lo, hi = xy.min(axis=0) - 60.0, xy.max(axis=0) + 60.0
+    n_blocks = rng.poisson(style.block_density_per_km2 * float(np.prod(hi - lo)) / 1e6)
+    for _ in range(n_blocks):
+        c = rng.uniform(lo, hi)
+        size = rng.uniform(*style.block_size_m, 2)
+        nearest = int(np.argmin(np.hypot(*(xy - c).T)))
+        yaw = float(heading[nearest])
+        if _rect_distances(xy, c, yaw, size).min() < style.block_clearance_m:
+            continue
+        if len(keepout_xy) == 0 or (_rect_distances(keepout_xy, c, yaw, size) > keepout_radius_m).all():
+            add(c, yaw, size[0], size[1], rng.uniform(*style.facade_height_m), -0.5, KIND_SOLID, 1.0)
     # where the street bends or ends: a frontage across the path beyond each end
     ext = int(style.extend_m / step)
     for idx, sign in ((min(ext, n - 1), -1.0), (max(n - 1 - ext, 0), 1.0)):
@@ -174,6 +191,14 @@ def build_world(
             add(c, float(heading[idx]) + np.pi / 2, 80.0, 6.0, rng.uniform(*style.facade_height_m), -0.5, KIND_SOLID, 1.0)
     arr = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
     return StaticWorld(arr, np.asarray(kinds, dtype=np.int64), np.asarray(probs, dtype=np.float64), city_ground)
+
+
+def _rect_distances(points: np.ndarray, center: np.ndarray, yaw: float, size: np.ndarray) -> np.ndarray:
+    """Distance from each of (N, 2) points to a rectangle (centre, yaw, (l, w)); 0 inside."""
+    d = points - center
+    c, s = np.cos(yaw), np.sin(yaw)
+    u, v = np.abs(c * d[:, 0] + s * d[:, 1]) - size[0] / 2, np.abs(-s * d[:, 0] + c * d[:, 1]) - size[1] / 2
+    return np.hypot(np.maximum(u, 0), np.maximum(v, 0))
 
 
 def _segment_clear(a: np.ndarray, b: np.ndarray, half_width: float, keep_xy: np.ndarray, keep_r: np.ndarray) -> bool:

@@ -1,0 +1,110 @@
+"""Realism measurements: simulated vs real AV2 by replaying real logs through the simulator.
+
+Two comparisons, both on the same timestamps and the same cuboids:
+- per box: ``num_interior_pts`` of each REGULAR_VEHICLE cuboid, simulated vs AV2's real count,
+  binned by range (median ratio per bin) and ranked (Spearman's rho over all boxes);
+- per sweep: points per sweep and the range histogram of all points, at the real sweeps' times.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from labelformer_core.geometry.boxes import count_points_in_boxes_3d
+from labelformer_core.io.av2 import AV2Log
+from labelformer_core.sim.replay import replay_scenario
+from labelformer_core.sim.scenario import Scenario, StaticWorld
+from labelformer_core.sim.sensor import LidarRig
+from labelformer_core.sim.simulate import _rig_rays, render_sweep
+
+RANGE_BINS_M = (0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 75.0, 100.0, np.inf)
+
+
+@dataclass(frozen=True)
+class BoxCounts:
+    """Matched per-box counts: one entry per (frame, REGULAR_VEHICLE cuboid)."""
+
+    range_m: np.ndarray
+    sim: np.ndarray
+    real: np.ndarray
+
+
+@dataclass(frozen=True)
+class SweepCounts:
+    timestamp_ns: int
+    log_id: str
+    sim_hist: np.ndarray  # points per RANGE_BINS_M bin
+    real_hist: np.ndarray
+
+
+def rankdata(x: np.ndarray) -> np.ndarray:
+    """Ranks 1..n with ties given their average rank."""
+    x = np.asarray(x)
+    order = np.argsort(x, kind="mergesort")
+    ranks = np.empty(len(x), dtype=np.float64)
+    ranks[order] = np.arange(1, len(x) + 1)
+    uniq, inverse, counts = np.unique(x, return_inverse=True, return_counts=True)
+    sums = np.bincount(inverse, weights=ranks)
+    return (sums / counts)[inverse]
+
+
+def spearman_rho(a: np.ndarray, b: np.ndarray) -> float:
+    ra, rb = rankdata(a), rankdata(b)
+    ra, rb = ra - ra.mean(), rb - rb.mean()
+    return float((ra @ rb) / np.sqrt((ra @ ra) * (rb @ rb)))
+
+
+def range_histogram(xyz: np.ndarray) -> np.ndarray:
+    return np.histogram(np.hypot(xyz[:, 0], xyz[:, 1]), bins=np.array(RANGE_BINS_M))[0]
+
+
+def without_world(scenario: Scenario) -> Scenario:
+    """The same scenario with an empty static world: the cuboids-only, flat-ground baseline."""
+    empty = StaticWorld(np.zeros((0, 7)), np.zeros(0, np.int64), np.zeros(0), None)
+    return Scenario(scenario.log_id, scenario.timestamps_ns, scenario.poses, scenario.actors, empty, scenario.seed)
+
+
+def compare_log(
+    log: AV2Log, rig: LidarRig, seed: int, frame_step: int = 1, category: str = "REGULAR_VEHICLE", world: bool = True
+) -> tuple[BoxCounts, list[SweepCounts]]:
+    scenario = replay_scenario(log, seed)
+    if not world:
+        scenario = without_world(scenario)
+    rays = _rig_rays(rig)
+    real = log.annotations()
+    frames = set(range(0, len(scenario.timestamps_ns), frame_step))
+    sweep_frames = {int(np.searchsorted(scenario.timestamps_ns, ts)): int(ts) for ts in log.lidar_timestamps_ns}
+    frames |= set(sweep_frames)
+    rng_m, sim_c, real_c, sweeps = [], [], [], []
+    for f in sorted(frames):
+        sweep, ego_boxes = render_sweep(scenario, f, rig, rays)
+        present = np.flatnonzero(scenario.actors.present[f])
+        ts = int(scenario.timestamps_ns[f])
+        at = real.at(ts)
+        row_of = {str(u): i for i, u in enumerate(at.track_uuid)}
+        sel = np.flatnonzero(scenario.actors.category[present] == category)
+        counts = count_points_in_boxes_3d(sweep.xyz_m, ego_boxes[sel])
+        for j, c in zip(sel, counts):
+            rng_m.append(float(np.hypot(*ego_boxes[j, :2])))
+            sim_c.append(int(c))
+            real_c.append(int(at.num_interior_pts[row_of[str(scenario.actors.track_uuid[present[j]])]]))
+        if f in sweep_frames:
+            real_sweep = log.sweep(sweep_frames[f])
+            sweeps.append(SweepCounts(ts, log.log_id, range_histogram(sweep.xyz_m), range_histogram(real_sweep.xyz_m)))
+    return BoxCounts(np.array(rng_m), np.array(sim_c), np.array(real_c)), sweeps
+
+
+def merge(counts: list[BoxCounts]) -> BoxCounts:
+    return BoxCounts(*(np.concatenate([getattr(c, f) for c in counts]) for f in ("range_m", "sim", "real")))
+
+
+def binned_medians(counts: BoxCounts) -> list[tuple[float, float, int, float, float]]:
+    """Per range bin: (lo, hi, n, median sim, median real)."""
+    rows = []
+    for lo, hi in zip(RANGE_BINS_M[:-1], RANGE_BINS_M[1:]):
+        m = (counts.range_m >= lo) & (counts.range_m < hi)
+        if m.any():
+            rows.append((lo, hi, int(m.sum()), float(np.median(counts.sim[m])), float(np.median(counts.real[m]))))
+    return rows
