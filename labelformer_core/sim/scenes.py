@@ -17,6 +17,7 @@ import uuid
 
 import numpy as np
 
+from labelformer_core.geometry.iou import bev_iou_matrix
 from labelformer_core.geometry.rotation import yaw_to_quat
 from labelformer_core.io.av2 import EgoPoses
 from labelformer_core.sim.scenario import EGO_GROUND_Z_M, Actors, Scenario
@@ -77,8 +78,30 @@ def _ego_speed_profile(rng: np.random.Generator, t_s: np.ndarray, v_range: tuple
     return v
 
 
+def _drop_collisions(b: _Builder, ego_x: np.ndarray) -> None:
+    """Remove actors that would overlap an earlier-added one (or the ego) at any time: parked
+    vehicles win over lane traffic, lane traffic over crossing traffic and pedestrians."""
+    n = len(b.cat)
+    keep = np.ones(n, dtype=bool)
+    ego_lwh = np.array([4.9, 2.0])
+    for t in range(0, len(b.t_s), 2):
+        idx = np.flatnonzero(keep)
+        boxes = np.array([[*b.xy[j][t], *(b.lwh[j][:2] + 0.3), b.yaw[j][t]] for j in idx]).reshape(-1, 5)
+        ego = np.array([[ego_x[t] + 1.45, 0.0, *(ego_lwh + 0.3), 0.0]])
+        hit_ego = bev_iou_matrix(boxes, ego)[:, 0] > 0
+        keep[idx[hit_ego]] = False
+        iou = bev_iou_matrix(boxes, boxes)
+        for a in range(len(idx)):
+            if keep[idx[a]]:
+                later = np.flatnonzero(iou[a, a + 1 :] > 0) + a + 1
+                keep[idx[later]] = False
+    for name in ("xy", "yaw", "lwh", "cat"):
+        setattr(b, name, [v for v, k in zip(getattr(b, name), keep) if k])
+
+
 def _finish(rng, seed, log_id, t_s, ego_x, ego_speed, b: _Builder, style: WorldStyle, timestamp0_ns: int) -> Scenario:
     """Place the scene in the city frame, build the world and the ego poses."""
+    _drop_collisions(b, ego_x)
     heading = rng.uniform(-np.pi, np.pi)
     origin = rng.uniform(-2000, 2000, 2)
     slope = rng.uniform(-0.02, 0.02, 2)
@@ -127,7 +150,7 @@ def urban_scenario(seed: int, duration_s: float = 15.0, log_id: str | None = Non
     # ego lane centred on y = 0; same-direction lanes to the right, oncoming to the left
 
     def kerb_of(side: float) -> float:
-        return (lanes + 0.5 * side) * LANE_WIDTH_M + 2.3
+        return (lanes + 0.5 * side) * LANE_WIDTH_M + 2.8  # outer lane edge + a parking lane
 
     kerb = (kerb_of(-1.0) + kerb_of(1.0)) / 2
     span = (-90.0, float(ego_x[-1]) + 110.0)
@@ -135,10 +158,10 @@ def urban_scenario(seed: int, duration_s: float = 15.0, log_id: str | None = Non
         x = span[0]
         while x < span[1]:
             size = None
-            if rng.uniform() < 0.7:
+            if rng.uniform() < 0.45:
                 cat = b.category(_CAR_MIX)
                 size = sample_size(rng, b.sizes, cat)
-                y = side * (kerb_of(side) - 0.3 - size[1] / 2)
+                y = side * (kerb_of(side) - 0.25 - size[1] / 2)
                 yaw = (0.0 if side < 0 else np.pi) + rng.normal(0, 0.03)
                 b.add(cat, np.tile([x + size[0] / 2, y], (len(t_s), 1)), yaw, size)
             x += (size[0] if size is not None else 5.0) + rng.uniform(0.8, 4.0)
@@ -153,7 +176,7 @@ def urban_scenario(seed: int, duration_s: float = 15.0, log_id: str | None = Non
         for direction in (1.0, -1.0):
             speed = rng.uniform(3.0, 11.0)
             x0 = -direction * (kerb_of(-direction) + 30 + rng.uniform(0, 50))
-            if rng.uniform() < 0.7:
+            if rng.uniform() < 0.45:
                 cat = b.category(_CAR_MIX)
                 ys = x0 + direction * speed * t_s
                 b.add(cat, np.c_[np.full_like(ys, x_cross + direction * 1.8), ys], direction * np.pi / 2)

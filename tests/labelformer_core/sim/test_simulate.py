@@ -1,0 +1,73 @@
+"""End-to-end simulation into AV2 logs: determinism, labels consistent with the sweeps, replay."""
+
+import filecmp
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from labelformer_core.geometry.boxes import count_points_in_boxes_3d
+from labelformer_core.io import AV2Log, Cuboids, EgoPoses, LogWriter, list_logs
+from labelformer_core.sim import simulate_snippet
+from labelformer_core.sim.replay import replay_scenario
+
+
+def _tree(root: Path) -> list[str]:
+    return sorted(str(p.relative_to(root)) for p in root.rglob("*") if p.is_file())
+
+
+@pytest.mark.parametrize("preset", ["urban", "highway"])
+def test_same_seed_byte_identical_and_labels_match_sweeps(tmp_path, preset):
+    a, b = tmp_path / "a", tmp_path / "b"
+    ra = simulate_snippet(str(a), "snip", 7, preset=preset, duration_s=0.3)
+    simulate_snippet(str(b), "snip", 7, preset=preset, duration_s=0.3)
+    assert _tree(a) == _tree(b) and len(_tree(a)) == 3 + 3  # 3 sweeps, poses, annotations, calibration
+    for rel in _tree(a):
+        assert filecmp.cmp(a / rel, b / rel, shallow=False), rel
+    log = AV2Log.open(str(a), "snip")
+    cub = log.annotations()
+    assert ra.num_sweeps == 3 and len(log.lidar_timestamps_ns) == 3
+    for ts in log.lidar_timestamps_ns:
+        sweep = log.sweep(int(ts))
+        assert len(sweep) > 50_000
+        at = cub.at(int(ts))
+        np.testing.assert_array_equal(count_points_in_boxes_3d(sweep.xyz_m, at.ego_boxes), at.num_interior_pts)
+        assert (at.num_interior_pts > 0).sum() >= 5
+    c = simulate_snippet(str(tmp_path / "c"), "snip", 8, preset=preset, duration_s=0.1)
+    assert c.num_sweeps == 1  # a different seed is a different snippet:
+    assert not filecmp.cmp(a / "snip/annotations.feather", tmp_path / "c/snip/annotations.feather", shallow=False)
+
+
+def test_replay_keeps_timestamps_uuids_and_cuboids(av2_sample, tmp_path):
+    log_id = list_logs(str(av2_sample))[1]
+    real = AV2Log.open(str(av2_sample), log_id)
+    sc = replay_scenario(real, seed=0)
+    cub = real.annotations()
+    np.testing.assert_array_equal(sc.timestamps_ns, np.unique(cub.timestamp_ns))
+    assert set(sc.actors.track_uuid) == set(cub.track_uuid)
+    # write a short replay (first 3 frames) and compare cuboids row by row
+    from labelformer_core.sim.scenario import Actors, Scenario
+    from labelformer_core.sim.sensor import av2_rig
+    from labelformer_core.sim.simulate import simulate_log
+
+    k = 3
+    short = Scenario("replayed", sc.timestamps_ns[:k], sc.poses, Actors(sc.actors.track_uuid, sc.actors.category, sc.actors.city_boxes[:k], sc.actors.present[:k]), sc.world, 0)
+    simulate_log(short, av2_rig(), str(tmp_path))
+    sim = AV2Log.open(str(tmp_path), "replayed").annotations()
+    for ts in sc.timestamps_ns[:k]:
+        a, b = cub.at(int(ts)), sim.at(int(ts))
+        oa, ob = np.argsort(a.track_uuid.astype(str)), np.argsort(b.track_uuid.astype(str))
+        np.testing.assert_array_equal(a.track_uuid[oa], b.track_uuid[ob])
+        np.testing.assert_array_equal(a.category[oa], b.category[ob])
+        np.testing.assert_allclose(a.ego_boxes[oa, :6], b.ego_boxes[ob, :6], atol=1e-9)
+        np.testing.assert_allclose(np.cos(a.ego_boxes[oa, 6] - b.ego_boxes[ob, 6]), 1.0, atol=1e-12)
+
+
+def test_replay_skips_ego_vehicle_rows(tmp_path):
+    w = LogWriter(str(tmp_path), "synthetic")
+    ts = np.array([0, 100_000_000], dtype=np.int64)
+    w.write_poses(EgoPoses(ts, np.tile([1.0, 0, 0, 0], (2, 1)), np.zeros((2, 3))))
+    box = np.array([[10.0, 0.0, 0.4, 4.5, 1.9, 1.5, 0.0], [0.0, 0.0, 0.4, 4.9, 2.0, 1.5, 0.0]])
+    w.write_annotations(Cuboids(np.repeat(ts, 2), np.array(["car", "ego"] * 2, dtype=object), np.array(["REGULAR_VEHICLE", "EGO_VEHICLE"] * 2, dtype=object), np.tile(box, (2, 1)), np.zeros(4, np.int64)))
+    sc = replay_scenario(AV2Log.open(str(tmp_path), "synthetic"), seed=1)
+    assert list(sc.actors.track_uuid) == ["car"] and sc.actors.present.all()

@@ -1,0 +1,55 @@
+from dataclasses import dataclass, field
+from typing import Literal
+
+import pytest
+
+from labelformer_core.config import ConfigError, load_config, parse_override
+
+
+@dataclass(frozen=True)
+class Inner:
+    rate: float = 0.1
+    name: str = "a"
+
+
+@dataclass(frozen=True)
+class Outer:
+    n: int = 1
+    mode: Literal["x", "y"] = "x"
+    path: str | None = None
+    sizes: tuple[int, ...] = (1, 2)
+    inner: Inner = field(default_factory=Inner)
+
+
+def test_defaults_file_and_overrides(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("n: 3\ninner:\n  name: b\n")
+    cfg = load_config(Outer, f, ["inner.rate=2", "mode=y", "sizes=[4,5,6]", "path=none"])
+    assert cfg == Outer(n=3, mode="y", path=None, sizes=(4, 5, 6), inner=Inner(rate=2.0, name="b"))
+    with pytest.raises(AttributeError):
+        cfg.n = 5  # frozen
+
+
+def test_unknown_keys_are_named(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("inner:\n  rat: 1\n")
+    with pytest.raises(ConfigError, match=r"c\.yaml: unknown key 'inner\.rat'"):
+        load_config(Outer, f)
+    with pytest.raises(ConfigError, match=r"override 'inner\.nme=3': unknown key 'nme'"):
+        load_config(Outer, None, ["inner.nme=3"])
+
+
+def test_wrong_types_are_rejected():
+    with pytest.raises(ConfigError, match="'n' = 'abc' must be an integer"):
+        load_config(Outer, None, ["n=abc"])
+    with pytest.raises(ConfigError, match="must be one of"):
+        load_config(Outer, None, ["mode=z"])
+    with pytest.raises(ConfigError, match="must look like"):
+        parse_override("novalue")
+
+
+def test_every_shipped_config_loads():
+    from jobs._entry import CONFIG_DIR
+    from workflows.simulate import SimulateConfig
+
+    load_config(SimulateConfig, CONFIG_DIR / "simulate.yaml")
