@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from labelformer_core.geometry.boxes import count_points_in_boxes_3d
-from labelformer_core.io.av2 import AV2Log
+from labelformer_core.io.av2 import AV2Log, list_logs
 from labelformer_core.sim.replay import replay_scenario
 from labelformer_core.sim.scenario import Scenario, StaticWorld
 from labelformer_core.sim.sensor import LidarRig
@@ -108,3 +108,33 @@ def binned_medians(counts: BoxCounts) -> list[tuple[float, float, int, float, fl
         if m.any():
             rows.append((lo, hi, int(m.sum()), float(np.median(counts.sim[m])), float(np.median(counts.real[m]))))
     return rows
+
+
+def _bin_name(lo: float, hi: float) -> str:
+    return f"{lo:.0f}+ m" if np.isinf(hi) else f"{lo:.0f}-{hi:.0f} m"
+
+
+def realism_report(root_url: str, rig: LidarRig, seed: int = 0, frame_step: int = 1, world: bool = True) -> str:
+    """Markdown tables: per-range-bin vehicle point counts sim vs real, Spearman's rho, and per real
+    sweep the points per sweep and the range histogram, sim vs real."""
+    counts, sweeps = [], []
+    for log_id in list_logs(root_url):
+        c, s = compare_log(AV2Log.open(root_url, log_id), rig, seed, frame_step, world=world)
+        counts.append(c)
+        sweeps.extend(s)
+    allc = merge(counts)
+    lines = [f"### seed {seed}{'' if world else ' (no static world: cuboids only, flat ground)'}", ""]
+    lines += ["| range | boxes | median sim | median real | sim/real |", "|---|---|---|---|---|"]
+    for lo, hi, n, ms, mr in binned_medians(allc):
+        ratio = f"{ms / mr:.2f}" if mr > 0 else "n/a"
+        lines.append(f"| {_bin_name(lo, hi)} | {n} | {ms:.1f} | {mr:.1f} | {ratio} |")
+    lines += ["", f"Spearman rho over {len(allc.sim)} REGULAR_VEHICLE boxes: {spearman_rho(allc.sim, allc.real):.3f}", ""]
+    header = " | ".join(_bin_name(lo, hi) for lo, hi in zip(RANGE_BINS_M[:-1], RANGE_BINS_M[1:]))
+    lines += [f"| sweep | points sim/real | {header} |", "|---|---|" + "---|" * (len(RANGE_BINS_M) - 1)]
+    for s in sweeps:
+        cells = " | ".join(f"{a / max(b, 1):.2f}" for a, b in zip(s.sim_hist, s.real_hist))
+        total = f"{s.sim_hist.sum()}/{s.real_hist.sum()} = {s.sim_hist.sum() / s.real_hist.sum():.2f}"
+        lines.append(f"| {s.log_id[:8]} {s.timestamp_ns} | {total} | {cells} |")
+    lines.append("")
+    lines.append("(range-histogram cells are sim/real point counts per bin)")
+    return "\n".join(lines) + "\n"
