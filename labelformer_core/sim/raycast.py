@@ -13,7 +13,8 @@ import numba as nb
 import numpy as np
 
 # Columns of a primitive (one upright box) row.
-PRIM_FIELDS = ("cx", "cy", "z_bottom", "z_top", "half_l", "half_w", "cos", "sin", "vx", "vy", "hit_prob", "kind")
+# ``reflectivity`` is not used by the caster; the return model reads it for the primitive hit.
+PRIM_FIELDS = ("cx", "cy", "z_bottom", "z_top", "half_l", "half_w", "cos", "sin", "vx", "vy", "hit_prob", "kind", "reflectivity")
 KIND_SOLID, KIND_POROUS, KIND_VEHICLE, KIND_GLASS, KIND_OTHER_ACTOR, KIND_EGO = 0, 1, 2, 3, 4, 5
 HIT_GROUND, HIT_NONE = -1, -2
 N_BINS = 1440
@@ -83,7 +84,7 @@ def cast_rays(
     dirs: np.ndarray,  # (R, 3) unit directions, ego frame
     t_s: np.ndarray,  # (R,) firing time since the sweep start
     ego_v: np.ndarray,  # (3,) ego velocity in the sweep's ego frame
-    prims: np.ndarray,  # (K, 12) PRIM_FIELDS rows
+    prims: np.ndarray,  # (K, 13) PRIM_FIELDS rows
     bin_start: np.ndarray,
     bin_items: np.ndarray,
     ground: np.ndarray,  # (3,) ground z = g0 + gx * x + gy * y

@@ -62,7 +62,7 @@ def range_histogram(xyz: np.ndarray) -> np.ndarray:
 
 def without_world(scenario: Scenario) -> Scenario:
     """The same scenario with an empty static world: the cuboids-only, flat-ground baseline."""
-    empty = StaticWorld(np.zeros((0, 7)), np.zeros(0, np.int64), np.zeros(0), None)
+    empty = StaticWorld(np.zeros((0, 7)), np.zeros(0, np.int64), np.zeros(0), np.zeros(0), None)
     return Scenario(scenario.log_id, scenario.timestamps_ns, scenario.poses, scenario.actors, empty, scenario.seed)
 
 

@@ -36,7 +36,8 @@ class StaticWorld:
     """Upright boxes fixed in the city frame (walls, kerbs, vegetation, poles) and the ground.
 
     ``city_boxes`` rows are ``(x, y, z_rel, l, w, h, yaw)`` where ``z_rel`` is the height of the
-    box bottom above the local ground; ``kind`` and ``hit_prob`` are raycast primitive fields.
+    box bottom above the local ground; ``kind``, ``hit_prob`` and ``reflectivity`` are raycast
+    primitive fields.
     The ground is ``z = city_ground[0] + city_ground[1] * x + city_ground[2] * y`` (city frame),
     used by procedural scenes; replayed logs fit the ground per sweep from the cuboids instead.
     """
@@ -44,6 +45,7 @@ class StaticWorld:
     city_boxes: np.ndarray  # (W, 7)
     kind: np.ndarray  # (W,) int
     hit_prob: np.ndarray  # (W,) float
+    reflectivity: np.ndarray  # (W,) in (0, 1]: how far the surface still returns (sensor.SensorNoise)
     city_ground: np.ndarray | None = None  # (3,)
 
 

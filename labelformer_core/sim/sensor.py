@@ -96,10 +96,10 @@ class SensorNoise:
     ground_falloff_start_m: float = 35.0
     ground_falloff_span_m: float = 45.0
     ground_return_floor: float = 0.05
-    # Static structure (walls, poles, vegetation) fades the same way, more slowly.
-    static_falloff_start_m: float = 40.0
-    static_falloff_span_m: float = 80.0
-    static_return_floor: float = 0.2
+    # Static structure returns out to static_max_range_m * sqrt(reflectivity) (the echo falls as
+    # reflectivity / r^2), fading over the last static_fade_m.
+    static_max_range_m: float = 150.0
+    static_fade_m: float = 15.0
 
 
 @dataclass(frozen=True)

@@ -72,28 +72,28 @@ def actor_parts(ego_boxes: np.ndarray, categories: np.ndarray, ego_v_xy: np.ndar
         if cat in _CARLIKE:
             clear = min(0.2, 0.12 * h)
             waist = bottom + 0.55 * h
-            rows.append([x, y, bottom + clear, waist, l / 2, w / 2, c, s, v[0], v[1], 1.0, rc.KIND_VEHICLE])
+            rows.append([x, y, bottom + clear, waist, l / 2, w / 2, c, s, v[0], v[1], 1.0, rc.KIND_VEHICLE, 1.0])
             cab_shift = -0.08 * l
-            rows.append([x + c * cab_shift, y + s * cab_shift, waist, bottom + h, 0.32 * l, 0.46 * w, c, s, v[0], v[1], 1.0, rc.KIND_GLASS])
+            rows.append([x + c * cab_shift, y + s * cab_shift, waist, bottom + h, 0.32 * l, 0.46 * w, c, s, v[0], v[1], 1.0, rc.KIND_GLASS, 1.0])
         elif cat in VEHICLE_CATEGORIES:
-            rows.append([x, y, bottom + min(0.4, 0.12 * h), bottom + h, l / 2, w / 2, c, s, v[0], v[1], 1.0, rc.KIND_VEHICLE])
+            rows.append([x, y, bottom + min(0.4, 0.12 * h), bottom + h, l / 2, w / 2, c, s, v[0], v[1], 1.0, rc.KIND_VEHICLE, 1.0])
         else:
-            rows.append([x, y, bottom, bottom + h, 0.4 * l, 0.4 * w, c, s, v[0], v[1], 0.9, rc.KIND_OTHER_ACTOR])
-    return np.asarray(rows, dtype=np.float64).reshape(-1, 12)
+            rows.append([x, y, bottom, bottom + h, 0.4 * l, 0.4 * w, c, s, v[0], v[1], 0.9, rc.KIND_OTHER_ACTOR, 1.0])
+    return np.asarray(rows, dtype=np.float64).reshape(-1, 13)
 
 
 def world_parts(scenario: Scenario, ego_SE3_city: SE3, ground: np.ndarray, max_range: float) -> np.ndarray:
     w = scenario.world
     if len(w.city_boxes) == 0:
-        return np.zeros((0, 12))
+        return np.zeros((0, 13))
     ego = transform_boxes(ego_SE3_city, np.c_[w.city_boxes[:, :2], np.zeros(len(w.city_boxes)), w.city_boxes[:, 3:]])
     reach = np.hypot(ego[:, 0], ego[:, 1]) - np.hypot(ego[:, 3], ego[:, 4]) / 2
     keep = reach < max_range
-    ego, zrel, kind, prob = ego[keep], w.city_boxes[keep, 2], w.kind[keep], w.hit_prob[keep]
+    ego, zrel, kind, prob, refl = ego[keep], w.city_boxes[keep, 2], w.kind[keep], w.hit_prob[keep], w.reflectivity[keep]
     zb = _ground_z(ground, ego[:, 0], ego[:, 1]) + zrel
     c, s = np.cos(ego[:, 6]), np.sin(ego[:, 6])
     zeros = np.zeros(len(ego))
-    return np.stack([ego[:, 0], ego[:, 1], zb, zb + ego[:, 5], ego[:, 3] / 2, ego[:, 4] / 2, c, s, zeros, zeros, prob, kind], 1)
+    return np.stack([ego[:, 0], ego[:, 1], zb, zb + ego[:, 5], ego[:, 3] / 2, ego[:, 4] / 2, c, s, zeros, zeros, prob, kind, refl], 1)
 
 
 def render_sweep(scenario: Scenario, frame: int, rig: LidarRig, rays: _RigRays) -> tuple[Sweep, np.ndarray]:
@@ -123,7 +123,7 @@ def render_sweep(scenario: Scenario, frame: int, rig: LidarRig, rays: _RigRays) 
         veh = np.isin(acts.category[present], VEHICLE_CATEGORIES)
         ground = fit_ground(ego_boxes[veh])
     max_range = max(s.max_range_m for s in rig.sensors)
-    ego_prim = np.array([[rig.ego_center_x_m, 0.0, -1.0, rig.ego_height_m, rig.ego_length_m / 2, rig.ego_width_m / 2, 1.0, 0.0, ego_v[0], ego_v[1], 1.0, rc.KIND_EGO]])
+    ego_prim = np.array([[rig.ego_center_x_m, 0.0, -1.0, rig.ego_height_m, rig.ego_length_m / 2, rig.ego_width_m / 2, 1.0, 0.0, ego_v[0], ego_v[1], 1.0, rc.KIND_EGO, 1.0]])
     prims = np.ascontiguousarray(
         np.vstack([world_parts(scenario, ego_SE3_city, ground, max_range), actor_parts(ego_boxes, acts.category[present], v_ego, rig.noise), ego_prim])
     )
@@ -145,7 +145,8 @@ def render_sweep(scenario: Scenario, frame: int, rig: LidarRig, rays: _RigRays) 
         p_ret = np.where(kind == rc.KIND_GLASS, noise.glass_return * falloff, p_ret)
         ground_p = np.clip(1 - (rng_m - noise.ground_falloff_start_m) / noise.ground_falloff_span_m, noise.ground_return_floor, 1.0)
         p_ret = np.where(hit == rc.HIT_GROUND, ground_p, p_ret)
-        static_p = np.clip(1 - (rng_m - noise.static_falloff_start_m) / noise.static_falloff_span_m, noise.static_return_floor, 1.0)
+        reach = noise.static_max_range_m * np.sqrt(np.where(hit >= 0, prims[np.maximum(hit, 0), 12], 1.0))
+        static_p = np.clip((reach - rng_m) / noise.static_fade_m, 0.0, 1.0)
         p_ret = np.where((kind == rc.KIND_SOLID) | (kind == rc.KIND_POROUS), static_p, p_ret)
         keep &= rng.uniform(size=len(hit)) < p_ret
         r_noisy = rng_m[keep] + rng.normal(0.0, noise.range_noise_m, int(keep.sum()))

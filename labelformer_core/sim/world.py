@@ -20,7 +20,7 @@ from labelformer_core.sim.scenario import StaticWorld
 class WorldStyle:
     """Parameters of the roadside world, per side of the road."""
 
-    facade_offset_m: tuple[float, float] = (10.5, 15.0)  # lateral distance of building fronts from the path
+    facade_offset_m: tuple[float, float] = (9.0, 13.0)  # lateral distance of building fronts from the path
     facade_length_m: tuple[float, float] = (10.0, 45.0)
     facade_gap_m: tuple[float, float] = (0.5, 4.0)
     facade_height_m: tuple[float, float] = (6.0, 25.0)
@@ -39,6 +39,7 @@ class WorldStyle:
     block_density_per_km2: float = 2500.0  # buildings filling the land off the road (outside turns, corners)
     block_clearance_m: float = 7.0  # the nearest a block comes to the path
     block_size_m: tuple[float, float] = (8.0, 25.0)
+    reflectivity: tuple[float, float] = (0.05, 1.0)  # uniform per element
 
 
 URBAN_STYLE = WorldStyle()
@@ -101,12 +102,13 @@ def build_world(
     xy, tan = _resample_path(path_xy, step, style.extend_m)
     normal = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
     heading = np.arctan2(tan[:, 1], tan[:, 0])
-    boxes, kinds, probs = [], [], []
+    boxes, kinds, probs, refl = [], [], [], []
 
     def add(center, yaw, l, w, h, z_rel, kind, prob):
         boxes.append([center[0], center[1], z_rel, l, w, h, yaw])
         kinds.append(kind)
         probs.append(prob)
+        refl.append(rng.uniform(*style.reflectivity))
 
     n = len(xy)
     for side in (-1.0, 1.0):
@@ -190,7 +192,7 @@ def build_world(
         if _clear_of(c, 30.0, keepout_xy, keepout_radius_m):
             add(c, float(heading[idx]) + np.pi / 2, 80.0, 6.0, rng.uniform(*style.facade_height_m), -0.5, KIND_SOLID, 1.0)
     arr = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
-    return StaticWorld(arr, np.asarray(kinds, dtype=np.int64), np.asarray(probs, dtype=np.float64), city_ground)
+    return StaticWorld(arr, np.asarray(kinds, dtype=np.int64), np.asarray(probs, dtype=np.float64), np.asarray(refl), city_ground)
 
 
 def _rect_distances(points: np.ndarray, center: np.ndarray, yaw: float, size: np.ndarray) -> np.ndarray:

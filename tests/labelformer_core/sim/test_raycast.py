@@ -7,11 +7,11 @@ from labelformer_core.sim import raycast as rc
 
 
 def _prim(cx, cy, zb, zt, l, w, yaw=0.0, vx=0.0, vy=0.0, p=1.0, kind=rc.KIND_SOLID):
-    return [cx, cy, zb, zt, l / 2, w / 2, np.cos(yaw), np.sin(yaw), vx, vy, p, kind]
+    return [cx, cy, zb, zt, l / 2, w / 2, np.cos(yaw), np.sin(yaw), vx, vy, p, kind, 1.0]
 
 
 def _cast(prims, dirs, t_s=None, origin=(0.0, 0.0, 0.0), ground=(-100.0, 0.0, 0.0), ego_v=(0.0, 0.0, 0.0)):
-    prims = np.asarray(prims, dtype=np.float64).reshape(-1, 12)
+    prims = np.asarray(prims, dtype=np.float64).reshape(-1, 13)
     dirs = np.asarray(dirs, dtype=np.float64).reshape(-1, 3)
     dirs = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
     t_s = np.zeros(len(dirs)) if t_s is None else np.asarray(t_s, dtype=np.float64)
@@ -33,13 +33,13 @@ def test_box_rotated_half_pi_presents_its_side():
 
 def test_ground_hit_by_hand():
     # from 1 m above flat ground z = 0, 45 degrees down: range sqrt(2)
-    r, hit = _cast(np.zeros((0, 12)), [[1, 0, -1]], origin=(0, 0, 1), ground=(0.0, 0.0, 0.0))
+    r, hit = _cast(np.zeros((0, 13)), [[1, 0, -1]], origin=(0, 0, 1), ground=(0.0, 0.0, 0.0))
     assert hit[0] == rc.HIT_GROUND and r[0] == pytest.approx(np.sqrt(2))
 
 
 def test_sloped_ground():
     # ground rising 10 % along +x from z = 0 at the origin; a level ray at z = 1 meets it at x = 10
-    r, hit = _cast(np.zeros((0, 12)), [[1, 0, 0]], origin=(0, 0, 1), ground=(0.0, 0.1, 0.0))
+    r, hit = _cast(np.zeros((0, 13)), [[1, 0, 0]], origin=(0, 0, 1), ground=(0.0, 0.1, 0.0))
     assert hit[0] == rc.HIT_GROUND and r[0] == pytest.approx(10.0)
 
 
