@@ -53,10 +53,16 @@ def main() -> None:
 
     t_sp, ref = _best(shapely_prebuilt, args.repeats)
     t_sf, _ = _best(shapely_full, args.repeats)
-    print(f"pairs: {args.pairs}, overlapping: {(ref > 0).mean():.1%}, max |ours - shapely| = {np.abs(ours - ref).max():.2e}")
+    print(
+        f"pairs: {args.pairs}, overlapping: {(ref > 0).mean():.1%}, max |ours - shapely| = {np.abs(ours - ref).max():.2e}"
+    )
     print(f"ours (torch, float64)           {args.pairs / t_ours:12,.0f} pairs/s")
-    print(f"shapely, prebuilt polygons      {args.pairs / t_sp:12,.0f} pairs/s   ratio ours/shapely {t_sp / t_ours:.2f}x")
-    print(f"shapely, incl. building polygons {args.pairs / t_sf:11,.0f} pairs/s   ratio ours/shapely {t_sf / t_ours:.2f}x")
+    print(
+        f"shapely, prebuilt polygons      {args.pairs / t_sp:12,.0f} pairs/s   ratio ours/shapely {t_sp / t_ours:.2f}x"
+    )
+    print(
+        f"shapely, incl. building polygons {args.pairs / t_sf:11,.0f} pairs/s   ratio ours/shapely {t_sf / t_ours:.2f}x"
+    )
 
 
 if __name__ == "__main__":

@@ -21,7 +21,9 @@ from labelformer_core.io.av2 import AV2Log, list_logs
 from labelformer_core.sim.realism import realism_report
 from labelformer_core.sim.sensor import VLP32C_ELEVATION_DEG, av2_rig
 
-DEFAULT = os.environ.get("LABELFORMER_AV2_SAMPLE", str(Path(__file__).resolve().parents[2] / "shared/data/av2_sample"))
+DEFAULT = os.environ.get(
+    "LABELFORMER_AV2_SAMPLE", str(Path(__file__).resolve().parents[2] / "shared/data/av2_sample")
+)
 
 
 def calibrate(root: str) -> None:
@@ -30,13 +32,17 @@ def calibrate(root: str) -> None:
         log = AV2Log.open(root, log_id)
         for ts in log.lidar_timestamps_ns:
             sweep = log.sweep(int(ts))
-            print(f"{log_id} {int(ts)}: laser, median elevation of its returns in the sensor frame (deg), VLP-32C table")
+            print(
+                f"{log_id} {int(ts)}: laser, median elevation of its returns in the sensor frame (deg), VLP-32C table"
+            )
             for sensor in rig.sensors:
                 q = (sweep.xyz_m - sensor.ego_SE3_sensor.translation) @ sensor.ego_SE3_sensor.rotation
                 el = np.degrees(np.arctan2(q[:, 2], np.hypot(q[:, 0], q[:, 1])))
                 for k in range(32):
                     m = sweep.laser_number == sensor.laser_number_offset + k
-                    print(f"  {sensor.name:10s} {sensor.laser_number_offset + k:2d} {np.median(el[m]):8.3f} {VLP32C_ELEVATION_DEG[k]:8.3f}")
+                    print(
+                        f"  {sensor.name:10s} {sensor.laser_number_offset + k:2d} {np.median(el[m]):8.3f} {VLP32C_ELEVATION_DEG[k]:8.3f}"
+                    )
 
 
 def main() -> int:

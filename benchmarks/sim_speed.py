@@ -14,11 +14,11 @@ import time
 
 import numpy as np
 
+from labelformer_core.geometry.transforms import transform_boxes
 from labelformer_core.sim import raycast as rc
 from labelformer_core.sim.scenes import make_scenario
 from labelformer_core.sim.sensor import av2_rig, highway128_rig
-from labelformer_core.sim.simulate import _rig_rays, actor_parts, render_sweep, world_parts, fit_ground
-from labelformer_core.geometry.transforms import transform_boxes
+from labelformer_core.sim.simulate import _rig_rays, actor_parts, fit_ground, render_sweep, world_parts
 
 
 def _cast_times(scenario, rig, frames):
@@ -30,12 +30,32 @@ def _cast_times(scenario, rig, frames):
         present = np.flatnonzero(scenario.actors.present[f])
         boxes = transform_boxes(ego_SE3_city, scenario.actors.city_boxes[f, present])
         ground = fit_ground(boxes)
-        prims = np.ascontiguousarray(np.vstack([world_parts(scenario, ego_SE3_city, ground, 250.0), actor_parts(boxes, scenario.actors.category[present], np.zeros((len(boxes), 2)), rig.noise)]))
+        prims = np.ascontiguousarray(
+            np.vstack(
+                [
+                    world_parts(scenario, ego_SE3_city, ground, 250.0),
+                    actor_parts(
+                        boxes, scenario.actors.category[present], np.zeros((len(boxes), 2)), rig.noise
+                    ),
+                ]
+            )
+        )
         sensor = rig.sensors[0]
         origin, ego_v = sensor.ego_SE3_sensor.translation.copy(), np.zeros(3)
         t0 = time.perf_counter()
         start, items = rc.build_bins(prims, origin, ego_v, 0.1, rc.N_BINS)
-        rc.cast_rays(origin, rays.dirs[0], rays.offsets_ns[0] * 1e-9, ego_v, prims, start, items, ground, sensor.max_range_m, np.uint64(f))
+        rc.cast_rays(
+            origin,
+            rays.dirs[0],
+            rays.offsets_ns[0] * 1e-9,
+            ego_v,
+            prims,
+            start,
+            items,
+            ground,
+            sensor.max_range_m,
+            np.uint64(f),
+        )
         per_sensor.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         render_sweep(scenario, f, rig, rays)
@@ -50,8 +70,10 @@ def main() -> None:
     for preset, rig in (("urban", av2_rig()), ("highway", highway128_rig())):
         sc = make_scenario(preset, 0, args.frames / 10)
         cast, full, n_rays = _cast_times(sc, rig, args.frames)
-        print(f"{preset:8s} {rig.name:10s}: ray cast one sensor ({n_rays:,} rays) {cast * 1e3:6.1f} ms; "
-              f"full sweep, all sensors + noise {full * 1e3:6.1f} ms")
+        print(
+            f"{preset:8s} {rig.name:10s}: ray cast one sensor ({n_rays:,} rays) {cast * 1e3:6.1f} ms; "
+            f"full sweep, all sensors + noise {full * 1e3:6.1f} ms"
+        )
 
 
 if __name__ == "__main__":

@@ -20,9 +20,13 @@ def parse_job_args(job: str, cls: type[T], argv: Sequence[str] | None) -> T:
     parser = argparse.ArgumentParser(prog=f"labelformer {job}", description=(cls.__doc__ or "").strip())
     parser.add_argument("--config", default=None, help=f"YAML config (default: configs/{job}.yaml)")
     parser.add_argument("--log-level", default="INFO")
-    parser.add_argument("overrides", nargs="*", help="dotted overrides, e.g. num_snippets=8 sensor.dropout=0.1")
+    parser.add_argument(
+        "overrides", nargs="*", help="dotted overrides, e.g. num_snippets=8 sensor.dropout=0.1"
+    )
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
-    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
     path = Path(args.config) if args.config else CONFIG_DIR / f"{job}.yaml"
     if args.config is None and not path.is_file():
         path = None

@@ -21,7 +21,9 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     names = available_jobs()
     if not argv or argv[0] in ("-h", "--help"):
-        sys.stdout.write("usage: labelformer <job> [--config FILE] [key.sub=value ...]\njobs: " + ", ".join(names) + "\n")
+        sys.stdout.write(
+            "usage: labelformer <job> [--config FILE] [key.sub=value ...]\njobs: " + ", ".join(names) + "\n"
+        )
         return 0 if argv else 2
     job = argv[0]
     if job not in names:

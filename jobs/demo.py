@@ -21,7 +21,9 @@ from labelformer_core.sim.sensor import av2_rig
 from workflows.ray_env import RayConfig
 from workflows.simulate import SimulateConfig, run_simulate
 
-_SAMPLE = os.environ.get("LABELFORMER_AV2_SAMPLE", str(Path(__file__).resolve().parents[2] / "shared/data/av2_sample"))
+_SAMPLE = os.environ.get(
+    "LABELFORMER_AV2_SAMPLE", str(Path(__file__).resolve().parents[2] / "shared/data/av2_sample")
+)
 
 
 @dataclass(frozen=True)
@@ -38,14 +40,23 @@ class DemoConfig:
 
 
 def _summary(root: str) -> str:
-    lines = ["| log | sweeps | points/sweep | vehicles | median vehicle pts 0-30 m | 30-75 m |", "|---|---|---|---|---|---|"]
+    lines = [
+        "| log | sweeps | points/sweep | vehicles | median vehicle pts 0-30 m | 30-75 m |",
+        "|---|---|---|---|---|---|",
+    ]
     for log_id in list_logs(root):
         log = AV2Log.open(root, log_id)
         cub = log.annotations()
         veh = np.isin(cub.category, VEHICLE_CATEGORIES)
         rng = np.hypot(cub.ego_boxes[:, 0], cub.ego_boxes[:, 1])
-        pts = [len(log.sweep(int(t))) for t in log.lidar_timestamps_ns[:: max(1, len(log.lidar_timestamps_ns) // 5)]]
-        near, mid = cub.num_interior_pts[veh & (rng < 30)], cub.num_interior_pts[veh & (rng >= 30) & (rng < 75)]
+        pts = [
+            len(log.sweep(int(t)))
+            for t in log.lidar_timestamps_ns[:: max(1, len(log.lidar_timestamps_ns) // 5)]
+        ]
+        near, mid = (
+            cub.num_interior_pts[veh & (rng < 30)],
+            cub.num_interior_pts[veh & (rng >= 30) & (rng < 75)],
+        )
         lines.append(
             f"| {log_id} | {len(log.lidar_timestamps_ns)} | {int(np.mean(pts))} | {len(np.unique(cub.track_uuid[veh]))} | "
             f"{np.median(near) if len(near) else float('nan'):.0f} | {np.median(mid) if len(mid) else float('nan'):.0f} |"
@@ -58,10 +69,23 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(cfg.out)
     sim_dir = str(out / "sim")
     for preset in ("urban", "highway"):
-        run_simulate(SimulateConfig(out=sim_dir, preset=preset, num_snippets=cfg.num_snippets // 2 or 1, seed=cfg.seed, duration_s=cfg.duration_s, ray=cfg.ray))
+        run_simulate(
+            SimulateConfig(
+                out=sim_dir,
+                preset=preset,
+                num_snippets=cfg.num_snippets // 2 or 1,
+                seed=cfg.seed,
+                duration_s=cfg.duration_s,
+                ray=cfg.ray,
+            )
+        )
     report = ["## Simulated snippets", "", _summary(sim_dir)]
     if Path(cfg.realism_from).is_dir():
-        report += ["## Realism: AV2 replay vs the real sample", "", realism_report(cfg.realism_from, av2_rig(), cfg.seed, cfg.realism_frame_step)]
+        report += [
+            "## Realism: AV2 replay vs the real sample",
+            "",
+            realism_report(cfg.realism_from, av2_rig(), cfg.seed, cfg.realism_frame_step),
+        ]
     else:
         report += [f"(no real AV2 logs at {cfg.realism_from}: set realism_from= to print the realism table)"]
     text = "\n".join(report)

@@ -157,7 +157,9 @@ def _build_partial_check(cls: type, update: dict, text: str) -> None:
     names = {f.name for f in dataclasses.fields(cls)}
     for k, v in update.items():
         if k not in names:
-            raise ConfigError(f"override '{text}': unknown key '{k}' in {cls.__name__} (known: {sorted(names)})")
+            raise ConfigError(
+                f"override '{text}': unknown key '{k}' in {cls.__name__} (known: {sorted(names)})"
+            )
         tp = hints[k]
         if isinstance(v, dict) and dataclasses.is_dataclass(tp):
             _build_partial_check(tp, v, text)

@@ -27,7 +27,9 @@ class SimulateConfig:
 
     out: str = "out/sim"
     preset: Literal["urban", "highway"] = "urban"
-    sensor: Literal["av2", "highway128"] | None = None  # default: av2 for urban/replay, highway128 for highway
+    sensor: Literal["av2", "highway128"] | None = (
+        None  # default: av2 for urban/replay, highway128 for highway
+    )
     num_snippets: int = 4
     seed: int = 0
     duration_s: float = 15.0
@@ -38,7 +40,10 @@ class SimulateConfig:
 def snippet_rows(cfg: SimulateConfig) -> list[dict]:
     if cfg.replay_from is not None:
         logs = list_logs(cfg.replay_from)
-        return [{"log_id": f"replay-{lid}", "source_log": lid, "seed": cfg.seed * 100_003 + i} for i, lid in enumerate(logs)]
+        return [
+            {"log_id": f"replay-{lid}", "source_log": lid, "seed": cfg.seed * 100_003 + i}
+            for i, lid in enumerate(logs)
+        ]
     return [
         {"log_id": f"{cfg.preset}-{cfg.seed:04d}-{i:05d}", "source_log": "", "seed": cfg.seed * 100_003 + i}
         for i in range(cfg.num_snippets)
@@ -75,7 +80,9 @@ def run_simulate(cfg: SimulateConfig) -> list[dict]:
     """Simulate every snippet of ``cfg``; returns one summary row per snippet, sorted by log id."""
     rows = snippet_rows(cfg)
     if not rows:
-        raise ValueError(f"nothing to simulate (num_snippets={cfg.num_snippets}, replay_from={cfg.replay_from})")
+        raise ValueError(
+            f"nothing to simulate (num_snippets={cfg.num_snippets}, replay_from={cfg.replay_from})"
+        )
     init_ray(cfg.ray)
     ds = ray.data.from_items(rows, override_num_blocks=len(rows))
     ds = ds.map_batches(

@@ -6,8 +6,8 @@ the frame in the variable's name (``city_``, ``ego_``, ``traj_``). BEV boxes are
 
 from labelformer_core.geometry.boxes import (
     BEV_ENLARGE_FACTOR,
-    box_corners_bev,
     box_corners_3d,
+    box_corners_bev,
     count_points_in_boxes_3d,
     points_in_bev_box,
     points_in_box_3d,

@@ -17,4 +17,13 @@ from labelformer_core.io.av2 import (
 )
 from labelformer_core.io.errors import AV2FormatError
 
-__all__ = ["AV2FormatError", "AV2Log", "Calibration", "Cuboids", "EgoPoses", "LogWriter", "Sweep", "list_logs"]
+__all__ = [
+    "AV2FormatError",
+    "AV2Log",
+    "Calibration",
+    "Cuboids",
+    "EgoPoses",
+    "LogWriter",
+    "Sweep",
+    "list_logs",
+]

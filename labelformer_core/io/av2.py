@@ -1,10 +1,10 @@
 """Read and write AV2 sensor logs (layout in :mod:`labelformer_core.io.schemas`).
 
-    log = AV2Log.open("memory://data", "log-0001")
-    for ts in log.lidar_timestamps_ns:          # from file names; sweeps are read lazily
-        sweep = log.sweep(ts)                   # (N, 3) float32 ego-frame points + attributes
-        city_SE3_ego = log.poses.city_SE3_ego(ts)
-    cuboids = log.annotations()                 # validated ego-frame cuboids, all timestamps
+log = AV2Log.open("memory://data", "log-0001")
+for ts in log.lidar_timestamps_ns:          # from file names; sweeps are read lazily
+    sweep = log.sweep(ts)                   # (N, 3) float32 ego-frame points + attributes
+    city_SE3_ego = log.poses.city_SE3_ego(ts)
+cuboids = log.annotations()                 # validated ego-frame cuboids, all timestamps
 """
 
 from __future__ import annotations
@@ -216,14 +216,20 @@ class Calibration:
 
 
 def list_logs(root_url: str) -> list[str]:
-    """Log ids under a dataset root: every sub-folder holding ``city_SE3_egovehicle.feather``."""
+    """Log ids under a dataset root: every sub-folder holding ``city_SE3_egovehicle.feather``
+    (hidden folders, such as uncommitted temporary ones, are skipped)."""
     fs, root = resolve(root_url)
     if not fs.isdir(root):
         raise AV2FormatError(root_url, "dataset root is not a folder")
     out = []
     for entry in fs.ls(root, detail=True):
-        if entry["type"] == "directory" and fs.exists(join(entry["name"], schemas.POSES_FILE)):
-            out.append(posixpath.basename(entry["name"].rstrip("/")))
+        name = posixpath.basename(entry["name"].rstrip("/"))
+        if (
+            entry["type"] == "directory"
+            and not name.startswith(".")
+            and fs.exists(join(entry["name"], schemas.POSES_FILE))
+        ):
+            out.append(name)
     return sorted(out)
 
 
@@ -248,11 +254,16 @@ class AV2Log:
     def _file(self, rel: str) -> str:
         return join(self.path, rel)
 
-    def _read_poses(self) -> EgoPoses:
-        path = self._file(schemas.POSES_FILE)
+    def _read(self, rel: str, schema: pa.Schema, optional: pa.Schema | None = None) -> tuple[pa.Table, str]:
+        """Read and schema-check one file of the log; returns the table and the file's display name."""
+        path = self._file(rel)
         name = self.fs.unstrip_protocol(path)
         table = read_feather(self.fs, path, name)
-        _check_schema(table, schemas.EGO_POSES, name)
+        _check_schema(table, schema, name, optional)
+        return table, name
+
+    def _read_poses(self) -> EgoPoses:
+        table, name = self._read(schemas.POSES_FILE, schemas.EGO_POSES)
         ts = table["timestamp_ns"].to_numpy()
         if len(ts) == 0:
             raise AV2FormatError(name, "no ego poses")
@@ -275,7 +286,9 @@ class AV2Log:
                 continue
             stem = base[: -len(".feather")]
             if not stem.isdigit():
-                raise AV2FormatError(self.fs.unstrip_protocol(p), "sweep file name is not <timestamp_ns>.feather")
+                raise AV2FormatError(
+                    self.fs.unstrip_protocol(p), "sweep file name is not <timestamp_ns>.feather"
+                )
             stamps.append(int(stem))
         stamps_arr = np.array(sorted(stamps), dtype=np.int64)
         for ts in stamps_arr:
@@ -290,10 +303,7 @@ class AV2Log:
         return self._file(f"{schemas.LIDAR_DIR}/{timestamp_ns}.feather")
 
     def sweep(self, timestamp_ns: int) -> Sweep:
-        path = self._sweep_path(int(timestamp_ns))
-        name = self.fs.unstrip_protocol(path)
-        table = read_feather(self.fs, path, name)
-        _check_schema(table, schemas.LIDAR_SWEEP, name)
+        table, name = self._read(f"{schemas.LIDAR_DIR}/{int(timestamp_ns)}.feather", schemas.LIDAR_SWEEP)
         if table.num_rows == 0:
             raise AV2FormatError(name, "empty sweep (0 points)")
         xyz = np.stack([table[c].to_numpy().astype(np.float32) for c in ("x", "y", "z")], axis=1)
@@ -317,19 +327,20 @@ class AV2Log:
         return self.fs.exists(self._file(schemas.ANNOTATIONS_FILE))
 
     def annotations(self) -> Cuboids:
-        path = self._file(schemas.ANNOTATIONS_FILE)
-        name = self.fs.unstrip_protocol(path)
-        table = read_feather(self.fs, path, name)
-        _check_schema(table, schemas.ANNOTATIONS, name, optional=schemas.ANNOTATION_EXTRAS)
+        table, name = self._read(schemas.ANNOTATIONS_FILE, schemas.ANNOTATIONS, schemas.ANNOTATION_EXTRAS)
         ts = table["timestamp_ns"].to_numpy().astype(np.int64)
         d = np.diff(ts)
         if (d < 0).any():
-            raise AV2FormatError(name, f"rows not sorted by timestamp_ns at row {int(np.flatnonzero(d < 0)[0]) + 1}")
+            raise AV2FormatError(
+                name, f"rows not sorted by timestamp_ns at row {int(np.flatnonzero(d < 0)[0]) + 1}"
+            )
         quat, trans = _se3_arrays(table, name)
         size = np.stack([table[c].to_numpy() for c in ("length_m", "width_m", "height_m")], axis=1)
         _finite_rows(size, name, "sizes")
         if (size <= 0).any():
-            raise AV2FormatError(name, f"non-positive size at row {int(np.flatnonzero((size <= 0).any(1))[0])}")
+            raise AV2FormatError(
+                name, f"non-positive size at row {int(np.flatnonzero((size <= 0).any(1))[0])}"
+            )
         uuids = np.asarray(table["track_uuid"].to_pylist(), dtype=object)
         keys = np.char.add(ts.astype(str), uuids.astype(str))
         uniq, counts = np.unique(keys, return_counts=True)
@@ -352,27 +363,34 @@ class AV2Log:
         return self.fs.exists(self._file(schemas.CALIBRATION_FILE))
 
     def calibration(self) -> Calibration:
-        path = self._file(schemas.CALIBRATION_FILE)
-        name = self.fs.unstrip_protocol(path)
-        table = read_feather(self.fs, path, name)
-        _check_schema(table, schemas.CALIBRATION, name)
+        table, name = self._read(schemas.CALIBRATION_FILE, schemas.CALIBRATION)
         quat, trans = _se3_arrays(table, name)
         names = tuple(table["sensor_name"].to_pylist())
         poses = tuple(SE3.from_quat_translation(q, t) for q, t in zip(quat, trans))
         return Calibration(names, poses)
 
 
-class LogWriter:
-    """Writes one AV2 log, each file atomically (temporary file + rename)."""
+def check_log_id(log_id: str) -> str:
+    """A log id is a plain, visible folder name: no separators, no '..', no leading dot."""
+    if not log_id or "/" in log_id or "\\" in log_id or log_id.startswith(".") or log_id != log_id.strip():
+        raise ValueError(f"invalid log id {log_id!r}: must be a plain folder name (no '/', no leading '.')")
+    return log_id
 
-    def __init__(self, root_url: str, log_id: str) -> None:
-        if not log_id or "/" in log_id or "\\" in log_id or log_id in (".", "..") or log_id.startswith("."):
-            raise ValueError(f"invalid log id {log_id!r}: must be a plain folder name")
+
+class LogWriter:
+    """Writes one AV2 log into ``root_url/folder``, each file atomically (temporary file + rename).
+    ``folder`` is a log id, or a hidden temporary folder that the caller commits later."""
+
+    def __init__(self, root_url: str, folder: str) -> None:
+        if not folder or "/" in folder or "\\" in folder or folder in (".", ".."):
+            raise ValueError(f"invalid log folder {folder!r}: must be a plain folder name")
         self.fs, root = resolve(root_url)
-        self.path = join(root, log_id)
+        self.path = join(root, folder)
 
     def write_sweep(self, sweep: Sweep) -> None:
-        write_feather_atomic(self.fs, join(self.path, schemas.LIDAR_DIR, f"{sweep.timestamp_ns}.feather"), sweep.to_table())
+        write_feather_atomic(
+            self.fs, join(self.path, schemas.LIDAR_DIR, f"{sweep.timestamp_ns}.feather"), sweep.to_table()
+        )
 
     def write_poses(self, poses: EgoPoses) -> None:
         write_feather_atomic(self.fs, join(self.path, schemas.POSES_FILE), poses.to_table())

@@ -43,7 +43,7 @@ def write_feather_atomic(fs: AbstractFileSystem, path: str, table: pa.Table) -> 
     parent = posixpath.dirname(path)
     if parent:
         fs.makedirs(parent, exist_ok=True)
-    tmp = join(parent, f".{posixpath.basename(path)}.tmp-{uuid.uuid4().hex}")
+    tmp = temp_sibling(path)
     try:
         with fs.open(tmp, "wb") as f:
             feather.write_feather(table, f, compression="uncompressed")
@@ -51,3 +51,15 @@ def write_feather_atomic(fs: AbstractFileSystem, path: str, table: pa.Table) -> 
     finally:
         if fs.exists(tmp):
             fs.rm(tmp)
+
+
+def commit_dir(fs: AbstractFileSystem, tmp_path: str, final_path: str) -> None:
+    """Move a fully written folder into place (replacing an older one), so readers see all or nothing."""
+    if fs.exists(final_path):
+        fs.rm(final_path, recursive=True)
+    fs.mv(tmp_path, final_path, recursive=True)
+
+
+def temp_sibling(path: str) -> str:
+    """A hidden, unique sibling name for writing ``path`` before committing it."""
+    return join(posixpath.dirname(path), f".{posixpath.basename(path)}.tmp-{uuid.uuid4().hex}")

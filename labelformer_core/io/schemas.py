@@ -1,9 +1,9 @@
 """The Arrow schemas of the AV2 sensor-log layout, in one place.
 
-    <root>/<log_id>/sensors/lidar/<timestamp_ns>.feather   LIDAR_SWEEP
-    <root>/<log_id>/city_SE3_egovehicle.feather            EGO_POSES
-    <root>/<log_id>/annotations.feather                    ANNOTATIONS (+ optional ANNOTATION_EXTRAS)
-    <root>/<log_id>/calibration/egovehicle_SE3_sensor.feather  CALIBRATION
+<root>/<log_id>/sensors/lidar/<timestamp_ns>.feather   LIDAR_SWEEP
+<root>/<log_id>/city_SE3_egovehicle.feather            EGO_POSES
+<root>/<log_id>/annotations.feather                    ANNOTATIONS (+ optional ANNOTATION_EXTRAS)
+<root>/<log_id>/calibration/egovehicle_SE3_sensor.feather  CALIBRATION
 """
 
 from __future__ import annotations

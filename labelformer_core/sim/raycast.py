@@ -14,7 +14,21 @@ import numpy as np
 
 # Columns of a primitive (one upright box) row.
 # ``reflectivity`` is not used by the caster; the return model reads it for the primitive hit.
-PRIM_FIELDS = ("cx", "cy", "z_bottom", "z_top", "half_l", "half_w", "cos", "sin", "vx", "vy", "hit_prob", "kind", "reflectivity")
+PRIM_FIELDS = (
+    "cx",
+    "cy",
+    "z_bottom",
+    "z_top",
+    "half_l",
+    "half_w",
+    "cos",
+    "sin",
+    "vx",
+    "vy",
+    "hit_prob",
+    "kind",
+    "reflectivity",
+)
 KIND_SOLID, KIND_POROUS, KIND_VEHICLE, KIND_GLASS, KIND_OTHER_ACTOR, KIND_EGO = 0, 1, 2, 3, 4, 5
 HIT_GROUND, HIT_NONE = -1, -2
 N_BINS = 1440

@@ -63,11 +63,18 @@ def range_histogram(xyz: np.ndarray) -> np.ndarray:
 def without_world(scenario: Scenario) -> Scenario:
     """The same scenario with an empty static world: the cuboids-only, flat-ground baseline."""
     empty = StaticWorld(np.zeros((0, 7)), np.zeros(0, np.int64), np.zeros(0), np.zeros(0), None)
-    return Scenario(scenario.log_id, scenario.timestamps_ns, scenario.poses, scenario.actors, empty, scenario.seed)
+    return Scenario(
+        scenario.log_id, scenario.timestamps_ns, scenario.poses, scenario.actors, empty, scenario.seed
+    )
 
 
 def compare_log(
-    log: AV2Log, rig: LidarRig, seed: int, frame_step: int = 1, category: str = "REGULAR_VEHICLE", world: bool = True
+    log: AV2Log,
+    rig: LidarRig,
+    seed: int,
+    frame_step: int = 1,
+    category: str = "REGULAR_VEHICLE",
+    world: bool = True,
 ) -> tuple[BoxCounts, list[SweepCounts]]:
     scenario = replay_scenario(log, seed)
     if not world:
@@ -75,7 +82,9 @@ def compare_log(
     rays = _rig_rays(rig)
     real = log.annotations()
     frames = set(range(0, len(scenario.timestamps_ns), frame_step))
-    sweep_frames = {int(np.searchsorted(scenario.timestamps_ns, ts)): int(ts) for ts in log.lidar_timestamps_ns}
+    sweep_frames = {
+        int(np.searchsorted(scenario.timestamps_ns, ts)): int(ts) for ts in log.lidar_timestamps_ns
+    }
     frames |= set(sweep_frames)
     rng_m, sim_c, real_c, sweeps = [], [], [], []
     for f in sorted(frames):
@@ -92,7 +101,9 @@ def compare_log(
             real_c.append(int(at.num_interior_pts[row_of[str(scenario.actors.track_uuid[present[j]])]]))
         if f in sweep_frames:
             real_sweep = log.sweep(sweep_frames[f])
-            sweeps.append(SweepCounts(ts, log.log_id, range_histogram(sweep.xyz_m), range_histogram(real_sweep.xyz_m)))
+            sweeps.append(
+                SweepCounts(ts, log.log_id, range_histogram(sweep.xyz_m), range_histogram(real_sweep.xyz_m))
+            )
     return BoxCounts(np.array(rng_m), np.array(sim_c), np.array(real_c)), sweeps
 
 
@@ -106,7 +117,9 @@ def binned_medians(counts: BoxCounts) -> list[tuple[float, float, int, float, fl
     for lo, hi in zip(RANGE_BINS_M[:-1], RANGE_BINS_M[1:]):
         m = (counts.range_m >= lo) & (counts.range_m < hi)
         if m.any():
-            rows.append((lo, hi, int(m.sum()), float(np.median(counts.sim[m])), float(np.median(counts.real[m]))))
+            rows.append(
+                (lo, hi, int(m.sum()), float(np.median(counts.sim[m])), float(np.median(counts.real[m])))
+            )
     return rows
 
 
@@ -114,7 +127,9 @@ def _bin_name(lo: float, hi: float) -> str:
     return f"{lo:.0f}+ m" if np.isinf(hi) else f"{lo:.0f}-{hi:.0f} m"
 
 
-def realism_report(root_url: str, rig: LidarRig, seed: int = 0, frame_step: int = 1, world: bool = True) -> str:
+def realism_report(
+    root_url: str, rig: LidarRig, seed: int = 0, frame_step: int = 1, world: bool = True
+) -> str:
     """Markdown tables: per-range-bin vehicle point counts sim vs real, Spearman's rho, and per real
     sweep the points per sweep and the range histogram, sim vs real."""
     counts, sweeps = [], []
@@ -128,7 +143,11 @@ def realism_report(root_url: str, rig: LidarRig, seed: int = 0, frame_step: int 
     for lo, hi, n, ms, mr in binned_medians(allc):
         ratio = f"{ms / mr:.2f}" if mr > 0 else "n/a"
         lines.append(f"| {_bin_name(lo, hi)} | {n} | {ms:.1f} | {mr:.1f} | {ratio} |")
-    lines += ["", f"Spearman rho over {len(allc.sim)} REGULAR_VEHICLE boxes: {spearman_rho(allc.sim, allc.real):.3f}", ""]
+    lines += [
+        "",
+        f"Spearman rho over {len(allc.sim)} REGULAR_VEHICLE boxes: {spearman_rho(allc.sim, allc.real):.3f}",
+        "",
+    ]
     header = " | ".join(_bin_name(lo, hi) for lo, hi in zip(RANGE_BINS_M[:-1], RANGE_BINS_M[1:]))
     lines += [f"| sweep | points sim/real | {header} |", "|---|---|" + "---|" * (len(RANGE_BINS_M) - 1)]
     for s in sweeps:

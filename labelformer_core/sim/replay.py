@@ -15,14 +15,18 @@ from labelformer_core.sim.scenario import Actors, Scenario
 from labelformer_core.sim.world import URBAN_STYLE, WorldStyle, build_world
 
 
-def replay_scenario(log: AV2Log, seed: int, style: WorldStyle = URBAN_STYLE, log_id: str | None = None) -> Scenario:
+def replay_scenario(
+    log: AV2Log, seed: int, style: WorldStyle = URBAN_STYLE, log_id: str | None = None
+) -> Scenario:
     cuboids = log.annotations()
     keep = cuboids.category != "EGO_VEHICLE"
     cuboids = cuboids.select(np.flatnonzero(keep))
     timestamps = np.unique(cuboids.timestamp_ns)
     missing = [int(t) for t in timestamps if log.poses.index(int(t)) is None]
     if missing:
-        raise ValueError(f"{log.url}: annotations at {len(missing)} timestamps without an ego pose, first {missing[0]}")
+        raise ValueError(
+            f"{log.url}: annotations at {len(missing)} timestamps without an ego pose, first {missing[0]}"
+        )
     uuids, inverse = np.unique(cuboids.track_uuid.astype(str), return_inverse=True)
     frame_of = np.searchsorted(timestamps, cuboids.timestamp_ns)
     t, k = len(timestamps), len(uuids)
@@ -31,7 +35,9 @@ def replay_scenario(log: AV2Log, seed: int, style: WorldStyle = URBAN_STYLE, log
     category = np.empty(k, dtype=object)
     for f, ts in enumerate(timestamps):
         rows = np.flatnonzero(frame_of == f)
-        city_boxes[f, inverse[rows]] = transform_boxes(log.poses.city_SE3_ego(int(ts)), cuboids.ego_boxes[rows])
+        city_boxes[f, inverse[rows]] = transform_boxes(
+            log.poses.city_SE3_ego(int(ts)), cuboids.ego_boxes[rows]
+        )
         present[f, inverse[rows]] = True
     category[inverse] = cuboids.category
     ego_xy = np.array([log.poses.city_SE3_ego(int(ts)).translation[:2] for ts in timestamps])

@@ -8,7 +8,9 @@ import numpy as np
 
 from labelformer_core.io.av2 import EgoPoses
 
-EGO_GROUND_Z_M = -0.37  # ground height in the AV2 ego frame (median vehicle-cuboid bottom / ground mode, sample)
+EGO_GROUND_Z_M = (
+    -0.37
+)  # ground height in the AV2 ego frame (median vehicle-cuboid bottom / ground mode, sample)
 
 
 @dataclass(frozen=True)

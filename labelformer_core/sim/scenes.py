@@ -25,8 +25,21 @@ from labelformer_core.sim.sizes import load_sizes, sample_size
 from labelformer_core.sim.world import HIGHWAY_STYLE, URBAN_STYLE, WorldStyle, build_world
 
 LANE_WIDTH_M = 3.6
-_CAR_MIX = (("REGULAR_VEHICLE", 0.86), ("LARGE_VEHICLE", 0.04), ("BOX_TRUCK", 0.05), ("BUS", 0.03), ("TRUCK", 0.02))
-_HIGHWAY_MIX = (("REGULAR_VEHICLE", 0.72), ("TRUCK", 0.08), ("BOX_TRUCK", 0.08), ("LARGE_VEHICLE", 0.06), ("TRUCK_CAB", 0.03), ("BUS", 0.03))
+_CAR_MIX = (
+    ("REGULAR_VEHICLE", 0.86),
+    ("LARGE_VEHICLE", 0.04),
+    ("BOX_TRUCK", 0.05),
+    ("BUS", 0.03),
+    ("TRUCK", 0.02),
+)
+_HIGHWAY_MIX = (
+    ("REGULAR_VEHICLE", 0.72),
+    ("TRUCK", 0.08),
+    ("BOX_TRUCK", 0.08),
+    ("LARGE_VEHICLE", 0.06),
+    ("TRUCK_CAB", 0.03),
+    ("BUS", 0.03),
+)
 
 
 class _Builder:
@@ -52,7 +65,9 @@ class _Builder:
         self.cat.append(cat)
         return size
 
-    def lane_flow(self, y: float, direction: float, speed: float, x_range: tuple[float, float], mix, gap=(6.0, 40.0)) -> None:
+    def lane_flow(
+        self, y: float, direction: float, speed: float, x_range: tuple[float, float], mix, gap=(6.0, 40.0)
+    ) -> None:
         """Vehicles of one lane at one speed, spaced bumper to bumper by ``gap``."""
         x = x_range[0] + self.rng.uniform(0, gap[1])
         while x < x_range[1]:
@@ -64,7 +79,9 @@ class _Builder:
             x = x0 + size[0] / 2 + self.rng.uniform(*gap)
 
 
-def _ego_speed_profile(rng: np.random.Generator, t_s: np.ndarray, v_range: tuple[float, float], stop_prob: float) -> np.ndarray:
+def _ego_speed_profile(
+    rng: np.random.Generator, t_s: np.ndarray, v_range: tuple[float, float], stop_prob: float
+) -> np.ndarray:
     v = np.empty_like(t_s)
     v[0] = rng.uniform(*v_range)
     accel = rng.uniform(-1.0, 1.0)
@@ -99,7 +116,7 @@ def _drop_collisions(b: _Builder, ego_x: np.ndarray) -> None:
         setattr(b, name, [v for v, k in zip(getattr(b, name), keep) if k])
 
 
-def _finish(rng, seed, log_id, t_s, ego_x, ego_speed, b: _Builder, style: WorldStyle, timestamp0_ns: int) -> Scenario:
+def _finish(rng, seed, log_id, t_s, ego_x, b: _Builder, style: WorldStyle, timestamp0_ns: int) -> Scenario:
     """Place the scene in the city frame, build the world and the ego poses."""
     _drop_collisions(b, ego_x)
     heading = rng.uniform(-np.pi, np.pi)
@@ -126,11 +143,19 @@ def _finish(rng, seed, log_id, t_s, ego_x, ego_speed, b: _Builder, style: WorldS
     # keep-outs: every actor's footprint over time, and the carriageway around the ego path
     keep_xy = city_boxes[:, :, :2].reshape(-1, 2)[::3]
     keep_r = (np.hypot(city_boxes[:, :, 3], city_boxes[:, :, 4]).reshape(-1) / 2 + 0.3)[::3]
-    world = build_world(rng, ego_xy, style, np.vstack([keep_xy, ego_xy]), np.r_[keep_r, np.full(t, 4.0)], ground)
+    world = build_world(
+        rng, ego_xy, style, np.vstack([keep_xy, ego_xy]), np.r_[keep_r, np.full(t, 4.0)], ground
+    )
     present = np.ones((t, k), dtype=bool)
     uuids = np.array([str(uuid.UUID(bytes=rng.bytes(16), version=4)) for _ in range(k)], dtype=object)
-    del ego_speed
-    return Scenario(log_id, timestamps, poses, Actors(uuids, np.array(b.cat, dtype=object), city_boxes, present), world, seed)
+    return Scenario(
+        log_id,
+        timestamps,
+        poses,
+        Actors(uuids, np.array(b.cat, dtype=object), city_boxes, present),
+        world,
+        seed,
+    )
 
 
 def _time_axis(duration_s: float) -> np.ndarray:
@@ -140,12 +165,17 @@ def _time_axis(duration_s: float) -> np.ndarray:
     return np.arange(n) * 0.1
 
 
-def urban_scenario(seed: int, duration_s: float = 15.0, log_id: str | None = None) -> Scenario:
-    rng = np.random.default_rng([seed, 1])
+def _start(seed: int, stream: int, duration_s: float, v_range: tuple[float, float], stop_prob: float):
+    """The generator, time axis, ego speed profile, ego positions along +x and an empty builder."""
+    rng = np.random.default_rng([seed, stream])
     t_s = _time_axis(duration_s)
-    v = _ego_speed_profile(rng, t_s, (0.0, 13.0), stop_prob=0.3)
+    v = _ego_speed_profile(rng, t_s, v_range, stop_prob)
     ego_x = np.r_[0.0, np.cumsum(v[1:] * np.diff(t_s))]
-    b = _Builder(rng, t_s)
+    return rng, t_s, v, ego_x, _Builder(rng, t_s)
+
+
+def urban_scenario(seed: int, duration_s: float = 15.0, log_id: str | None = None) -> Scenario:
+    rng, t_s, v, ego_x, b = _start(seed, 1, duration_s, (0.0, 13.0), stop_prob=0.3)
     lanes = int(rng.integers(1, 3))
     # ego lane centred on y = 0; same-direction lanes to the right, oncoming to the left
 
@@ -170,7 +200,9 @@ def urban_scenario(seed: int, duration_s: float = 15.0, log_id: str | None = Non
             if direction > 0 and lane == 0:
                 continue  # the ego's lane
             y = (lane + 1) * LANE_WIDTH_M if direction < 0 else -lane * LANE_WIDTH_M
-            b.lane_flow(y, direction, rng.uniform(3.0, 13.0), (span[0] - 60, span[1] + 60), _CAR_MIX, gap=(8.0, 45.0))
+            b.lane_flow(
+                y, direction, rng.uniform(3.0, 13.0), (span[0] - 60, span[1] + 60), _CAR_MIX, gap=(8.0, 45.0)
+            )
     x_cross = span[0] + rng.uniform(20, 60)
     while x_cross < span[1]:  # intersections: crossing traffic, crossing pedestrians
         for direction in (1.0, -1.0):
@@ -182,8 +214,15 @@ def urban_scenario(seed: int, duration_s: float = 15.0, log_id: str | None = Non
                 b.add(cat, np.c_[np.full_like(ys, x_cross + direction * 1.8), ys], direction * np.pi / 2)
         for _ in range(int(rng.integers(0, 4))):
             direction = rng.choice([-1.0, 1.0])
-            ys = -direction * rng.uniform(kerb_of(-direction), kerb_of(-direction) + 15) + direction * rng.uniform(1.0, 1.6) * t_s
-            b.add("PEDESTRIAN", np.c_[np.full_like(ys, x_cross + rng.uniform(-6, 6) + 9), ys], direction * np.pi / 2)
+            ys = (
+                -direction * rng.uniform(kerb_of(-direction), kerb_of(-direction) + 15)
+                + direction * rng.uniform(1.0, 1.6) * t_s
+            )
+            b.add(
+                "PEDESTRIAN",
+                np.c_[np.full_like(ys, x_cross + rng.uniform(-6, 6) + 9), ys],
+                direction * np.pi / 2,
+            )
         x_cross += rng.uniform(70, 140)
     for _ in range(int(rng.integers(6, 20))):  # sidewalk pedestrians
         side, direction = rng.choice([-1.0, 1.0]), rng.choice([-1.0, 1.0])
@@ -198,15 +237,20 @@ def urban_scenario(seed: int, duration_s: float = 15.0, log_id: str | None = Non
         xy = np.tile([rng.uniform(*span), side * (kerb_of(side) + rng.uniform(0.2, 0.6))], (len(t_s), 1))
         b.add(str(rng.choice(["BOLLARD", "SIGN"])), xy, 0.0)
     style = URBAN_STYLE.__class__(**{**URBAN_STYLE.__dict__, "kerb_offset_m": kerb})
-    return _finish(rng, seed, log_id or f"urban-{seed:06d}", t_s, ego_x, v, b, style, 315_000_000_000_000_000 + seed * 10**11)
+    return _finish(
+        rng,
+        seed,
+        log_id or f"urban-{seed:06d}",
+        t_s,
+        ego_x,
+        b,
+        style,
+        315_000_000_000_000_000 + seed * 10**11,
+    )
 
 
 def highway_scenario(seed: int, duration_s: float = 15.0, log_id: str | None = None) -> Scenario:
-    rng = np.random.default_rng([seed, 2])
-    t_s = _time_axis(duration_s)
-    v = _ego_speed_profile(rng, t_s, (22.0, 31.0), stop_prob=0.0)
-    ego_x = np.r_[0.0, np.cumsum(v[1:] * np.diff(t_s))]
-    b = _Builder(rng, t_s)
+    rng, t_s, v, ego_x, b = _start(seed, 2, duration_s, (22.0, 31.0), stop_prob=0.0)
     lanes = int(rng.integers(3, 6))
     ego_lane = int(rng.integers(0, lanes))
     span = (-250.0, float(ego_x[-1]) + 250.0)
@@ -214,11 +258,27 @@ def highway_scenario(seed: int, duration_s: float = 15.0, log_id: str | None = N
     for lane in range(lanes):
         y = (ego_lane - lane) * LANE_WIDTH_M  # lane centres, ego lane at y = 0, lane 0 nearest the median
         if lane == ego_lane:
-            b.lane_flow(y, 1.0, float(v.mean()), (float(ego_x[-1]) + 30, span[1] + 400), _HIGHWAY_MIX, gap=(25.0, 90.0))
+            b.lane_flow(
+                y,
+                1.0,
+                float(v.mean()),
+                (float(ego_x[-1]) + 30, span[1] + 400),
+                _HIGHWAY_MIX,
+                gap=(25.0, 90.0),
+            )
             continue
-        b.lane_flow(y, 1.0, rng.uniform(20.0, 35.0), (span[0] - 300, span[1] + 300), _HIGHWAY_MIX, gap=(12.0, 80.0))
+        b.lane_flow(
+            y, 1.0, rng.uniform(20.0, 35.0), (span[0] - 300, span[1] + 300), _HIGHWAY_MIX, gap=(12.0, 80.0)
+        )
         oncoming = median_y + 1.5 + (lane + 0.5) * LANE_WIDTH_M
-        b.lane_flow(oncoming, -1.0, rng.uniform(20.0, 35.0), (span[0] - 300, span[1] + 600), _HIGHWAY_MIX, gap=(15.0, 90.0))
+        b.lane_flow(
+            oncoming,
+            -1.0,
+            rng.uniform(20.0, 35.0),
+            (span[0] - 300, span[1] + 600),
+            _HIGHWAY_MIX,
+            gap=(15.0, 90.0),
+        )
     _lane_changes(rng, b, t_s, int(rng.integers(0, 4)))
     if rng.uniform() < 0.3:  # a vehicle stopped on the shoulder
         cat = b.category(_HIGHWAY_MIX)
@@ -226,7 +286,16 @@ def highway_scenario(seed: int, duration_s: float = 15.0, log_id: str | None = N
         y = (ego_lane - lanes + 0.5) * LANE_WIDTH_M - 1.5 - size[1] / 2
         b.add(cat, np.tile([rng.uniform(*span), y], (len(t_s), 1)), 0.0, size)
     style = HIGHWAY_STYLE.__class__(**{**HIGHWAY_STYLE.__dict__, "barrier_offset_m": median_y})
-    return _finish(rng, seed, log_id or f"highway-{seed:06d}", t_s, ego_x, v, b, style, 316_000_000_000_000_000 + seed * 10**11)
+    return _finish(
+        rng,
+        seed,
+        log_id or f"highway-{seed:06d}",
+        t_s,
+        ego_x,
+        b,
+        style,
+        316_000_000_000_000_000 + seed * 10**11,
+    )
 
 
 def _lane_changes(rng: np.random.Generator, b: _Builder, t_s: np.ndarray, count: int) -> None:
@@ -248,7 +317,9 @@ def _lane_changes(rng: np.random.Generator, b: _Builder, t_s: np.ndarray, count:
                 break
         if clear:
             b.xy[j] = np.c_[b.xy[j][:, 0], new_y]
-            b.yaw[j] = b.yaw[j] + np.gradient(new_y, t_s) / np.maximum(np.abs(np.gradient(b.xy[j][:, 0], t_s)), 1.0)
+            b.yaw[j] = b.yaw[j] + np.gradient(new_y, t_s) / np.maximum(
+                np.abs(np.gradient(b.xy[j][:, 0], t_s)), 1.0
+            )
 
 
 def make_scenario(preset: str, seed: int, duration_s: float = 15.0, log_id: str | None = None) -> Scenario:

@@ -135,7 +135,11 @@ def av2_rig() -> LidarRig:
 
 def highway128_rig() -> LidarRig:
     elev = np.concatenate(
-        [np.linspace(-25.0, -8.0, 24, endpoint=False), np.linspace(-8.0, 2.0, 80, endpoint=False), np.linspace(2.0, 15.0, 24)]
+        [
+            np.linspace(-25.0, -8.0, 24, endpoint=False),
+            np.linspace(-8.0, 2.0, 80, endpoint=False),
+            np.linspace(2.0, 15.0, 24),
+        ]
     )
     sensor = LidarSensor(
         name="top_lidar",

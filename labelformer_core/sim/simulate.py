@@ -72,13 +72,49 @@ def actor_parts(ego_boxes: np.ndarray, categories: np.ndarray, ego_v_xy: np.ndar
         if cat in _CARLIKE:
             clear = min(0.2, 0.12 * h)
             waist = bottom + 0.55 * h
-            rows.append([x, y, bottom + clear, waist, l / 2, w / 2, c, s, v[0], v[1], 1.0, rc.KIND_VEHICLE, 1.0])
+            rows.append(
+                [x, y, bottom + clear, waist, l / 2, w / 2, c, s, v[0], v[1], 1.0, rc.KIND_VEHICLE, 1.0]
+            )
             cab_shift = -0.08 * l
-            rows.append([x + c * cab_shift, y + s * cab_shift, waist, bottom + h, 0.32 * l, 0.46 * w, c, s, v[0], v[1], 1.0, rc.KIND_GLASS, 1.0])
+            rows.append(
+                [
+                    x + c * cab_shift,
+                    y + s * cab_shift,
+                    waist,
+                    bottom + h,
+                    0.32 * l,
+                    0.46 * w,
+                    c,
+                    s,
+                    v[0],
+                    v[1],
+                    1.0,
+                    rc.KIND_GLASS,
+                    1.0,
+                ]
+            )
         elif cat in VEHICLE_CATEGORIES:
-            rows.append([x, y, bottom + min(0.4, 0.12 * h), bottom + h, l / 2, w / 2, c, s, v[0], v[1], 1.0, rc.KIND_VEHICLE, 1.0])
+            rows.append(
+                [
+                    x,
+                    y,
+                    bottom + min(0.4, 0.12 * h),
+                    bottom + h,
+                    l / 2,
+                    w / 2,
+                    c,
+                    s,
+                    v[0],
+                    v[1],
+                    1.0,
+                    rc.KIND_VEHICLE,
+                    1.0,
+                ]
+            )
         else:
-            rows.append([x, y, bottom, bottom + h, 0.4 * l, 0.4 * w, c, s, v[0], v[1], 0.9, rc.KIND_OTHER_ACTOR, 1.0])
+            rows.append(
+                [x, y, bottom, bottom + h, 0.4 * l, 0.4 * w, c, s, v[0], v[1], 0.9, rc.KIND_OTHER_ACTOR, 1.0]
+            )
     return np.asarray(rows, dtype=np.float64).reshape(-1, 13)
 
 
@@ -86,14 +122,39 @@ def world_parts(scenario: Scenario, ego_SE3_city: SE3, ground: np.ndarray, max_r
     w = scenario.world
     if len(w.city_boxes) == 0:
         return np.zeros((0, 13))
-    ego = transform_boxes(ego_SE3_city, np.c_[w.city_boxes[:, :2], np.zeros(len(w.city_boxes)), w.city_boxes[:, 3:]])
+    ego = transform_boxes(
+        ego_SE3_city, np.c_[w.city_boxes[:, :2], np.zeros(len(w.city_boxes)), w.city_boxes[:, 3:]]
+    )
     reach = np.hypot(ego[:, 0], ego[:, 1]) - np.hypot(ego[:, 3], ego[:, 4]) / 2
     keep = reach < max_range
-    ego, zrel, kind, prob, refl = ego[keep], w.city_boxes[keep, 2], w.kind[keep], w.hit_prob[keep], w.reflectivity[keep]
+    ego, zrel, kind, prob, refl = (
+        ego[keep],
+        w.city_boxes[keep, 2],
+        w.kind[keep],
+        w.hit_prob[keep],
+        w.reflectivity[keep],
+    )
     zb = _ground_z(ground, ego[:, 0], ego[:, 1]) + zrel
     c, s = np.cos(ego[:, 6]), np.sin(ego[:, 6])
     zeros = np.zeros(len(ego))
-    return np.stack([ego[:, 0], ego[:, 1], zb, zb + ego[:, 5], ego[:, 3] / 2, ego[:, 4] / 2, c, s, zeros, zeros, prob, kind, refl], 1)
+    return np.stack(
+        [
+            ego[:, 0],
+            ego[:, 1],
+            zb,
+            zb + ego[:, 5],
+            ego[:, 3] / 2,
+            ego[:, 4] / 2,
+            c,
+            s,
+            zeros,
+            zeros,
+            prob,
+            kind,
+            refl,
+        ],
+        1,
+    )
 
 
 def render_sweep(scenario: Scenario, frame: int, rig: LidarRig, rays: _RigRays) -> tuple[Sweep, np.ndarray]:
@@ -110,22 +171,52 @@ def render_sweep(scenario: Scenario, frame: int, rig: LidarRig, rays: _RigRays) 
     lo, hi = max(0, frame - 1), min(t_total - 1, frame + 1)
     both = acts.present[lo, present] & acts.present[hi, present]
     dt = max((scenario.timestamps_ns[hi] - scenario.timestamps_ns[lo]) * 1e-9, 1e-3)
-    v_city = np.where(both[:, None], (acts.city_boxes[hi, present, :2] - acts.city_boxes[lo, present, :2]) / dt, 0.0)
+    v_city = np.where(
+        both[:, None], (acts.city_boxes[hi, present, :2] - acts.city_boxes[lo, present, :2]) / dt, 0.0
+    )
     v_ego = v_city @ ego_SE3_city.rotation[:2, :2].T
     if scenario.world.city_ground is not None:
         g = scenario.world.city_ground
         r = city_SE3_ego.rotation
         t = city_SE3_ego.translation
         ground = np.array(
-            [g[0] + g[1] * t[0] + g[2] * t[1] - t[2] + EGO_GROUND_Z_M, g[1] * r[0, 0] + g[2] * r[1, 0], g[1] * r[0, 1] + g[2] * r[1, 1]]
+            [
+                g[0] + g[1] * t[0] + g[2] * t[1] - t[2] + EGO_GROUND_Z_M,
+                g[1] * r[0, 0] + g[2] * r[1, 0],
+                g[1] * r[0, 1] + g[2] * r[1, 1],
+            ]
         )
     else:
         veh = np.isin(acts.category[present], VEHICLE_CATEGORIES)
         ground = fit_ground(ego_boxes[veh])
     max_range = max(s.max_range_m for s in rig.sensors)
-    ego_prim = np.array([[rig.ego_center_x_m, 0.0, -1.0, rig.ego_height_m, rig.ego_length_m / 2, rig.ego_width_m / 2, 1.0, 0.0, ego_v[0], ego_v[1], 1.0, rc.KIND_EGO, 1.0]])
+    ego_prim = np.array(
+        [
+            [
+                rig.ego_center_x_m,
+                0.0,
+                -1.0,
+                rig.ego_height_m,
+                rig.ego_length_m / 2,
+                rig.ego_width_m / 2,
+                1.0,
+                0.0,
+                ego_v[0],
+                ego_v[1],
+                1.0,
+                rc.KIND_EGO,
+                1.0,
+            ]
+        ]
+    )
     prims = np.ascontiguousarray(
-        np.vstack([world_parts(scenario, ego_SE3_city, ground, max_range), actor_parts(ego_boxes, acts.category[present], v_ego, rig.noise), ego_prim])
+        np.vstack(
+            [
+                world_parts(scenario, ego_SE3_city, ground, max_range),
+                actor_parts(ego_boxes, acts.category[present], v_ego, rig.noise),
+                ego_prim,
+            ]
+        )
     )
     noise = rig.noise
     pieces = []
@@ -136,14 +227,24 @@ def render_sweep(scenario: Scenario, frame: int, rig: LidarRig, rays: _RigRays) 
         t_s = offsets * 1e-9
         start, items = rc.build_bins(prims, origin, ego_v, sensor.sweep_period_ns * 1e-9, rc.N_BINS)
         seed = np.uint64((scenario.seed * 1_000_003 + frame * 101 + k) % (2**63))
-        rng_m, hit = rc.cast_rays(origin, dirs, t_s, ego_v, prims, start, items, ground, sensor.max_range_m, seed)
+        rng_m, hit = rc.cast_rays(
+            origin, dirs, t_s, ego_v, prims, start, items, ground, sensor.max_range_m, seed
+        )
         kind = np.where(hit >= 0, prims[np.maximum(hit, 0), 11], -1.0)
         keep = (hit != rc.HIT_NONE) & (kind != rc.KIND_EGO) & (rng_m >= sensor.min_range_m)
         keep &= rng.uniform(size=len(hit)) >= noise.dropout
-        falloff = np.clip(1 - (rng_m - noise.vehicle_falloff_start_m) / noise.vehicle_falloff_span_m, noise.vehicle_return_floor, 1.0)
+        falloff = np.clip(
+            1 - (rng_m - noise.vehicle_falloff_start_m) / noise.vehicle_falloff_span_m,
+            noise.vehicle_return_floor,
+            1.0,
+        )
         p_ret = np.where(kind == rc.KIND_VEHICLE, noise.vehicle_return * falloff, 1.0)
         p_ret = np.where(kind == rc.KIND_GLASS, noise.glass_return * falloff, p_ret)
-        ground_p = np.clip(1 - (rng_m - noise.ground_falloff_start_m) / noise.ground_falloff_span_m, noise.ground_return_floor, 1.0)
+        ground_p = np.clip(
+            1 - (rng_m - noise.ground_falloff_start_m) / noise.ground_falloff_span_m,
+            noise.ground_return_floor,
+            1.0,
+        )
         p_ret = np.where(hit == rc.HIT_GROUND, ground_p, p_ret)
         reach = noise.static_max_range_m * np.sqrt(np.where(hit >= 0, prims[np.maximum(hit, 0), 12], 1.0))
         static_p = np.clip((reach - rng_m) / noise.static_fade_m, 0.0, 1.0)
@@ -154,7 +255,11 @@ def render_sweep(scenario: Scenario, frame: int, rig: LidarRig, rays: _RigRays) 
         inten = np.where(
             hit[keep] == rc.HIT_GROUND,
             rng.integers(1, 30, int(keep.sum())),
-            np.where(kind[keep] == rc.KIND_POROUS, rng.integers(2, 40, int(keep.sum())), rng.integers(2, 120, int(keep.sum()))),
+            np.where(
+                kind[keep] == rc.KIND_POROUS,
+                rng.integers(2, 40, int(keep.sum())),
+                rng.integers(2, 120, int(keep.sum())),
+            ),
         )
         pieces.append((xyz, inten, lasers[keep], offsets[keep]))
     xyz = np.concatenate([p[0] for p in pieces]).astype(np.float16).astype(np.float32)
@@ -168,10 +273,10 @@ def render_sweep(scenario: Scenario, frame: int, rig: LidarRig, rays: _RigRays) 
     return sweep, ego_boxes
 
 
-def simulate_log(scenario: Scenario, rig: LidarRig, out_url: str, write_sweeps: bool = True) -> int:
-    """Write ``scenario`` as a labelled AV2 log under ``out_url``; returns the number of points written."""
+def simulate_log(scenario: Scenario, rig: LidarRig, out_url: str, folder: str | None = None) -> int:
+    """Write ``scenario`` as a labelled AV2 log ``out_url/<folder or log_id>``; returns the number of points."""
     rays = _rig_rays(rig)
-    writer = LogWriter(out_url, scenario.log_id)
+    writer = LogWriter(out_url, folder or scenario.log_id)
     acts = scenario.actors
     ann = []
     total = 0
@@ -179,15 +284,30 @@ def simulate_log(scenario: Scenario, rig: LidarRig, out_url: str, write_sweeps: 
         sweep, ego_boxes = render_sweep(scenario, frame, rig, rays)
         present = np.flatnonzero(acts.present[frame])
         counts = count_points_in_boxes_3d(sweep.xyz_m, ego_boxes)
-        ann.append((np.full(len(present), int(ts), np.int64), acts.track_uuid[present], acts.category[present], ego_boxes, counts))
-        if write_sweeps:
-            writer.write_sweep(sweep)
+        ann.append(
+            (
+                np.full(len(present), int(ts), np.int64),
+                acts.track_uuid[present],
+                acts.category[present],
+                ego_boxes,
+                counts,
+            )
+        )
+        writer.write_sweep(sweep)
         total += len(sweep)
     poses = scenario.poses
     idx = np.array([poses.index(int(t)) for t in scenario.timestamps_ns])
     writer.write_poses(EgoPoses(poses.timestamp_ns[idx], poses.quat_wxyz[idx], poses.translation_m[idx]))
     cat = lambda i: np.concatenate([a[i] for a in ann]) if ann else np.zeros(0)  # noqa: E731
-    cuboids = Cuboids(cat(0).astype(np.int64), cat(1).astype(object), cat(2).astype(object), np.concatenate([a[3] for a in ann]).reshape(-1, 7), cat(4).astype(np.int64))
+    cuboids = Cuboids(
+        cat(0).astype(np.int64),
+        cat(1).astype(object),
+        cat(2).astype(object),
+        np.concatenate([a[3] for a in ann]).reshape(-1, 7),
+        cat(4).astype(np.int64),
+    )
     writer.write_annotations(cuboids)
-    writer.write_calibration(Calibration(tuple(s.name for s in rig.sensors), tuple(s.ego_SE3_sensor for s in rig.sensors)))
+    writer.write_calibration(
+        Calibration(tuple(s.name for s in rig.sensors), tuple(s.ego_SE3_sensor for s in rig.sensors))
+    )
     return total

@@ -125,7 +125,16 @@ def build_world(
                     a = xy[i] + side * normal[i] * (offset + depth / 2)
                     b = xy[j] + side * normal[j] * (offset + depth / 2)
                     if _segment_clear(a, b, depth / 2, keepout_xy, keepout_radius_m):
-                        add((a + b) / 2, float(np.arctan2(b[1] - a[1], b[0] - a[0])), float(np.hypot(*(b - a))), depth, height, -0.5, KIND_SOLID, 1.0)
+                        add(
+                            (a + b) / 2,
+                            float(np.arctan2(b[1] - a[1], b[0] - a[0])),
+                            float(np.hypot(*(b - a))),
+                            depth,
+                            height,
+                            -0.5,
+                            KIND_SOLID,
+                            1.0,
+                        )
                         break
                     offset += 1.5
             i = j + int(rng.uniform(*style.facade_gap_m) / step) + 1
@@ -138,22 +147,50 @@ def build_world(
             for _ in range(4):
                 a, b = xy[i] + side * normal[i] * (offset + 0.4), xy[j] + side * normal[j] * (offset + 0.4)
                 if j - i >= 2 and _segment_clear(a, b, 0.4, keepout_xy, keepout_radius_m):
-                    add((a + b) / 2, float(np.arctan2(b[1] - a[1], b[0] - a[0])), float(np.hypot(*(b - a))), 0.8,
-                        rng.uniform(*style.clutter_height_m), -0.2, KIND_POROUS if porous else KIND_SOLID,
-                        rng.uniform(0.5, 0.8) if porous else 1.0)
+                    add(
+                        (a + b) / 2,
+                        float(np.arctan2(b[1] - a[1], b[0] - a[0])),
+                        float(np.hypot(*(b - a))),
+                        0.8,
+                        rng.uniform(*style.clutter_height_m),
+                        -0.2,
+                        KIND_POROUS if porous else KIND_SOLID,
+                        rng.uniform(0.5, 0.8) if porous else 1.0,
+                    )
                     break
                 offset += 1.0
             i = j + int(rng.uniform(*style.clutter_gap_m) / step) + 1
         # kerb: a low continuous strip at the road edge
         if style.kerb_offset_m > 0:
             for i in range(0, n - 10, 10):
-                a, b = xy[i] + side * normal[i] * style.kerb_offset_m, xy[i + 10] + side * normal[i + 10] * style.kerb_offset_m
-                add((a + b) / 2, float(np.arctan2(b[1] - a[1], b[0] - a[0])), float(np.hypot(*(b - a))), 0.3, 0.15, -0.1, KIND_SOLID, 1.0)
+                a, b = (
+                    xy[i] + side * normal[i] * style.kerb_offset_m,
+                    xy[i + 10] + side * normal[i + 10] * style.kerb_offset_m,
+                )
+                add(
+                    (a + b) / 2,
+                    float(np.arctan2(b[1] - a[1], b[0] - a[0])),
+                    float(np.hypot(*(b - a))),
+                    0.3,
+                    0.15,
+                    -0.1,
+                    KIND_SOLID,
+                    1.0,
+                )
         if style.barrier_offset_m > 0:
             for i in range(0, n - 10, 10):
                 off = style.barrier_offset_m
                 a, b = xy[i] + side * normal[i] * off, xy[i + 10] + side * normal[i + 10] * off
-                add((a + b) / 2, float(np.arctan2(b[1] - a[1], b[0] - a[0])), float(np.hypot(*(b - a))), 0.5, 0.9, -0.1, KIND_SOLID, 1.0)
+                add(
+                    (a + b) / 2,
+                    float(np.arctan2(b[1] - a[1], b[0] - a[0])),
+                    float(np.hypot(*(b - a))),
+                    0.5,
+                    0.9,
+                    -0.1,
+                    KIND_SOLID,
+                    1.0,
+                )
         # trees: trunk + porous canopy
         i = int(rng.integers(0, 10))
         while i < n:
@@ -163,12 +200,23 @@ def build_world(
                 r = rng.uniform(1.5, 3.5)
                 if _clear_of(c, r, keepout_xy, keepout_radius_m):
                     add(c, float(heading[i]), 0.35, 0.35, rng.uniform(2.5, 4.0), -0.2, KIND_SOLID, 1.0)
-                    add(c, float(rng.uniform(-np.pi, np.pi)), 2 * r, 2 * r, rng.uniform(2.5, 6.0), rng.uniform(2.3, 3.5), KIND_POROUS, rng.uniform(0.25, 0.6))
+                    add(
+                        c,
+                        float(rng.uniform(-np.pi, np.pi)),
+                        2 * r,
+                        2 * r,
+                        rng.uniform(2.5, 6.0),
+                        rng.uniform(2.3, 3.5),
+                        KIND_POROUS,
+                        rng.uniform(0.25, 0.6),
+                    )
             i += int(rng.uniform(*style.tree_spacing_m) / step)
         # poles (lights, signs)
         i = int(rng.integers(0, 20))
         while i < n:
-            off = (style.kerb_offset_m if style.kerb_offset_m > 0 else style.barrier_offset_m + 3.0) + rng.uniform(0.3, 1.0)
+            off = (
+                style.kerb_offset_m if style.kerb_offset_m > 0 else style.barrier_offset_m + 3.0
+            ) + rng.uniform(0.3, 1.0)
             c = xy[i] + side * normal[i] * off
             if _clear_of(c, 0.3, keepout_xy, keepout_radius_m):
                 add(c, float(heading[i]), 0.25, 0.25, rng.uniform(4.0, 9.0), -0.2, KIND_SOLID, 1.0)
@@ -190,9 +238,24 @@ def build_world(
     for idx, sign in ((min(ext, n - 1), -1.0), (max(n - 1 - ext, 0), 1.0)):
         c = xy[idx] + sign * tan[idx] * rng.uniform(*style.street_end_m)
         if _clear_of(c, 30.0, keepout_xy, keepout_radius_m):
-            add(c, float(heading[idx]) + np.pi / 2, 80.0, 6.0, rng.uniform(*style.facade_height_m), -0.5, KIND_SOLID, 1.0)
+            add(
+                c,
+                float(heading[idx]) + np.pi / 2,
+                80.0,
+                6.0,
+                rng.uniform(*style.facade_height_m),
+                -0.5,
+                KIND_SOLID,
+                1.0,
+            )
     arr = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
-    return StaticWorld(arr, np.asarray(kinds, dtype=np.int64), np.asarray(probs, dtype=np.float64), np.asarray(refl), city_ground)
+    return StaticWorld(
+        arr,
+        np.asarray(kinds, dtype=np.int64),
+        np.asarray(probs, dtype=np.float64),
+        np.asarray(refl),
+        city_ground,
+    )
 
 
 def _rect_distances(points: np.ndarray, center: np.ndarray, yaw: float, size: np.ndarray) -> np.ndarray:
@@ -203,7 +266,9 @@ def _rect_distances(points: np.ndarray, center: np.ndarray, yaw: float, size: np
     return np.hypot(np.maximum(u, 0), np.maximum(v, 0))
 
 
-def _segment_clear(a: np.ndarray, b: np.ndarray, half_width: float, keep_xy: np.ndarray, keep_r: np.ndarray) -> bool:
+def _segment_clear(
+    a: np.ndarray, b: np.ndarray, half_width: float, keep_xy: np.ndarray, keep_r: np.ndarray
+) -> bool:
     """True when no keep-out disc comes within ``half_width`` of the segment a-b."""
     if len(keep_xy) == 0:
         return True

@@ -24,8 +24,18 @@ def test_agrees_with_shapely_on_random_boxes():
 
 
 def test_degenerate_cases_shared_edges_and_identical_boxes():
-    a = np.array([[0, 0, 4, 2, 0.0], [0, 0, 4, 2, 0.0], [0, 0, 4, 2, 0.0], [0, 0, 2, 2, 0.0], [1, 1, 2, 2, 0.3]])
-    b = np.array([[0, 0, 4, 2, 0.0], [4, 0, 4, 2, 0.0], [2, 0, 4, 2, 0.0], [0, 0, 2, 2, np.pi / 4], [1, 1, 2, 2, 0.3 + np.pi]])
+    a = np.array(
+        [[0, 0, 4, 2, 0.0], [0, 0, 4, 2, 0.0], [0, 0, 4, 2, 0.0], [0, 0, 2, 2, 0.0], [1, 1, 2, 2, 0.3]]
+    )
+    b = np.array(
+        [
+            [0, 0, 4, 2, 0.0],
+            [4, 0, 4, 2, 0.0],
+            [2, 0, 4, 2, 0.0],
+            [0, 0, 2, 2, np.pi / 4],
+            [1, 1, 2, 2, 0.3 + np.pi],
+        ]
+    )
     np.testing.assert_allclose(bev_iou_pairs(a, b), _shapely_iou(a, b), atol=1e-9)
     assert bev_iou_pairs(a, b)[0] == pytest.approx(1.0)
     assert bev_iou_pairs(a, b)[1] == pytest.approx(0.0)

@@ -45,7 +45,9 @@ def test_mat_to_quat_roundtrip_general_rotations():
 def test_se3_compose_inverse_by_hand():
     # ego at (10, 0, 0) facing +y: the ego-frame point (1, 0, 0) is the city point (10, 1, 0).
     city_SE3_ego = SE3.from_yaw_translation(np.pi / 2, [10.0, 0.0, 0.0])
-    np.testing.assert_allclose(city_SE3_ego.transform_points([[1.0, 0.0, 0.0]]), [[10.0, 1.0, 0.0]], atol=1e-12)
+    np.testing.assert_allclose(
+        city_SE3_ego.transform_points([[1.0, 0.0, 0.0]]), [[10.0, 1.0, 0.0]], atol=1e-12
+    )
     ident = city_SE3_ego.compose(city_SE3_ego.inverse())
     np.testing.assert_allclose(ident.as_matrix(), np.eye(4), atol=1e-12)
     assert city_SE3_ego.yaw_rad == pytest.approx(np.pi / 2)
@@ -70,7 +72,9 @@ def test_transform_boxes_city_ego_roundtrip():
 
 
 def test_trajectory_frame_centres_the_middle_box():
-    city_boxes = np.array([[0, 0, 0, 4, 2, 1.5, 0.0], [5, 5, 0.2, 4, 2, 1.5, np.pi / 2], [9, 9, 0.4, 4, 2, 1.5, 1.0]])
+    city_boxes = np.array(
+        [[0, 0, 0, 4, 2, 1.5, 0.0], [5, 5, 0.2, 4, 2, 1.5, np.pi / 2], [9, 9, 0.4, 4, 2, 1.5, 1.0]]
+    )
     city_SE3_traj = city_SE3_traj_from_boxes(city_boxes)  # middle box index 3 // 2 = 1
     traj = transform_boxes(city_SE3_traj.inverse(), city_boxes)
     np.testing.assert_allclose(traj[1, [0, 1, 2, 6]], 0.0, atol=1e-12)

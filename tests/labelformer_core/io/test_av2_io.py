@@ -9,7 +9,17 @@ import pyarrow.feather as feather
 import pytest
 
 from labelformer_core.geometry.transforms import SE3
-from labelformer_core.io import AV2FormatError, AV2Log, Calibration, Cuboids, EgoPoses, LogWriter, Sweep, list_logs
+from labelformer_core.io import (
+    AV2FormatError,
+    AV2Log,
+    Calibration,
+    Cuboids,
+    EgoPoses,
+    LogWriter,
+    Sweep,
+    list_logs,
+)
+from labelformer_core.io.av2 import check_log_id
 from labelformer_core.io.fs import resolve
 
 
@@ -27,7 +37,13 @@ def _sweep(ts, n=100, seed=0):
 def _write_log(root, log_id="log-a", stamps=(100, 200, 300)):
     w = LogWriter(root, log_id)
     stamps = np.array(stamps, dtype=np.int64)
-    w.write_poses(EgoPoses(stamps, np.tile([1.0, 0, 0, 0], (len(stamps), 1)), np.c_[stamps * 1e-3, np.zeros((len(stamps), 2))]))
+    w.write_poses(
+        EgoPoses(
+            stamps,
+            np.tile([1.0, 0, 0, 0], (len(stamps), 1)),
+            np.c_[stamps * 1e-3, np.zeros((len(stamps), 2))],
+        )
+    )
     for i, ts in enumerate(stamps):
         w.write_sweep(_sweep(int(ts), seed=i))
     boxes = np.array([[5.0, 1.0, 0.5, 4.0, 2.0, 1.5, 0.3], [10.0, -2.0, 0.6, 4.5, 1.9, 1.6, -1.0]])
@@ -72,10 +88,16 @@ def test_roundtrip_every_file(root):
         log.poses.city_SE3_ego(150)
 
 
-def test_writer_rejects_unsafe_log_ids(tmp_path):
-    for bad in ["..", "../x", "/abs", "a/b", "", ".hidden"]:
+def test_unsafe_log_ids_are_rejected(tmp_path):
+    for bad in ["..", "../x", "/abs", "a/b", ""]:
         with pytest.raises(ValueError):
             LogWriter(str(tmp_path), bad)
+    for bad in ["..", "../x", "/abs", "a/b", "", ".hidden", " padded"]:
+        with pytest.raises(ValueError):
+            check_log_id(bad)
+    assert check_log_id("log-0001") == "log-0001"
+    _write_log(str(tmp_path), ".tmp-log")  # a hidden (uncommitted) folder is not a log
+    assert list_logs(str(tmp_path)) == []
 
 
 def _overwrite(root, rel, table):
@@ -115,14 +137,18 @@ def test_missing_column(tmp_path):
 
 def test_extra_column(tmp_path):
     _write_log(str(tmp_path))
-    _overwrite(str(tmp_path), "sensors/lidar/200.feather", _sweep_table(ring=pa.array(np.zeros(100, np.uint8))))
+    _overwrite(
+        str(tmp_path), "sensors/lidar/200.feather", _sweep_table(ring=pa.array(np.zeros(100, np.uint8)))
+    )
     with pytest.raises(AV2FormatError, match=r"unexpected columns \['ring'\]"):
         AV2Log.open(str(tmp_path), "log-a").sweep(200)
 
 
 def test_wrong_dtype(tmp_path):
     _write_log(str(tmp_path))
-    _overwrite(str(tmp_path), "sensors/lidar/200.feather", _sweep_table(x=pa.array(np.zeros(100, np.float32))))
+    _overwrite(
+        str(tmp_path), "sensors/lidar/200.feather", _sweep_table(x=pa.array(np.zeros(100, np.float32)))
+    )
     with pytest.raises(AV2FormatError, match=r"column 'x' has dtype float, expected halffloat"):
         AV2Log.open(str(tmp_path), "log-a").sweep(200)
 
@@ -152,8 +178,14 @@ def test_nan_annotation_raises(tmp_path):
     t = AV2Log.open(str(tmp_path), "log-a").annotations().to_table()
     tx = t["tx_m"].to_numpy().copy()
     tx[4] = np.nan
-    _overwrite(str(tmp_path), "annotations.feather", t.set_column(t.schema.get_field_index("tx_m"), "tx_m", pa.array(tx)))
-    with pytest.raises(AV2FormatError, match=r"annotations\.feather: 1 rows with NaN/inf pose values, first at row 4"):
+    _overwrite(
+        str(tmp_path),
+        "annotations.feather",
+        t.set_column(t.schema.get_field_index("tx_m"), "tx_m", pa.array(tx)),
+    )
+    with pytest.raises(
+        AV2FormatError, match=r"annotations\.feather: 1 rows with NaN/inf pose values, first at row 4"
+    ):
         AV2Log.open(str(tmp_path), "log-a").annotations()
 
 

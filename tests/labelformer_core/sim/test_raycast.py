@@ -17,7 +17,18 @@ def _cast(prims, dirs, t_s=None, origin=(0.0, 0.0, 0.0), ground=(-100.0, 0.0, 0.
     t_s = np.zeros(len(dirs)) if t_s is None else np.asarray(t_s, dtype=np.float64)
     origin, ego_v = np.asarray(origin, dtype=np.float64), np.asarray(ego_v, dtype=np.float64)
     start, items = rc.build_bins(prims, origin, ego_v, 0.1, rc.N_BINS)
-    return rc.cast_rays(origin, dirs, t_s, ego_v, prims, start, items, np.asarray(ground, dtype=np.float64), 200.0, np.uint64(1))
+    return rc.cast_rays(
+        origin,
+        dirs,
+        t_s,
+        ego_v,
+        prims,
+        start,
+        items,
+        np.asarray(ground, dtype=np.float64),
+        200.0,
+        np.uint64(1),
+    )
 
 
 def test_box_ahead_hit_at_its_near_face():

@@ -15,7 +15,10 @@ def test_spearman_by_hand():
 
 def test_replayed_vehicle_point_counts_match_real_av2(av2_sample):
     rig = av2_rig()
-    parts = [compare_log(AV2Log.open(str(av2_sample), log_id), rig, seed=0, frame_step=10)[0] for log_id in list_logs(str(av2_sample))]
+    parts = [
+        compare_log(AV2Log.open(str(av2_sample), log_id), rig, seed=0, frame_step=10)[0]
+        for log_id in list_logs(str(av2_sample))
+    ]
     counts = merge(parts)
     assert len(counts.sim) > 1000
     assert spearman_rho(counts.sim, counts.real) >= 0.7

@@ -22,6 +22,7 @@ def test_same_seed_byte_identical_and_labels_match_sweeps(tmp_path, preset):
     ra = simulate_snippet(str(a), "snip", 7, preset=preset, duration_s=0.3)
     simulate_snippet(str(b), "snip", 7, preset=preset, duration_s=0.3)
     assert _tree(a) == _tree(b) and len(_tree(a)) == 3 + 3  # 3 sweeps, poses, annotations, calibration
+    assert [p.name for p in a.iterdir()] == ["snip"]  # the temporary folder was committed, nothing left over
     for rel in _tree(a):
         assert filecmp.cmp(a / rel, b / rel, shallow=False), rel
     log = AV2Log.open(str(a), "snip")
@@ -31,11 +32,15 @@ def test_same_seed_byte_identical_and_labels_match_sweeps(tmp_path, preset):
         sweep = log.sweep(int(ts))
         assert len(sweep) > 50_000
         at = cub.at(int(ts))
-        np.testing.assert_array_equal(count_points_in_boxes_3d(sweep.xyz_m, at.ego_boxes), at.num_interior_pts)
+        np.testing.assert_array_equal(
+            count_points_in_boxes_3d(sweep.xyz_m, at.ego_boxes), at.num_interior_pts
+        )
         assert (at.num_interior_pts > 0).sum() >= 5
     c = simulate_snippet(str(tmp_path / "c"), "snip", 8, preset=preset, duration_s=0.1)
     assert c.num_sweeps == 1  # a different seed is a different snippet:
-    assert not filecmp.cmp(a / "snip/annotations.feather", tmp_path / "c/snip/annotations.feather", shallow=False)
+    assert not filecmp.cmp(
+        a / "snip/annotations.feather", tmp_path / "c/snip/annotations.feather", shallow=False
+    )
 
 
 def test_replay_keeps_timestamps_uuids_and_cuboids(av2_sample, tmp_path):
@@ -51,7 +56,14 @@ def test_replay_keeps_timestamps_uuids_and_cuboids(av2_sample, tmp_path):
     from labelformer_core.sim.simulate import simulate_log
 
     k = 3
-    short = Scenario("replayed", sc.timestamps_ns[:k], sc.poses, Actors(sc.actors.track_uuid, sc.actors.category, sc.actors.city_boxes[:k], sc.actors.present[:k]), sc.world, 0)
+    short = Scenario(
+        "replayed",
+        sc.timestamps_ns[:k],
+        sc.poses,
+        Actors(sc.actors.track_uuid, sc.actors.category, sc.actors.city_boxes[:k], sc.actors.present[:k]),
+        sc.world,
+        0,
+    )
     simulate_log(short, av2_rig(), str(tmp_path))
     sim = AV2Log.open(str(tmp_path), "replayed").annotations()
     for ts in sc.timestamps_ns[:k]:
@@ -63,11 +75,33 @@ def test_replay_keeps_timestamps_uuids_and_cuboids(av2_sample, tmp_path):
         np.testing.assert_allclose(np.cos(a.ego_boxes[oa, 6] - b.ego_boxes[ob, 6]), 1.0, atol=1e-12)
 
 
+def test_failed_snippet_leaves_nothing(tmp_path, monkeypatch):
+    import labelformer_core.sim as sim
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(sim, "simulate_log", boom)
+    with pytest.raises(RuntimeError):
+        sim.simulate_snippet(str(tmp_path), "snip", 1, duration_s=0.1)
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(ValueError, match="invalid log id"):
+        sim.simulate_snippet(str(tmp_path), "../escape", 1, duration_s=0.1)
+
+
 def test_replay_skips_ego_vehicle_rows(tmp_path):
     w = LogWriter(str(tmp_path), "synthetic")
     ts = np.array([0, 100_000_000], dtype=np.int64)
     w.write_poses(EgoPoses(ts, np.tile([1.0, 0, 0, 0], (2, 1)), np.zeros((2, 3))))
     box = np.array([[10.0, 0.0, 0.4, 4.5, 1.9, 1.5, 0.0], [0.0, 0.0, 0.4, 4.9, 2.0, 1.5, 0.0]])
-    w.write_annotations(Cuboids(np.repeat(ts, 2), np.array(["car", "ego"] * 2, dtype=object), np.array(["REGULAR_VEHICLE", "EGO_VEHICLE"] * 2, dtype=object), np.tile(box, (2, 1)), np.zeros(4, np.int64)))
+    w.write_annotations(
+        Cuboids(
+            np.repeat(ts, 2),
+            np.array(["car", "ego"] * 2, dtype=object),
+            np.array(["REGULAR_VEHICLE", "EGO_VEHICLE"] * 2, dtype=object),
+            np.tile(box, (2, 1)),
+            np.zeros(4, np.int64),
+        )
+    )
     sc = replay_scenario(AV2Log.open(str(tmp_path), "synthetic"), seed=1)
     assert list(sc.actors.track_uuid) == ["car"] and sc.actors.present.all()
