@@ -18,11 +18,11 @@ from labelformer_core.geometry.transforms import transform_boxes
 from labelformer_core.sim import raycast as rc
 from labelformer_core.sim.scenes import make_scenario
 from labelformer_core.sim.sensor import av2_rig, highway128_rig
-from labelformer_core.sim.simulate import _rig_rays, actor_parts, fit_ground, render_sweep, world_parts
+from labelformer_core.sim.simulate import RigRays, actor_parts, fit_ground, render_sweep, world_parts
 
 
 def _cast_times(scenario, rig, frames):
-    rays = _rig_rays(rig)
+    rays = RigRays.of(rig)
     per_sensor, full = [], []
     for f in range(frames):
         ts = int(scenario.timestamps_ns[f])
@@ -34,9 +34,7 @@ def _cast_times(scenario, rig, frames):
             np.vstack(
                 [
                     world_parts(scenario, ego_SE3_city, ground, 250.0),
-                    actor_parts(
-                        boxes, scenario.actors.category[present], np.zeros((len(boxes), 2)), rig.noise
-                    ),
+                    actor_parts(boxes, scenario.actors.category[present], np.zeros((len(boxes), 2))),
                 ]
             )
         )

@@ -17,7 +17,7 @@ from labelformer_core.io.av2 import AV2Log, list_logs
 from labelformer_core.sim.replay import replay_scenario
 from labelformer_core.sim.scenario import Scenario, StaticWorld
 from labelformer_core.sim.sensor import LidarRig
-from labelformer_core.sim.simulate import _rig_rays, render_sweep
+from labelformer_core.sim.simulate import RigRays, render_sweep
 
 RANGE_BINS_M = (0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 75.0, 100.0, np.inf)
 
@@ -79,7 +79,7 @@ def compare_log(
     scenario = replay_scenario(log, seed)
     if not world:
         scenario = without_world(scenario)
-    rays = _rig_rays(rig)
+    rays = RigRays.of(rig)
     real = log.annotations()
     frames = set(range(0, len(scenario.timestamps_ns), frame_step))
     sweep_frames = {

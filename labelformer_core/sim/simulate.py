@@ -1,5 +1,11 @@
 """Render a scenario into an AV2 log: one ray-cast sweep per timestamp, labelled cuboids with
-``num_interior_pts`` counted from the simulated (float16-stored) points."""
+``num_interior_pts`` counted from the simulated (float16-stored) points.
+
+Per sweep: the world and the actors become raycast primitives in that sweep's ego frame
+(:func:`world_parts`, :func:`actor_parts`), every sensor casts its rays (:mod:`raycast`), and the
+return model (:func:`_returns`) decides which hits become points: dropout, material- and
+range-dependent return probability, range noise.
+"""
 
 from __future__ import annotations
 
@@ -14,7 +20,7 @@ from labelformer_core.io.av2 import Calibration, Cuboids, EgoPoses, LogWriter, S
 from labelformer_core.io.schemas import VEHICLE_CATEGORIES
 from labelformer_core.sim import raycast as rc
 from labelformer_core.sim.scenario import EGO_GROUND_Z_M, Scenario
-from labelformer_core.sim.sensor import LidarRig
+from labelformer_core.sim.sensor import LidarRig, LidarSensor, SensorNoise
 
 logger = logging.getLogger(__name__)
 
@@ -22,15 +28,40 @@ _CARLIKE = ("REGULAR_VEHICLE",)
 
 
 @dataclass(frozen=True)
-class _RigRays:
+class RigRays:
+    """Each sensor's ray directions (ego frame), laser numbers and firing offsets, computed once."""
+
     dirs: tuple[np.ndarray, ...]
     lasers: tuple[np.ndarray, ...]
     offsets_ns: tuple[np.ndarray, ...]
 
+    @classmethod
+    def of(cls, rig: LidarRig) -> RigRays:
+        rays = [s.rays() for s in rig.sensors]
+        return cls(tuple(r[0] for r in rays), tuple(r[1] for r in rays), tuple(r[2] for r in rays))
 
-def _rig_rays(rig: LidarRig) -> _RigRays:
-    rays = [s.rays() for s in rig.sensors]
-    return _RigRays(tuple(r[0] for r in rays), tuple(r[1] for r in rays), tuple(r[2] for r in rays))
+
+def prim_rows(x, y, z_bottom, z_top, half_l, half_w, yaw, vx, vy, hit_prob, kind, reflectivity) -> np.ndarray:
+    """Stack per-primitive columns (scalars broadcast) into (K, 13) ``raycast.PRIM_FIELDS`` rows."""
+    yaw = np.asarray(yaw, dtype=np.float64)
+    cols = [
+        x,
+        y,
+        z_bottom,
+        z_top,
+        half_l,
+        half_w,
+        np.cos(yaw),
+        np.sin(yaw),
+        vx,
+        vy,
+        hit_prob,
+        kind,
+        reflectivity,
+    ]
+    shape = np.broadcast_shapes(*(np.shape(c) for c in cols))
+    shape = shape if len(shape) == 1 else (int(np.prod(shape)),)
+    return np.stack([np.broadcast_to(np.asarray(c, dtype=np.float64), shape) for c in cols], axis=1)
 
 
 def _ego_velocity(poses: EgoPoses, timestamp_ns: int) -> np.ndarray:
@@ -42,6 +73,18 @@ def _ego_velocity(poses: EgoPoses, timestamp_ns: int) -> np.ndarray:
     dt = (poses.timestamp_ns[hi] - poses.timestamp_ns[lo]) * 1e-9
     v_city = (poses.translation_m[hi] - poses.translation_m[lo]) / dt
     return poses.city_SE3_ego(timestamp_ns).rotation.T @ v_city
+
+
+def _actor_velocities(scenario: Scenario, frame: int, present: np.ndarray, ego_SE3_city: SE3) -> np.ndarray:
+    """(K, 2) BEV velocities of the present actors in the sweep's ego frame (central differences)."""
+    acts, stamps = scenario.actors, scenario.timestamps_ns
+    lo, hi = max(0, frame - 1), min(len(stamps) - 1, frame + 1)
+    both = acts.present[lo, present] & acts.present[hi, present]
+    dt = max((stamps[hi] - stamps[lo]) * 1e-9, 1e-3)
+    v_city = np.where(
+        both[:, None], (acts.city_boxes[hi, present, :2] - acts.city_boxes[lo, present, :2]) / dt, 0.0
+    )
+    return v_city @ ego_SE3_city.rotation[:2, :2].T
 
 
 def fit_ground(ego_boxes: np.ndarray, prior_weight: float = 20.0, slope_scale_m: float = 50.0) -> np.ndarray:
@@ -57,257 +100,180 @@ def fit_ground(ego_boxes: np.ndarray, prior_weight: float = 20.0, slope_scale_m:
     return g
 
 
-def _ground_z(ground: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    return ground[0] + ground[1] * x + ground[2] * y
+def _ego_ground(city_ground: np.ndarray, city_SE3_ego: SE3) -> np.ndarray:
+    """A city-frame ground plane seen from the ego frame (yaw-only ego, ground under its origin)."""
+    g, r, t = city_ground, city_SE3_ego.rotation, city_SE3_ego.translation
+    return np.array(
+        [
+            g[0] + g[1] * t[0] + g[2] * t[1] - t[2] + EGO_GROUND_Z_M,
+            g[1] * r[0, 0] + g[2] * r[1, 0],
+            g[1] * r[0, 1] + g[2] * r[1, 1],
+        ]
+    )
 
 
-def actor_parts(ego_boxes: np.ndarray, categories: np.ndarray, ego_v_xy: np.ndarray, noise) -> np.ndarray:
+def actor_parts(ego_boxes: np.ndarray, categories: np.ndarray, ego_v_xy: np.ndarray) -> np.ndarray:
     """Raycast primitives of the actors: cars as a body plus a glassy cabin, other vehicles as a
     body with ground clearance, everything else as a slimmer solid."""
-    rows = []
-    for box, cat, v in zip(ego_boxes, categories, ego_v_xy):
-        x, y, z, l, w, h, yaw = box
-        c, s = np.cos(yaw), np.sin(yaw)
-        bottom = z - h / 2
-        if cat in _CARLIKE:
-            clear = min(0.2, 0.12 * h)
-            waist = bottom + 0.55 * h
-            rows.append(
-                [x, y, bottom + clear, waist, l / 2, w / 2, c, s, v[0], v[1], 1.0, rc.KIND_VEHICLE, 1.0]
-            )
-            cab_shift = -0.08 * l
-            rows.append(
-                [
-                    x + c * cab_shift,
-                    y + s * cab_shift,
-                    waist,
-                    bottom + h,
-                    0.32 * l,
-                    0.46 * w,
-                    c,
-                    s,
-                    v[0],
-                    v[1],
-                    1.0,
-                    rc.KIND_GLASS,
-                    1.0,
-                ]
-            )
-        elif cat in VEHICLE_CATEGORIES:
-            rows.append(
-                [
-                    x,
-                    y,
-                    bottom + min(0.4, 0.12 * h),
-                    bottom + h,
-                    l / 2,
-                    w / 2,
-                    c,
-                    s,
-                    v[0],
-                    v[1],
-                    1.0,
-                    rc.KIND_VEHICLE,
-                    1.0,
-                ]
-            )
-        else:
-            rows.append(
-                [x, y, bottom, bottom + h, 0.4 * l, 0.4 * w, c, s, v[0], v[1], 0.9, rc.KIND_OTHER_ACTOR, 1.0]
-            )
-    return np.asarray(rows, dtype=np.float64).reshape(-1, 13)
+    b = np.asarray(ego_boxes, dtype=np.float64).reshape(-1, 7)
+    x, y, z, l, w, h, yaw = b.T
+    vx, vy = np.asarray(ego_v_xy, dtype=np.float64).reshape(-1, 2).T
+    bottom = z - h / 2
+    car = np.isin(categories, _CARLIKE)
+    veh = np.isin(categories, VEHICLE_CATEGORIES) & ~car
+    other = ~car & ~veh
+    waist = bottom + 0.55 * h
+    cab_x, cab_y = x - 0.08 * l * np.cos(yaw), y - 0.08 * l * np.sin(yaw)
+    parts = [
+        prim_rows(x[car], y[car], (bottom + np.minimum(0.2, 0.12 * h))[car], waist[car], l[car] / 2, w[car] / 2,
+                  yaw[car], vx[car], vy[car], 1.0, rc.KIND_VEHICLE, 1.0),
+        prim_rows(cab_x[car], cab_y[car], waist[car], (bottom + h)[car], 0.32 * l[car], 0.46 * w[car],
+                  yaw[car], vx[car], vy[car], 1.0, rc.KIND_GLASS, 1.0),
+        prim_rows(x[veh], y[veh], (bottom + np.minimum(0.4, 0.12 * h))[veh], (bottom + h)[veh], l[veh] / 2,
+                  w[veh] / 2, yaw[veh], vx[veh], vy[veh], 1.0, rc.KIND_VEHICLE, 1.0),
+        prim_rows(x[other], y[other], bottom[other], (bottom + h)[other], 0.4 * l[other], 0.4 * w[other],
+                  yaw[other], vx[other], vy[other], 0.9, rc.KIND_OTHER_ACTOR, 1.0),
+    ]  # fmt: skip
+    return np.concatenate([p.reshape(-1, 13) for p in parts])
 
 
 def world_parts(scenario: Scenario, ego_SE3_city: SE3, ground: np.ndarray, max_range: float) -> np.ndarray:
+    """Raycast primitives of the static world within ``max_range``, standing on the ego-frame ground."""
     w = scenario.world
-    if len(w.city_boxes) == 0:
-        return np.zeros((0, 13))
-    ego = transform_boxes(
-        ego_SE3_city, np.c_[w.city_boxes[:, :2], np.zeros(len(w.city_boxes)), w.city_boxes[:, 3:]]
-    )
-    reach = np.hypot(ego[:, 0], ego[:, 1]) - np.hypot(ego[:, 3], ego[:, 4]) / 2
-    keep = reach < max_range
-    ego, zrel, kind, prob, refl = (
-        ego[keep],
-        w.city_boxes[keep, 2],
-        w.kind[keep],
-        w.hit_prob[keep],
-        w.reflectivity[keep],
-    )
-    zb = _ground_z(ground, ego[:, 0], ego[:, 1]) + zrel
-    c, s = np.cos(ego[:, 6]), np.sin(ego[:, 6])
-    zeros = np.zeros(len(ego))
-    return np.stack(
-        [
-            ego[:, 0],
-            ego[:, 1],
-            zb,
-            zb + ego[:, 5],
-            ego[:, 3] / 2,
-            ego[:, 4] / 2,
-            c,
-            s,
-            zeros,
-            zeros,
-            prob,
-            kind,
-            refl,
-        ],
-        1,
-    )
+    flat = np.c_[w.city_boxes[:, :2], np.zeros(len(w.city_boxes)), w.city_boxes[:, 3:]]
+    ego = transform_boxes(ego_SE3_city, flat)
+    keep = np.hypot(ego[:, 0], ego[:, 1]) - np.hypot(ego[:, 3], ego[:, 4]) / 2 < max_range
+    ego = ego[keep]
+    z_bottom = ground[0] + ground[1] * ego[:, 0] + ground[2] * ego[:, 1] + w.city_boxes[keep, 2]
+    return prim_rows(ego[:, 0], ego[:, 1], z_bottom, z_bottom + ego[:, 5], ego[:, 3] / 2, ego[:, 4] / 2,
+                     ego[:, 6], 0.0, 0.0, w.hit_prob[keep], w.kind[keep], w.reflectivity[keep]).reshape(-1, 13)  # fmt: skip
 
 
-def render_sweep(scenario: Scenario, frame: int, rig: LidarRig, rays: _RigRays) -> tuple[Sweep, np.ndarray]:
+def _ramp(r: np.ndarray, start_m: float, span_m: float, floor: float) -> np.ndarray:
+    return np.clip(1 - (r - start_m) / span_m, floor, 1.0)
+
+
+def _returns(
+    noise: SensorNoise, sensor: LidarSensor, rng: np.random.Generator, r_m, hit, prims
+) -> np.ndarray:
+    """Which hits return a point: not the ego, beyond the minimum range, not dropped, and passing
+    the material's range-dependent return probability."""
+    idx = np.maximum(hit, 0)
+    kind = np.where(hit >= 0, prims[idx, 11], -1.0)
+    keep = (hit != rc.HIT_NONE) & (kind != rc.KIND_EGO) & (r_m >= sensor.min_range_m)
+    keep &= rng.uniform(size=len(hit)) >= noise.dropout
+    vehicle = _ramp(
+        r_m, noise.vehicle_falloff_start_m, noise.vehicle_falloff_span_m, noise.vehicle_return_floor
+    )
+    reach = noise.static_max_range_m * np.sqrt(np.where(hit >= 0, prims[idx, 12], 1.0))
+    p = np.ones(len(hit))
+    p = np.where(kind == rc.KIND_VEHICLE, noise.vehicle_return * vehicle, p)
+    p = np.where(kind == rc.KIND_GLASS, noise.glass_return * vehicle, p)
+    p = np.where(
+        hit == rc.HIT_GROUND,
+        _ramp(r_m, noise.ground_falloff_start_m, noise.ground_falloff_span_m, noise.ground_return_floor),
+        p,
+    )
+    p = np.where(
+        (kind == rc.KIND_SOLID) | (kind == rc.KIND_POROUS),
+        np.clip((reach - r_m) / noise.static_fade_m, 0, 1),
+        p,
+    )
+    return keep & (rng.uniform(size=len(hit)) < p)
+
+
+def render_sweep(scenario: Scenario, frame: int, rig: LidarRig, rays: RigRays) -> tuple[Sweep, np.ndarray]:
     """Ray-cast one sweep. Returns it and the (K_t, 7) ego-frame boxes of the actors present."""
     ts = int(scenario.timestamps_ns[frame])
-    poses = scenario.poses
-    city_SE3_ego = poses.city_SE3_ego(ts)
+    city_SE3_ego = scenario.poses.city_SE3_ego(ts)
     ego_SE3_city = city_SE3_ego.inverse()
-    ego_v = _ego_velocity(poses, ts)
+    ego_v = _ego_velocity(scenario.poses, ts)
     acts = scenario.actors
     present = np.flatnonzero(acts.present[frame])
     ego_boxes = transform_boxes(ego_SE3_city, acts.city_boxes[frame, present])
-    t_total = len(scenario.timestamps_ns)
-    lo, hi = max(0, frame - 1), min(t_total - 1, frame + 1)
-    both = acts.present[lo, present] & acts.present[hi, present]
-    dt = max((scenario.timestamps_ns[hi] - scenario.timestamps_ns[lo]) * 1e-9, 1e-3)
-    v_city = np.where(
-        both[:, None], (acts.city_boxes[hi, present, :2] - acts.city_boxes[lo, present, :2]) / dt, 0.0
-    )
-    v_ego = v_city @ ego_SE3_city.rotation[:2, :2].T
     if scenario.world.city_ground is not None:
-        g = scenario.world.city_ground
-        r = city_SE3_ego.rotation
-        t = city_SE3_ego.translation
-        ground = np.array(
-            [
-                g[0] + g[1] * t[0] + g[2] * t[1] - t[2] + EGO_GROUND_Z_M,
-                g[1] * r[0, 0] + g[2] * r[1, 0],
-                g[1] * r[0, 1] + g[2] * r[1, 1],
-            ]
-        )
-    else:
-        veh = np.isin(acts.category[present], VEHICLE_CATEGORIES)
-        ground = fit_ground(ego_boxes[veh])
-    max_range = max(s.max_range_m for s in rig.sensors)
-    ego_prim = np.array(
-        [
-            [
-                rig.ego_center_x_m,
-                0.0,
-                -1.0,
-                rig.ego_height_m,
-                rig.ego_length_m / 2,
-                rig.ego_width_m / 2,
-                1.0,
-                0.0,
-                ego_v[0],
-                ego_v[1],
-                1.0,
-                rc.KIND_EGO,
-                1.0,
-            ]
-        ]
-    )
+        ground = _ego_ground(scenario.world.city_ground, city_SE3_ego)
+    else:  # replay: the real terrain is only known through where the vehicles stand
+        ground = fit_ground(ego_boxes[np.isin(acts.category[present], VEHICLE_CATEGORIES)])
+    ego_body = prim_rows(rig.ego_center_x_m, 0.0, -1.0, rig.ego_height_m, rig.ego_length_m / 2, rig.ego_width_m / 2,
+                         0.0, ego_v[0], ego_v[1], 1.0, rc.KIND_EGO, 1.0)  # fmt: skip
     prims = np.ascontiguousarray(
         np.vstack(
             [
-                world_parts(scenario, ego_SE3_city, ground, max_range),
-                actor_parts(ego_boxes, acts.category[present], v_ego, rig.noise),
-                ego_prim,
+                world_parts(scenario, ego_SE3_city, ground, max(s.max_range_m for s in rig.sensors)),
+                actor_parts(
+                    ego_boxes,
+                    acts.category[present],
+                    _actor_velocities(scenario, frame, present, ego_SE3_city),
+                ),
+                ego_body,
             ]
         )
     )
-    noise = rig.noise
-    pieces = []
+    xyz, inten, lasers, offsets = [], [], [], []
     for k, sensor in enumerate(rig.sensors):
         rng = np.random.default_rng([scenario.seed, frame, k])
         origin = sensor.ego_SE3_sensor.translation.copy()
-        dirs, lasers, offsets = rays.dirs[k], rays.lasers[k], rays.offsets_ns[k]
-        t_s = offsets * 1e-9
+        t_s = rays.offsets_ns[k] * 1e-9
         start, items = rc.build_bins(prims, origin, ego_v, sensor.sweep_period_ns * 1e-9, rc.N_BINS)
         seed = np.uint64((scenario.seed * 1_000_003 + frame * 101 + k) % (2**63))
-        rng_m, hit = rc.cast_rays(
-            origin, dirs, t_s, ego_v, prims, start, items, ground, sensor.max_range_m, seed
+        r_m, hit = rc.cast_rays(
+            origin, rays.dirs[k], t_s, ego_v, prims, start, items, ground, sensor.max_range_m, seed
         )
-        kind = np.where(hit >= 0, prims[np.maximum(hit, 0), 11], -1.0)
-        keep = (hit != rc.HIT_NONE) & (kind != rc.KIND_EGO) & (rng_m >= sensor.min_range_m)
-        keep &= rng.uniform(size=len(hit)) >= noise.dropout
-        falloff = np.clip(
-            1 - (rng_m - noise.vehicle_falloff_start_m) / noise.vehicle_falloff_span_m,
-            noise.vehicle_return_floor,
-            1.0,
-        )
-        p_ret = np.where(kind == rc.KIND_VEHICLE, noise.vehicle_return * falloff, 1.0)
-        p_ret = np.where(kind == rc.KIND_GLASS, noise.glass_return * falloff, p_ret)
-        ground_p = np.clip(
-            1 - (rng_m - noise.ground_falloff_start_m) / noise.ground_falloff_span_m,
-            noise.ground_return_floor,
-            1.0,
-        )
-        p_ret = np.where(hit == rc.HIT_GROUND, ground_p, p_ret)
-        reach = noise.static_max_range_m * np.sqrt(np.where(hit >= 0, prims[np.maximum(hit, 0), 12], 1.0))
-        static_p = np.clip((reach - rng_m) / noise.static_fade_m, 0.0, 1.0)
-        p_ret = np.where((kind == rc.KIND_SOLID) | (kind == rc.KIND_POROUS), static_p, p_ret)
-        keep &= rng.uniform(size=len(hit)) < p_ret
-        r_noisy = rng_m[keep] + rng.normal(0.0, noise.range_noise_m, int(keep.sum()))
-        xyz = origin + ego_v * t_s[keep, None] + dirs[keep] * r_noisy[:, None]
-        inten = np.where(
-            hit[keep] == rc.HIT_GROUND,
-            rng.integers(1, 30, int(keep.sum())),
+        keep = _returns(rig.noise, sensor, rng, r_m, hit, prims)
+        n = int(keep.sum())
+        r_noisy = r_m[keep] + rng.normal(0.0, rig.noise.range_noise_m, n)
+        xyz.append(origin + ego_v * t_s[keep, None] + rays.dirs[k][keep] * r_noisy[:, None])
+        porous = prims[np.maximum(hit[keep], 0), 11] == rc.KIND_POROUS
+        inten.append(
             np.where(
-                kind[keep] == rc.KIND_POROUS,
-                rng.integers(2, 40, int(keep.sum())),
-                rng.integers(2, 120, int(keep.sum())),
-            ),
+                hit[keep] == rc.HIT_GROUND,
+                rng.integers(1, 30, n),
+                np.where(porous, rng.integers(2, 40, n), rng.integers(2, 120, n)),
+            )
         )
-        pieces.append((xyz, inten, lasers[keep], offsets[keep]))
-    xyz = np.concatenate([p[0] for p in pieces]).astype(np.float16).astype(np.float32)
+        lasers.append(rays.lasers[k][keep])
+        offsets.append(rays.offsets_ns[k][keep])
     sweep = Sweep(
         timestamp_ns=ts,
-        xyz_m=xyz,
-        intensity=np.concatenate([p[1] for p in pieces]).astype(np.uint8),
-        laser_number=np.concatenate([p[2] for p in pieces]).astype(np.uint8),
-        offset_ns=np.concatenate([p[3] for p in pieces]).astype(np.int32),
+        xyz_m=np.concatenate(xyz).astype(np.float16).astype(np.float32),  # as stored
+        intensity=np.concatenate(inten).astype(np.uint8),
+        laser_number=np.concatenate(lasers).astype(np.uint8),
+        offset_ns=np.concatenate(offsets).astype(np.int32),
     )
     return sweep, ego_boxes
 
 
 def simulate_log(scenario: Scenario, rig: LidarRig, out_url: str, folder: str | None = None) -> int:
     """Write ``scenario`` as a labelled AV2 log ``out_url/<folder or log_id>``; returns the number of points."""
-    rays = _rig_rays(rig)
+    rays = RigRays.of(rig)
     writer = LogWriter(out_url, folder or scenario.log_id)
     acts = scenario.actors
-    ann = []
+    stamps, uuids, cats, boxes, counts = [], [], [], [], []
     total = 0
     for frame, ts in enumerate(scenario.timestamps_ns):
         sweep, ego_boxes = render_sweep(scenario, frame, rig, rays)
         present = np.flatnonzero(acts.present[frame])
-        counts = count_points_in_boxes_3d(sweep.xyz_m, ego_boxes)
-        ann.append(
-            (
-                np.full(len(present), int(ts), np.int64),
-                acts.track_uuid[present],
-                acts.category[present],
-                ego_boxes,
-                counts,
-            )
-        )
+        stamps.append(np.full(len(present), int(ts), np.int64))
+        uuids.append(acts.track_uuid[present])
+        cats.append(acts.category[present])
+        boxes.append(ego_boxes)
+        counts.append(count_points_in_boxes_3d(sweep.xyz_m, ego_boxes))
         writer.write_sweep(sweep)
         total += len(sweep)
     poses = scenario.poses
     idx = np.array([poses.index(int(t)) for t in scenario.timestamps_ns])
     writer.write_poses(EgoPoses(poses.timestamp_ns[idx], poses.quat_wxyz[idx], poses.translation_m[idx]))
-    cat = lambda i: np.concatenate([a[i] for a in ann]) if ann else np.zeros(0)  # noqa: E731
-    cuboids = Cuboids(
-        cat(0).astype(np.int64),
-        cat(1).astype(object),
-        cat(2).astype(object),
-        np.concatenate([a[3] for a in ann]).reshape(-1, 7),
-        cat(4).astype(np.int64),
+    writer.write_annotations(
+        Cuboids(
+            np.concatenate(stamps),
+            np.concatenate(uuids).astype(object),
+            np.concatenate(cats).astype(object),
+            np.concatenate(boxes).reshape(-1, 7),
+            np.concatenate(counts).astype(np.int64),
+        )
     )
-    writer.write_annotations(cuboids)
-    writer.write_calibration(
-        Calibration(tuple(s.name for s in rig.sensors), tuple(s.ego_SE3_sensor for s in rig.sensors))
-    )
+    names = tuple(s.name for s in rig.sensors)
+    writer.write_calibration(Calibration(names, tuple(s.ego_SE3_sensor for s in rig.sensors)))
+    logger.debug("%s: %d sweeps, %d points", scenario.log_id, len(scenario.timestamps_ns), total)
     return total

@@ -105,3 +105,24 @@ def test_replay_skips_ego_vehicle_rows(tmp_path):
     )
     sc = replay_scenario(AV2Log.open(str(tmp_path), "synthetic"), seed=1)
     assert list(sc.actors.track_uuid) == ["car"] and sc.actors.present.all()
+
+
+def test_actor_parts_zero_one_and_mixed_actors():
+    from labelformer_core.sim import raycast as rc
+    from labelformer_core.sim.simulate import actor_parts, prim_rows
+
+    assert actor_parts(np.zeros((0, 7)), np.zeros(0, dtype=object), np.zeros((0, 2))).shape == (0, 13)
+    car = np.array([[10.0, 0.0, 0.75, 4.0, 2.0, 1.5, np.pi / 2]])
+    parts = actor_parts(car, np.array(["REGULAR_VEHICLE"], dtype=object), np.zeros((1, 2)))
+    assert parts.shape == (2, 13)  # body + cabin
+    np.testing.assert_allclose(parts[0, [4, 5]], [2.0, 1.0])  # half length / width of the body
+    assert parts[1, 11] == rc.KIND_GLASS and parts[1, 3] == 1.5  # the cabin reaches the roof
+    mixed = actor_parts(
+        np.tile(car, (3, 1)),
+        np.array(["BUS", "PEDESTRIAN", "REGULAR_VEHICLE"], dtype=object),
+        np.zeros((3, 2)),
+    )
+    assert sorted(mixed[:, 11].tolist()) == sorted(
+        [rc.KIND_VEHICLE, rc.KIND_OTHER_ACTOR, rc.KIND_VEHICLE, rc.KIND_GLASS]
+    )
+    assert prim_rows(1.0, 2.0, 0.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0, 1.0).shape == (1, 13)
