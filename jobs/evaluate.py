@@ -1,0 +1,43 @@
+"""``labelformer evaluate labels=<dir> truth=<dir> report=<file.json>``: the single evaluator."""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass, field
+
+import fsspec
+
+from jobs._entry import parse_job_args
+from labelformer_core.evaluation.evaluate import EvalConfig, evaluate, format_report
+
+
+@dataclass(frozen=True)
+class EvaluateJobConfig:
+    """Evaluate auto-label logs against ground-truth logs: track metrics and detection AP."""
+
+    labels: str = ""
+    truth: str = ""
+    report: str = "reports/evaluation.json"
+    name: str = "labels"  # the row name in the printed table
+    eval: EvalConfig = field(default_factory=EvalConfig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    cfg = parse_job_args("evaluate", EvaluateJobConfig, argv)
+    if not cfg.labels or not cfg.truth:
+        sys.stderr.write("labelformer evaluate: labels=<dir> and truth=<dir> are required\n")
+        return 2
+    report = evaluate(cfg.labels, cfg.truth, cfg.eval)
+    fs, path = fsspec.core.url_to_fs(cfg.report)
+    parent = path.rsplit("/", 1)[0] if "/" in path else ""
+    if parent:
+        fs.makedirs(parent, exist_ok=True)
+    with fs.open(path, "w") as f:
+        json.dump(report, f, indent=2)
+    sys.stdout.write(format_report(report, cfg.name) + f"written: {cfg.report}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

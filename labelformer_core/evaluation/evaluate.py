@@ -1,0 +1,131 @@
+"""The single evaluator: auto-label logs against ground-truth logs.
+
+Labels are AV2 ``annotations.feather`` files (ego-frame boxes at sweep timestamps, ``track_uuid``,
+``score``). Each label track is associated with the ground truth (supp. C, in the ego frame of each
+timestamp: BEV IoU does not depend on the frame); false positives are left out of the track metrics
+and counted. Detection AP treats every label box as a detection with its ``score``.
+Only vehicles are evaluated: ground-truth categories in ``VEHICLE_CATEGORIES``.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from labelformer_core.evaluation.metrics import detection_ap, is_static, summarize_tracks, track_iou
+from labelformer_core.geometry.transforms import transform_boxes
+from labelformer_core.io.av2 import AV2Log, Cuboids, list_logs
+from labelformer_core.io.errors import AV2FormatError
+from labelformer_core.io.schemas import VEHICLE_CATEGORIES
+from labelformer_core.tracking.association import GroundTruthFrames, associate
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    roi_x_m: tuple[float, float] = (-125.0, 200.0)  # ego frame, the paper's region of interest
+    roi_y_m: tuple[float, float] = (-50.0, 50.0)
+    min_gt_points: int = 1  # ground truth without any LiDAR point cannot be detected: not counted in AP
+
+
+def _in_roi(boxes: np.ndarray, cfg: EvalConfig) -> np.ndarray:
+    return (
+        (boxes[:, 0] >= cfg.roi_x_m[0])
+        & (boxes[:, 0] <= cfg.roi_x_m[1])
+        & (boxes[:, 1] >= cfg.roi_y_m[0])
+        & (boxes[:, 1] <= cfg.roi_y_m[1])
+    )
+
+
+@dataclass(frozen=True)
+class LogResult:
+    log_id: str
+    track_ious: np.ndarray  # (K,) S_k of the associated tracks
+    static: np.ndarray  # (K,) bool
+    num_false_positive_tracks: int
+    ap_frames: list  # (det_boxes, det_scores, gt_boxes) per truth frame
+
+
+def evaluate_log(labels: Cuboids, truth_log: AV2Log, cfg: EvalConfig) -> LogResult:
+    if labels.score is None:
+        raise ValueError(f"labels for {truth_log.log_id} have no 'score' column")
+    gt_all = truth_log.annotations()
+    gt = gt_all.select(np.flatnonzero(np.isin(gt_all.category, VEHICLE_CATEGORIES)))
+    truth = GroundTruthFrames(gt.timestamp_ns, gt.track_uuid.astype(str), gt.ego_boxes)
+    # city-frame ground-truth trajectories for the static / dynamic split
+    city_of: dict[str, list[np.ndarray]] = {}
+    for ts in np.unique(gt.timestamp_ns):
+        at = gt.at(int(ts))
+        city = transform_boxes(truth_log.poses.city_SE3_ego(int(ts)), at.ego_boxes)
+        for u, b in zip(at.track_uuid.astype(str), city):
+            city_of.setdefault(u, []).append(b)
+
+    ious, static, fps = [], [], 0
+    uuids = labels.track_uuid.astype(str)
+    for u in np.unique(uuids):
+        rows = np.flatnonzero(uuids == u)
+        ts, boxes = labels.timestamp_ns[rows], labels.ego_boxes[rows]
+        assoc = associate(ts, boxes, truth)
+        if assoc.gt_uuid is None:
+            fps += 1
+            continue
+        ious.append(track_iou(boxes, truth.trajectory(assoc.gt_uuid, ts)))
+        static.append(is_static(np.array(city_of[assoc.gt_uuid])))
+
+    frames = []
+    for ts in np.unique(gt_all.timestamp_ns):
+        g = gt.at(int(ts))
+        g_keep = _in_roi(g.ego_boxes, cfg) & (g.num_interior_pts >= cfg.min_gt_points)
+        d = labels.at(int(ts))
+        d_keep = _in_roi(d.ego_boxes, cfg)
+        frames.append((d.ego_boxes[d_keep], d.score[d_keep], g.ego_boxes[g_keep]))
+    return LogResult(truth_log.log_id, np.array(ious), np.array(static, dtype=bool), fps, frames)
+
+
+def _read_labels(labels_root: str, log_id: str) -> Cuboids:
+    """An auto-label log needs only ``annotations.feather`` (+ poses, as every AV2 log)."""
+    return AV2Log.open(labels_root, log_id).annotations()
+
+
+def evaluate(labels_root: str, truth_root: str, cfg: EvalConfig = EvalConfig()) -> dict:
+    """The evaluation report (the contract every later job relies on)."""
+    label_logs = list_logs(labels_root)
+    truth_logs = set(list_logs(truth_root))
+    missing = [lid for lid in label_logs if lid not in truth_logs]
+    if missing:
+        raise AV2FormatError(truth_root, f"no ground truth for labelled logs {missing[:5]}")
+    if not label_logs:
+        raise AV2FormatError(labels_root, "no label logs found")
+    results = [
+        evaluate_log(_read_labels(labels_root, lid), AV2Log.open(truth_root, lid), cfg) for lid in label_logs
+    ]
+    ious = np.concatenate([r.track_ious for r in results])
+    static = np.concatenate([r.static for r in results])
+    report = {
+        "overall": summarize_tracks(ious),
+        "static": summarize_tracks(ious[static]),
+        "dynamic": summarize_tracks(ious[~static]),
+        "detection_ap": detection_ap([f for r in results for f in r.ap_frames]),
+        "n_false_positive_tracks": int(sum(r.num_false_positive_tracks for r in results)),
+        "n_logs": len(results),
+    }
+    logger.info(
+        "evaluated %d logs: %d tracks, mean IoU %.4f", len(results), len(ious), report["overall"]["mean_iou"]
+    )
+    return report
+
+
+def format_report(report: dict, name: str = "labels") -> str:
+    """A paper-style markdown table (Table 1 / supp. Table 2 columns) plus detection AP."""
+    head = "| | split | tracks | mean IoU | RC@0.5 | RC@0.6 | RC@0.7 | RC@0.8 |\n|---|---|---|---|---|---|---|---|\n"
+    rows = ""
+    for split in ("overall", "static", "dynamic"):
+        s = report[split]
+        rc = " | ".join(f"{100 * s[f'rc@{a}']:.2f}" for a in (0.5, 0.6, 0.7, 0.8))
+        rows += f"| {name} | {split} | {s['n_tracks']} | {100 * s['mean_iou']:.2f} | {rc} |\n"
+    ap = report["detection_ap"]
+    det = f"\nDetection AP (BEV IoU): @0.5 {100 * ap['ap@0.5']:.2f}, @0.7 {100 * ap['ap@0.7']:.2f}, @0.8 {100 * ap['ap@0.8']:.2f}, mean {100 * ap['mean_ap']:.2f}"
+    return head + rows + det + f"; false-positive tracks: {report['n_false_positive_tracks']}\n"

@@ -1,0 +1,112 @@
+"""Metrics, exactly as the paper's §4 (after Auto4D) and the usual detection AP.
+
+- Track-level IoU ``S_k = 1/M_k sum_i IoU(B*_i, B^_i)`` over the track's M_k frames, BEV rotated IoU;
+  a frame where the associated ground-truth object does not exist counts IoU 0.
+- mean IoU ``1/N sum_k S_k``; ``RC@alpha = 1/N sum_k 1(S_k >= alpha)`` for alpha in 0.5 .. 0.8.
+- static: the ground-truth object's largest displacement from its first position is at most 1.0 m
+  in each of x, y and z (city frame, over its whole ground-truth trajectory); dynamic otherwise.
+- Detection AP at a BEV IoU threshold: per frame, detections sorted by score are matched greedily
+  to the unmatched ground-truth box of highest IoU >= threshold; precision/recall over all frames;
+  AP is the all-point interpolated area (precision made monotone from the right, summed over every
+  recall step), as in VOC 2010+ / COCO without the 101-point sampling.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from labelformer_core.geometry.iou import bev_iou_matrix, bev_iou_pairs
+
+RECALL_THRESHOLDS = (0.5, 0.6, 0.7, 0.8)
+AP_THRESHOLDS = (0.5, 0.7, 0.8)
+STATIC_MAX_DISPLACEMENT_M = 1.0
+_BEV = [0, 1, 3, 4, 6]
+
+
+def track_iou(pred_boxes: np.ndarray, gt_boxes: np.ndarray) -> float:
+    """S_k of one track: (M, 7) predictions, (M, 7) ground truth with NaN rows where it is absent."""
+    pred = np.asarray(pred_boxes, dtype=np.float64).reshape(-1, 7)
+    gt = np.asarray(gt_boxes, dtype=np.float64).reshape(-1, 7)
+    if len(pred) == 0:
+        raise ValueError("track_iou of an empty track")
+    ok = np.isfinite(gt).all(axis=1)
+    iou = np.zeros(len(pred))
+    if ok.any():
+        iou[ok] = bev_iou_pairs(pred[ok][:, _BEV], gt[ok][:, _BEV])
+    return float(iou.mean())
+
+
+def is_static(gt_city_boxes: np.ndarray) -> bool:
+    xyz = np.asarray(gt_city_boxes, dtype=np.float64).reshape(-1, 7)[:, :3]
+    xyz = xyz[np.isfinite(xyz).all(axis=1)]
+    return bool((np.abs(xyz - xyz[0]).max(axis=0) <= STATIC_MAX_DISPLACEMENT_M).all()) if len(xyz) else True
+
+
+def summarize_tracks(track_ious: Sequence[float]) -> dict[str, float]:
+    """{"mean_iou", "rc@0.5", ..., "rc@0.8", "n_tracks"} of a set of S_k (NaN metrics when empty)."""
+    s = np.asarray(track_ious, dtype=np.float64)
+    out: dict[str, float] = {"mean_iou": float(s.mean()) if len(s) else float("nan")}
+    for a in RECALL_THRESHOLDS:
+        out[f"rc@{a}"] = float((s >= a).mean()) if len(s) else float("nan")
+    out["n_tracks"] = int(len(s))
+    return out
+
+
+def average_precision(scores: np.ndarray, is_tp: np.ndarray, num_gt: int) -> float:
+    """All-point interpolated AP from per-detection scores and true-positive flags."""
+    if num_gt == 0:
+        return float("nan")
+    order = np.argsort(-np.asarray(scores, dtype=np.float64), kind="stable")
+    tp = np.asarray(is_tp, dtype=np.float64)[order]
+    if len(tp) == 0:
+        return 0.0
+    ctp, cfp = np.cumsum(tp), np.cumsum(1 - tp)
+    recall = ctp / num_gt
+    precision = ctp / (ctp + cfp)
+    # precision envelope, monotone non-increasing from the right
+    precision = np.maximum.accumulate(precision[::-1])[::-1]
+    prev_recall = np.r_[0.0, recall[:-1]]
+    return float(np.sum((recall - prev_recall) * precision))
+
+
+def match_detections(
+    det_boxes: np.ndarray, det_scores: np.ndarray, gt_boxes: np.ndarray, threshold: float
+) -> np.ndarray:
+    """One frame: (D,) true-positive flags, detections by descending score taking the best free GT."""
+    det = np.asarray(det_boxes, dtype=np.float64).reshape(-1, 7)
+    gt = np.asarray(gt_boxes, dtype=np.float64).reshape(-1, 7)
+    tp = np.zeros(len(det), dtype=bool)
+    if len(det) == 0 or len(gt) == 0:
+        return tp
+    iou = bev_iou_matrix(det[:, _BEV], gt[:, _BEV])
+    free = np.ones(len(gt), dtype=bool)
+    for d in np.argsort(-np.asarray(det_scores), kind="stable"):
+        cand = np.where(free, iou[d], -1.0)
+        g = int(np.argmax(cand))
+        if cand[g] >= threshold:
+            tp[d] = True
+            free[g] = False
+    return tp
+
+
+def detection_ap(
+    frames: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]], thresholds: Sequence[float] = AP_THRESHOLDS
+) -> dict[str, float]:
+    """frames: (det_boxes (D, 7), det_scores (D,), gt_boxes (G, 7)) per frame, one shared frame each.
+    -> {"ap@0.5", "ap@0.7", "ap@0.8", "mean_ap"}."""
+    out = {}
+    num_gt = sum(len(g) for _, _, g in frames)
+    for thr in thresholds:
+        scores = (
+            np.concatenate([np.asarray(s, dtype=np.float64).reshape(-1) for _, s, _ in frames])
+            if frames
+            else np.zeros(0)
+        )
+        tps = [match_detections(b, s, g, thr) for b, s, g in frames]
+        out[f"ap@{thr}"] = average_precision(
+            scores, np.concatenate(tps) if tps else np.zeros(0, bool), num_gt
+        )
+    out["mean_ap"] = float(np.mean([out[f"ap@{t}"] for t in thresholds]))
+    return out
