@@ -27,7 +27,7 @@ def parse_job_args(job: str, cls: type[T], argv: Sequence[str] | None) -> T:
     logging.basicConfig(
         level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
-    path = Path(args.config) if args.config else CONFIG_DIR / f"{job}.yaml"
+    path = Path(args.config) if args.config else CONFIG_DIR / f"{job.replace('-', '_')}.yaml"
     if args.config is None and not path.is_file():
         path = None
     try:

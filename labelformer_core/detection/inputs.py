@@ -1,0 +1,120 @@
+"""Detector inputs and targets: multi-frame points in the current ego frame, centre heatmaps.
+
+Sweeps are read once per log and reused by every frame that needs them (``SweepCache``), so a
+snippet of T frames reads T sweeps, not 9 T.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from labelformer_core.detection.pointpillars import REG_CHANNELS, DetectorConfig, crop_to_roi
+from labelformer_core.io.av2 import AV2Log, Cuboids
+from labelformer_core.io.schemas import VEHICLE_CATEGORIES
+
+
+class SweepCache:
+    """A log's sweeps as (N, 4) float32 x, y, z, intensity/255 in their own ego frames, read lazily, kept."""
+
+    def __init__(self, log: AV2Log) -> None:
+        self.log = log
+        self._sweeps: dict[int, np.ndarray] = {}
+
+    def get(self, timestamp_ns: int) -> np.ndarray:
+        if timestamp_ns not in self._sweeps:
+            s = self.log.sweep(timestamp_ns)
+            self._sweeps[timestamp_ns] = np.c_[s.xyz_m, s.intensity.astype(np.float32) / 255.0].astype(
+                np.float32
+            )
+        return self._sweeps[timestamp_ns]
+
+    def drop_before(self, timestamp_ns: int) -> None:
+        """Forget sweeps older than ``timestamp_ns`` (streaming through a log keeps memory flat)."""
+        for t in [t for t in self._sweeps if t < timestamp_ns]:
+            del self._sweeps[t]
+
+
+def multi_frame_points(cache: SweepCache, frame: int, cfg: DetectorConfig) -> torch.Tensor:
+    """(P, 5) x, y, z, intensity, dt of sweeps frame-past .. frame+future in frame's ego frame."""
+    stamps = cache.log.lidar_timestamps_ns
+    t0 = int(stamps[frame])
+    ego_SE3_city = cache.log.poses.city_SE3_ego(t0).inverse()
+    parts = []
+    for j in range(max(0, frame - cfg.past_frames), min(len(stamps), frame + cfg.future_frames + 1)):
+        tj = int(stamps[j])
+        pts = cache.get(tj)
+        if j != frame:
+            pts = pts[:: cfg.context_stride]
+            xyz = ego_SE3_city.compose(cache.log.poses.city_SE3_ego(tj)).transform_points(pts[:, :3])
+        else:
+            xyz = pts[:, :3]
+        dt = np.full((len(pts), 1), (tj - t0) * 1e-9, dtype=np.float32)
+        parts.append(np.c_[xyz.astype(np.float32), pts[:, 3:4], dt])
+    return crop_to_roi(torch.from_numpy(np.concatenate(parts)), cfg)
+
+
+@dataclass(frozen=True)
+class Targets:
+    heatmap: torch.Tensor  # (1, h, w) in [0, 1]
+    regression: torch.Tensor  # (8, h, w)
+    mask: torch.Tensor  # (1, h, w) 1 at box centres
+
+
+def vehicle_boxes(cuboids: Cuboids, timestamp_ns: int, cfg: DetectorConfig) -> np.ndarray:
+    """Ground-truth vehicle boxes (ego frame) with at least one point, inside the region of interest."""
+    at = cuboids.at(timestamp_ns)
+    b = at.ego_boxes[np.isin(at.category, VEHICLE_CATEGORIES) & (at.num_interior_pts > 0)]
+    m = (
+        (b[:, 0] >= cfg.roi_x_m[0])
+        & (b[:, 0] < cfg.roi_x_m[1])
+        & (b[:, 1] >= cfg.roi_y_m[0])
+        & (b[:, 1] < cfg.roi_y_m[1])
+    )
+    return b[m]
+
+
+def make_targets(boxes: np.ndarray, cfg: DetectorConfig) -> Targets:
+    """CenterNet targets on the stride-2 grid: a Gaussian per box (sigma from its footprint)."""
+    h, w = (n // cfg.out_stride for n in cfg.grid_hw)
+    cell = cfg.pillar_m * cfg.out_stride
+    heat = np.zeros((h, w), np.float32)
+    reg = np.zeros((REG_CHANNELS, h, w), np.float32)
+    mask = np.zeros((h, w), np.float32)
+    ys, xs = np.mgrid[0:h, 0:w]
+    for x, y, z, l, wd, hh, yaw in boxes:
+        fx, fy = (x - cfg.roi_x_m[0]) / cell, (y - cfg.roi_y_m[0]) / cell
+        cx, cy = int(fx), int(fy)
+        if not (0 <= cx < w and 0 <= cy < h):
+            continue
+        sigma = max(0.5, min(l, wd) / cell / 3.0)
+        r = int(3 * sigma) + 1
+        y0, y1, x0, x1 = max(0, cy - r), min(h, cy + r + 1), max(0, cx - r), min(w, cx + r + 1)
+        g = np.exp(-((xs[y0:y1, x0:x1] - cx) ** 2 + (ys[y0:y1, x0:x1] - cy) ** 2) / (2 * sigma**2))
+        heat[y0:y1, x0:x1] = np.maximum(heat[y0:y1, x0:x1], g)
+        reg[:, cy, cx] = [fx - cx, fy - cy, z, np.log(l), np.log(wd), np.log(hh), np.sin(yaw), np.cos(yaw)]
+        mask[cy, cx] = 1.0
+    return Targets(torch.from_numpy(heat)[None], torch.from_numpy(reg), torch.from_numpy(mask)[None])
+
+
+def detection_loss(
+    heatmap: torch.Tensor, regression: torch.Tensor, targets: list[Targets]
+) -> tuple[torch.Tensor, dict]:
+    """CenterNet focal loss on the heatmap + L1 on the regression at box centres, per positive."""
+    heat_t = torch.stack([t.heatmap for t in targets])  # (B, 1, h, w)
+    reg_t = torch.stack([t.regression for t in targets])  # (B, 8, h, w)
+    mask = torch.stack([t.mask for t in targets])  # (B, 1, h, w)
+    p = torch.sigmoid(heatmap).clamp(1e-4, 1 - 1e-4)
+    pos = heat_t.eq(1.0).float()
+    pos_loss = -(torch.log(p) * (1 - p) ** 2 * pos).sum()
+    neg_loss = -(torch.log(1 - p) * p**2 * (1 - heat_t) ** 4 * (1 - pos)).sum()
+    n_pos = pos.sum().clamp(min=1.0)
+    focal = (pos_loss + neg_loss) / n_pos
+    l1 = (F.l1_loss(regression, reg_t, reduction="none") * mask).sum() / (
+        mask.sum().clamp(min=1.0) * REG_CHANNELS
+    )
+    total = focal + 2.0 * l1
+    return total, {"focal": float(focal.detach()), "l1": float(l1.detach())}

@@ -1,0 +1,214 @@
+"""A multi-frame PointPillars-style BEV vehicle detector in plain PyTorch.
+
+Points of the current sweep and its 4 past / 4 future sweeps, all in the current ego frame, each
+with its time offset ``dt`` (s) as a feature (paper supp. A), go through:
+
+  pillar feature net  per point (x, y, z, intensity, dt, dx_p, dy_p) -> Linear -> BN -> ReLU,
+                      max over each pillar (scatter) -> BEV map (B, C, H, W); computed as
+                      max(0, max_p BN(Linear(p))), the same value without a per-point ReLU
+  backbone            three conv stages (stride 2, 2, 2), each a strided 3x3 conv + 3x3 convs
+  neck                each stage upsampled to stride 2 and concatenated (as PointPillars' RPN)
+  head                CenterPoint-style: a vehicle-centre heatmap and per-cell regression of
+                      (dx, dy, z, log l, log w, log h, sin yaw, cos yaw)
+
+Decoding takes heatmap peaks (3x3 max-pool), then rotated NMS. The BEV grid is x forward
+(rows of W) and y left (rows of H) over ``roi_x_m`` x ``roi_y_m``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from labelformer_core.geometry.nms import rotated_nms
+
+POINT_FEATURES = 7  # x, y, z, intensity, dt, dx to pillar centre, dy to pillar centre
+REG_CHANNELS = 8  # dx, dy, z, log l, log w, log h, sin yaw, cos yaw
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    roi_x_m: tuple[float, float] = (-60.0, 80.0)  # paper: (-125, 200); smaller on CPU
+    roi_y_m: tuple[float, float] = (-40.0, 40.0)  # paper: (-50, 50)
+    roi_z_m: tuple[float, float] = (-2.0, 4.0)
+    pillar_m: float = 0.4
+    pillar_channels: int = 32
+    stage_channels: tuple[int, int, int] = (32, 64, 128)
+    stage_depth: tuple[int, int, int] = (2, 3, 3)
+    neck_channels: int = 64
+    past_frames: int = 4
+    future_frames: int = 4
+    context_stride: int = 2  # keep every n-th point of the context (non-current) sweeps
+    score_threshold: float = 0.1
+    max_detections: int = 200
+    nms_iou: float = 0.1
+
+    @property
+    def grid_hw(self) -> tuple[int, int]:
+        h = int(round((self.roi_y_m[1] - self.roi_y_m[0]) / self.pillar_m))
+        w = int(round((self.roi_x_m[1] - self.roi_x_m[0]) / self.pillar_m))
+        return h, w
+
+    @property
+    def out_stride(self) -> int:
+        return 2
+
+
+WEAK = DetectorConfig(
+    pillar_m=0.5, pillar_channels=24, stage_channels=(24, 48, 96), stage_depth=(1, 2, 2), neck_channels=32
+)
+STRONG = DetectorConfig(
+    pillar_m=0.32, pillar_channels=32, stage_channels=(32, 64, 128), stage_depth=(2, 3, 3), neck_channels=64
+)
+
+
+def detector_config(name: str) -> DetectorConfig:
+    """``weak`` or ``strong``: the two first-stage detectors of every refinement table."""
+    if name == "weak":
+        return WEAK
+    if name == "strong":
+        return STRONG
+    raise ValueError(f"unknown detector config '{name}' (weak, strong)")
+
+
+def _conv(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, 3, stride, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True)
+    )
+
+
+class PillarFeatureNet(nn.Module):
+    """Per-point Linear + BN + ReLU, then a max over the points of each pillar, scattered to the BEV grid.
+
+    ReLU is monotone, so ``max_p ReLU(y_p) = ReLU(max_p y_p)``; scattering into a zero-filled grid
+    with ``include_self`` gives ``max(0, max_p y_p)``, i.e. the ReLU, for free and 0 for empty pillars.
+    """
+
+    def __init__(self, cfg: DetectorConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.linear = nn.Linear(POINT_FEATURES, cfg.pillar_channels, bias=False)
+        self.norm = nn.BatchNorm1d(cfg.pillar_channels)
+
+    def forward(self, points: torch.Tensor, batch_index: torch.Tensor, batch_size: int) -> torch.Tensor:
+        """points (P, 5) x, y, z, intensity, dt; batch_index (P,) -> BEV (B, C, H, W)."""
+        cfg = self.cfg
+        h, w = cfg.grid_hw
+        ix = ((points[:, 0] - cfg.roi_x_m[0]) / cfg.pillar_m).long()
+        iy = ((points[:, 1] - cfg.roi_y_m[0]) / cfg.pillar_m).long()
+        cx = cfg.roi_x_m[0] + (ix.to(points.dtype) + 0.5) * cfg.pillar_m
+        cy = cfg.roi_y_m[0] + (iy.to(points.dtype) + 0.5) * cfg.pillar_m
+        feats = torch.cat(
+            [points, (points[:, 0] - cx)[:, None], (points[:, 1] - cy)[:, None]], dim=1
+        )  # (P, 7)
+        f = self.norm(self.linear(feats))  # (P, C); the ReLU happens in the scatter below
+        cell = (batch_index * h + iy) * w + ix  # (P,)
+        bev = f.new_zeros(batch_size * h * w, f.shape[1])
+        bev.scatter_reduce_(0, cell[:, None].expand_as(f), f, reduce="amax", include_self=True)
+        return bev.view(batch_size, h, w, -1).permute(0, 3, 1, 2).contiguous()  # (B, C, H, W)
+
+
+class PointPillars(nn.Module):
+    def __init__(self, cfg: DetectorConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.pfn = PillarFeatureNet(cfg)
+        stages, cin = [], cfg.pillar_channels
+        for cout, depth in zip(cfg.stage_channels, cfg.stage_depth):
+            stages.append(nn.Sequential(_conv(cin, cout, 2), *[_conv(cout, cout) for _ in range(depth)]))
+            cin = cout
+        self.stages = nn.ModuleList(stages)
+        self.ups = nn.ModuleList(
+            [
+                nn.Sequential(
+                    nn.ConvTranspose2d(c, cfg.neck_channels, 2**i, 2**i, bias=False),
+                    nn.BatchNorm2d(cfg.neck_channels),
+                    nn.ReLU(inplace=True),
+                )
+                if i > 0
+                else nn.Sequential(
+                    nn.Conv2d(c, cfg.neck_channels, 1, bias=False),
+                    nn.BatchNorm2d(cfg.neck_channels),
+                    nn.ReLU(inplace=True),
+                )
+                for i, c in enumerate(cfg.stage_channels)
+            ]
+        )
+        neck = cfg.neck_channels * len(cfg.stage_channels)
+        self.shared = _conv(neck, cfg.neck_channels)
+        self.heatmap = nn.Conv2d(cfg.neck_channels, 1, 1)
+        self.regression = nn.Conv2d(cfg.neck_channels, REG_CHANNELS, 1)
+        nn.init.constant_(self.heatmap.bias, -2.19)  # prior probability 0.1 (CenterNet)
+
+    def forward(
+        self, points: torch.Tensor, batch_index: torch.Tensor, batch_size: int
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """-> heatmap logits (B, 1, H/2, W/2), regression (B, 8, H/2, W/2)."""
+        x = self.pfn(points, batch_index, batch_size)  # (B, C, H, W)
+        feats = []
+        for stage in self.stages:
+            x = stage(x)
+            feats.append(x)  # strides 2, 4, 8
+        size = feats[0].shape[-2:]
+        neck = torch.cat(
+            [up(f)[..., : size[0], : size[1]] for up, f in zip(self.ups, feats)], dim=1
+        )  # (B, 3N, H/2, W/2)
+        shared = self.shared(neck)
+        return self.heatmap(shared), self.regression(shared)
+
+
+def crop_to_roi(points: torch.Tensor, cfg: DetectorConfig) -> torch.Tensor:
+    """Keep the points inside the region of interest (and strictly inside the grid)."""
+    eps = 1e-4
+    m = (
+        (points[:, 0] >= cfg.roi_x_m[0]) & (points[:, 0] < cfg.roi_x_m[1] - eps)
+        & (points[:, 1] >= cfg.roi_y_m[0]) & (points[:, 1] < cfg.roi_y_m[1] - eps)
+        & (points[:, 2] >= cfg.roi_z_m[0]) & (points[:, 2] <= cfg.roi_z_m[1])
+    )  # fmt: skip
+    return points[m]
+
+
+def decode(
+    heatmap: torch.Tensor, regression: torch.Tensor, cfg: DetectorConfig
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Heatmap peaks -> per batch item (boxes (N, 7) ego frame, scores (N,)) after rotated NMS."""
+    prob = torch.sigmoid(heatmap)  # (B, 1, h, w)
+    peaks = prob * (F.max_pool2d(prob, 3, 1, 1) == prob)
+    out = []
+    b, _, h, w = prob.shape
+    cell = cfg.pillar_m * cfg.out_stride
+    for i in range(b):
+        flat = peaks[i, 0].reshape(-1)
+        k = min(cfg.max_detections, flat.numel())
+        scores, idx = torch.topk(flat, k)
+        keep = scores >= cfg.score_threshold
+        scores, idx = scores[keep], idx[keep]
+        r = regression[i].reshape(REG_CHANNELS, -1)[:, idx]  # (8, N)
+        row, col = idx // w, idx % w
+        x = cfg.roi_x_m[0] + (col.to(r.dtype) + r[0]) * cell
+        y = cfg.roi_y_m[0] + (row.to(r.dtype) + r[1]) * cell
+        size = torch.exp(r[3:6].clamp(-3.0, 3.5))
+        yaw = torch.atan2(r[6], r[7])
+        boxes = (
+            torch.stack([x, y, r[2], size[0], size[1], size[2], yaw], dim=1)
+            .detach()
+            .cpu()
+            .numpy()
+            .astype(np.float64)
+        )
+        s = scores.detach().cpu().numpy().astype(np.float64)
+        kept = rotated_nms(boxes[:, [0, 1, 3, 4, 6]], s, cfg.nms_iou)
+        out.append((boxes[kept], s[kept]))
+    return out
+
+
+def config_to_dict(cfg: DetectorConfig) -> dict:
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(cfg).items()}
+
+
+def config_from_dict(d: dict) -> DetectorConfig:
+    return DetectorConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})

@@ -1,0 +1,117 @@
+"""Detector: shapes, multi-frame inputs, targets, checkpoint round trip, overfitting one tiny scene."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from labelformer_core.detection.inputs import (
+    SweepCache,
+    detection_loss,
+    make_targets,
+    multi_frame_points,
+    vehicle_boxes,
+)
+from labelformer_core.detection.pointpillars import (
+    WEAK,
+    PointPillars,
+    config_from_dict,
+    config_to_dict,
+    decode,
+)
+from labelformer_core.geometry.iou import bev_iou_matrix
+from labelformer_core.io import AV2Log
+from labelformer_core.sim import simulate_snippet
+
+SMALL = dataclasses.replace(WEAK, roi_x_m=(-30.0, 30.0), roi_y_m=(-20.0, 20.0))
+
+
+@pytest.fixture(scope="module")
+def tiny_log(tmp_path_factory):
+    root = str(tmp_path_factory.mktemp("det"))
+    simulate_snippet(root, "tiny", 3, duration_s=1.0)
+    return AV2Log.open(root, "tiny")
+
+
+def test_shapes_and_batching():
+    model = PointPillars(SMALL).eval()
+    pts = torch.cat(
+        [
+            torch.rand(500, 5) * torch.tensor([50.0, 30.0, 2.0, 1.0, 0.0])
+            - torch.tensor([25.0, 15.0, 0.0, 0.0, 0.0])
+        ]
+        * 2
+    )
+    idx = torch.cat([torch.zeros(500, dtype=torch.long), torch.ones(500, dtype=torch.long)])
+    heat, reg = model(pts, idx, 2)
+    h, w = SMALL.grid_hw
+    assert heat.shape == (2, 1, h // 2, w // 2) and reg.shape == (2, 8, h // 2, w // 2)
+    torch.testing.assert_close(heat[0], heat[1])  # the same points in both batch items
+    out = decode(heat, reg, SMALL)
+    assert len(out) == 2 and out[0][0].shape[1] == 7
+    empty_heat, _ = model(torch.zeros(0, 5), torch.zeros(0, dtype=torch.long), 1)  # no points at all
+    assert torch.isfinite(empty_heat).all()
+
+
+def test_multi_frame_inputs_are_ego_compensated(tiny_log):
+    cache = SweepCache(tiny_log)
+    pts = multi_frame_points(cache, 5, SMALL).numpy()
+    dts = np.unique(np.round(pts[:, 4], 2))
+    np.testing.assert_allclose(dts, np.round(np.arange(-4, 5) * 0.1, 2), atol=0.011)
+    # static structure lines up across frames: the ground height agrees within a few cm
+    near = np.hypot(pts[:, 0], pts[:, 1]) < 15
+    z_cur = np.median(pts[near & (pts[:, 4] == 0) & (pts[:, 2] < 0)][:, 2])
+    z_past = np.median(pts[near & (pts[:, 4] < -0.35) & (pts[:, 2] < 0)][:, 2])
+    assert abs(z_cur - z_past) < 0.05
+    # past frames are strided: fewer points per context sweep than in the current one
+    assert (pts[:, 4] == 0).sum() > (np.abs(pts[:, 4] + 0.1) < 0.01).sum()
+
+
+def test_targets_by_hand():
+    cfg = SMALL
+    box = np.array([[1.0, 2.0, 0.5, 4.0, 2.0, 1.5, np.pi / 2]])
+    t = make_targets(box, cfg)
+    cell = cfg.pillar_m * 2
+    cx, cy = int((1.0 + 30.0) / cell), int((2.0 + 20.0) / cell)
+    assert t.heatmap[0, cy, cx] == 1.0 and t.mask.sum() == 1
+    np.testing.assert_allclose(
+        t.regression[:, cy, cx].numpy(),
+        [31.0 / cell - cx, 22.0 / cell - cy, 0.5, np.log(4), np.log(2), np.log(1.5), 1.0, 0.0],
+        atol=1e-6,
+    )
+    assert make_targets(np.zeros((0, 7)), cfg).mask.sum() == 0
+
+
+def test_config_and_checkpoint_roundtrip(tmp_path):
+    model = PointPillars(SMALL)
+    torch.save({"model": model.state_dict(), "config": config_to_dict(SMALL)}, tmp_path / "d.pt")
+    state = torch.load(tmp_path / "d.pt", weights_only=True)
+    assert config_from_dict(state["config"]) == SMALL
+    PointPillars(config_from_dict(state["config"])).load_state_dict(state["model"])
+
+
+def test_overfits_one_tiny_scene(tiny_log):
+    torch.manual_seed(0)
+    cache = SweepCache(tiny_log)
+    pts = multi_frame_points(cache, 5, SMALL)
+    gt = vehicle_boxes(tiny_log.annotations(), int(tiny_log.lidar_timestamps_ns[5]), SMALL)
+    assert len(gt) >= 5
+    targets = make_targets(gt, SMALL)
+    model = PointPillars(SMALL)
+    opt = torch.optim.AdamW(model.parameters(), 3e-3)
+    idx = torch.zeros(len(pts), dtype=torch.long)
+    losses = []
+    for _ in range(50):
+        heat, reg = model(pts, idx, 1)
+        loss, _ = detection_loss(heat, reg, [targets])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss))
+    assert losses[-1] < 0.2 * losses[0]
+    model.eval()
+    with torch.no_grad():
+        boxes, scores = decode(*model(pts, idx, 1), SMALL)[0]
+    iou = bev_iou_matrix(gt[:, [0, 1, 3, 4, 6]], boxes[:, [0, 1, 3, 4, 6]])
+    assert (iou.max(axis=1) > 0.5).mean() >= 0.8
