@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 from dataclasses import dataclass, field
 
@@ -23,6 +24,14 @@ class EvaluateJobConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
 
 
+def _nan_to_none(value):
+    if isinstance(value, dict):
+        return {k: _nan_to_none(v) for k, v in value.items()}
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    return value
+
+
 def main(argv: list[str] | None = None) -> int:
     cfg = parse_job_args("evaluate", EvaluateJobConfig, argv)
     if not cfg.labels or not cfg.truth:
@@ -34,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     if parent:
         fs.makedirs(parent, exist_ok=True)
     with fs.open(path, "w") as f:
-        json.dump(report, f, indent=2)
+        json.dump(_nan_to_none(report), f, indent=2)  # strict JSON: an empty split's metrics are null
     sys.stdout.write(format_report(report, cfg.name) + f"written: {cfg.report}\n")
     return 0
 

@@ -123,7 +123,12 @@ def run_train_detector(cfg: TrainDetectorConfig) -> Path:
 
 def load_detector(path: str | Path) -> PointPillars:
     """A shipped or exported detector, loaded with ``weights_only=True``."""
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"detector checkpoint not found: {path}")
     state = torch.load(path, weights_only=True, map_location="cpu")
-    model = PointPillars(config_from_dict(state["config"]))
-    model.load_state_dict(state["model"])
+    try:
+        model = PointPillars(config_from_dict(state["config"]))
+        model.load_state_dict(state["model"])
+    except (KeyError, TypeError, RuntimeError) as err:
+        raise ValueError(f"{path}: not a detector checkpoint of this code version: {err}") from err
     return model.eval()

@@ -18,7 +18,8 @@ from labelformer_core.io.schemas import VEHICLE_CATEGORIES
 
 
 class SweepCache:
-    """A log's sweeps as (N, 4) float32 x, y, z, intensity/255 in their own ego frames, read lazily, kept."""
+    """A log's sweeps as (N, 5) float32 x, y, z, intensity / 255, offset_ns * 1e-9 (s) in their own
+    ego frames, read lazily and kept until dropped."""
 
     def __init__(self, log: AV2Log) -> None:
         self.log = log
@@ -27,9 +28,9 @@ class SweepCache:
     def get(self, timestamp_ns: int) -> np.ndarray:
         if timestamp_ns not in self._sweeps:
             s = self.log.sweep(timestamp_ns)
-            self._sweeps[timestamp_ns] = np.c_[s.xyz_m, s.intensity.astype(np.float32) / 255.0].astype(
-                np.float32
-            )
+            intensity = s.intensity.astype(np.float32) / 255.0
+            offset_s = s.offset_ns.astype(np.float64) * 1e-9
+            self._sweeps[timestamp_ns] = np.c_[s.xyz_m, intensity, offset_s].astype(np.float32)
         return self._sweeps[timestamp_ns]
 
     def drop_before(self, timestamp_ns: int) -> None:

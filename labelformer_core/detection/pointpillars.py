@@ -98,8 +98,10 @@ class PillarFeatureNet(nn.Module):
         """points (P, 5) x, y, z, intensity, dt; batch_index (P,) -> BEV (B, C, H, W)."""
         cfg = self.cfg
         h, w = cfg.grid_hw
-        ix = ((points[:, 0] - cfg.roi_x_m[0]) / cfg.pillar_m).long()
-        iy = ((points[:, 1] - cfg.roi_y_m[0]) / cfg.pillar_m).long()
+        ix = torch.floor((points[:, 0] - cfg.roi_x_m[0]) / cfg.pillar_m).long()
+        iy = torch.floor((points[:, 1] - cfg.roi_y_m[0]) / cfg.pillar_m).long()
+        inside = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)  # callers crop to the ROI; this guards the edges
+        points, ix, iy, batch_index = points[inside], ix[inside], iy[inside], batch_index[inside]
         cx = cfg.roi_x_m[0] + (ix.to(points.dtype) + 0.5) * cfg.pillar_m
         cy = cfg.roi_y_m[0] + (iy.to(points.dtype) + 0.5) * cfg.pillar_m
         feats = torch.cat(

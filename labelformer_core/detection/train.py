@@ -24,7 +24,7 @@ from labelformer_core.detection.inputs import (
     multi_frame_points,
     vehicle_boxes,
 )
-from labelformer_core.detection.pointpillars import DetectorConfig, PointPillars, config_to_dict
+from labelformer_core.detection.pointpillars import DetectorConfig, PointPillars, config_to_dict, crop_to_roi
 from labelformer_core.io.av2 import AV2Log
 
 logger = logging.getLogger(__name__)
@@ -72,6 +72,7 @@ def iter_samples(
             boxes = vehicle_boxes(cuboids, int(log.lidar_timestamps_ns[f]), det)
             if rng.uniform() < cfg.flip_prob:
                 points, boxes = _flip(points, boxes)
+                points = crop_to_roi(points, det)  # the ROI need not be symmetric in y
             yield points, make_targets(boxes, det)
 
 

@@ -245,7 +245,7 @@ def urban_scenario(seed: int, duration_s: float = 15.0, log_id: str | None = Non
         ego_x,
         b,
         style,
-        315_000_000_000_000_000 + seed * 10**11,
+        315_000_000_000_000_000 + (seed % 1_000_000) * 10**11,
     )
 
 
@@ -294,7 +294,7 @@ def highway_scenario(seed: int, duration_s: float = 15.0, log_id: str | None = N
         ego_x,
         b,
         style,
-        316_000_000_000_000_000 + seed * 10**11,
+        316_000_000_000_000_000 + (seed % 1_000_000) * 10**11,
     )
 
 

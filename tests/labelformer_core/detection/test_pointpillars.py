@@ -115,3 +115,19 @@ def test_overfits_one_tiny_scene(tiny_log):
         boxes, scores = decode(*model(pts, idx, 1), SMALL)[0]
     iou = bev_iou_matrix(gt[:, [0, 1, 3, 4, 6]], boxes[:, [0, 1, 3, 4, 6]])
     assert (iou.max(axis=1) > 0.5).mean() >= 0.8
+
+
+def test_points_outside_the_grid_are_ignored():
+    model = PointPillars(SMALL).eval()
+    pts = torch.tensor(
+        [
+            [0.0, 0.0, 0.5, 0.5, 0.0],
+            [30.0, 20.0, 0.5, 0.5, 0.0],
+            [-31.0, 0.0, 0.5, 0.5, 0.0],
+            [0.0, -20.0, 0.5, 0.5, 0.0],
+        ]
+    )
+    bev = model.pfn(pts, torch.zeros(4, dtype=torch.long), 1)
+    h, w = SMALL.grid_hw
+    assert bev.shape == (1, SMALL.pillar_channels, h, w)
+    assert int((bev.abs().sum(1) > 0).sum()) <= 2  # (0, 0) and (0, -20) fall inside; the others are dropped

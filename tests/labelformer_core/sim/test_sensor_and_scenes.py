@@ -67,3 +67,8 @@ def test_vehicles_never_overlap_in_bev():
             iou = bev_iou_matrix(b, b)
             np.fill_diagonal(iou, 0.0)
             assert iou.max() < 1e-6, (preset, t)
+
+
+def test_large_seeds_give_valid_timestamps():
+    sc = make_scenario("urban", 90_000_999, 0.2)
+    assert sc.timestamps_ns.dtype == np.int64 and (sc.timestamps_ns > 0).all()

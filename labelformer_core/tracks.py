@@ -1,0 +1,174 @@
+"""Per-object track rows: the refiner's input, one record per tracked object.
+
+A row holds, for a track of M frames (shapes as stored, flattened row-major in the Arrow schema):
+
+    timestamps_ns   (M,)     int64    sweep times
+    traj_boxes      (M, 7)   float64  boxes in the trajectory frame: box M // 2 at the origin, yaw 0
+    city_SE3_traj   (4, 4)   float64  the trajectory frame in the city (ego: city_SE3_ego(t)^-1 of it)
+    scores          (M,)     float64  the tracker's confidence per frame
+    points          (N, 4)   float32  x, y, z, t of each frame's points inside its box enlarged by
+                                      10 % in BEV, trajectory frame; t in s relative to the end of the
+                                      middle frame's sweep (paper supp. A)
+    points_offsets  (M + 1,) int64    frame i's points are points[points_offsets[i]:points_offsets[i+1]]
+    gt_uuid         str               associated ground truth ('' when unlabelled or a false positive)
+    gt_traj_boxes   (M, 7)   float64  the associated ground truth in the trajectory frame, NaN rows
+                                      where it does not exist (all NaN without ground truth)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pyarrow as pa
+
+from labelformer_core.detection.inputs import SweepCache
+from labelformer_core.geometry.boxes import BEV_ENLARGE_FACTOR, points_in_bev_box
+from labelformer_core.geometry.transforms import SE3, city_SE3_traj_from_boxes, transform_boxes
+from labelformer_core.io.av2 import AV2Log
+from labelformer_core.tracking.association import GroundTruthFrames, associate
+from labelformer_core.tracking.tracker import Track
+
+TRACK_ROW_SCHEMA = pa.schema(
+    [
+        ("log_id", pa.string()),
+        ("track_id", pa.int64()),
+        ("timestamps_ns", pa.list_(pa.int64())),
+        ("traj_boxes", pa.list_(pa.float64())),
+        ("city_SE3_traj", pa.list_(pa.float64())),
+        ("scores", pa.list_(pa.float64())),
+        ("points", pa.list_(pa.float32())),
+        ("points_offsets", pa.list_(pa.int64())),
+        ("gt_uuid", pa.string()),
+        ("gt_traj_boxes", pa.list_(pa.float64())),
+    ]
+)
+
+
+@dataclass(frozen=True)
+class TrackRow:
+    log_id: str
+    track_id: int
+    timestamps_ns: np.ndarray
+    traj_boxes: np.ndarray
+    city_SE3_traj: np.ndarray
+    scores: np.ndarray
+    points: np.ndarray
+    points_offsets: np.ndarray
+    gt_uuid: str
+    gt_traj_boxes: np.ndarray
+
+    def __post_init__(self) -> None:
+        m = len(self.timestamps_ns)
+        if self.traj_boxes.shape != (m, 7) or self.gt_traj_boxes.shape != (m, 7) or len(self.scores) != m:
+            raise ValueError(f"track row {self.log_id}/{self.track_id}: inconsistent shapes for M = {m}")
+        if (
+            len(self.points_offsets) != m + 1
+            or self.points_offsets[-1] != len(self.points)
+            or self.points.shape[1:] != (4,)
+        ):
+            raise ValueError(f"track row {self.log_id}/{self.track_id}: points / offsets do not match")
+
+    def frame_points(self, i: int) -> np.ndarray:
+        return self.points[self.points_offsets[i] : self.points_offsets[i + 1]]
+
+    def to_record(self) -> dict:
+        return {
+            "log_id": self.log_id,
+            "track_id": int(self.track_id),
+            "timestamps_ns": self.timestamps_ns.tolist(),
+            "traj_boxes": self.traj_boxes.reshape(-1).tolist(),
+            "city_SE3_traj": self.city_SE3_traj.reshape(-1).tolist(),
+            "scores": self.scores.tolist(),
+            "points": self.points.reshape(-1).tolist(),
+            "points_offsets": self.points_offsets.tolist(),
+            "gt_uuid": self.gt_uuid,
+            "gt_traj_boxes": self.gt_traj_boxes.reshape(-1).tolist(),
+        }
+
+    @classmethod
+    def from_record(cls, r: dict) -> TrackRow:
+        return cls(
+            log_id=r["log_id"],
+            track_id=int(r["track_id"]),
+            timestamps_ns=np.asarray(r["timestamps_ns"], dtype=np.int64),
+            traj_boxes=np.asarray(r["traj_boxes"], dtype=np.float64).reshape(-1, 7),
+            city_SE3_traj=np.asarray(r["city_SE3_traj"], dtype=np.float64).reshape(4, 4),
+            scores=np.asarray(r["scores"], dtype=np.float64),
+            points=np.asarray(r["points"], dtype=np.float32).reshape(-1, 4),
+            points_offsets=np.asarray(r["points_offsets"], dtype=np.int64),
+            gt_uuid=r["gt_uuid"],
+            gt_traj_boxes=np.asarray(r["gt_traj_boxes"], dtype=np.float64).reshape(-1, 7),
+        )
+
+
+def rows_to_table(rows: list[TrackRow]) -> pa.Table:
+    return pa.Table.from_pylist([r.to_record() for r in rows], schema=TRACK_ROW_SCHEMA)
+
+
+def table_to_rows(table: pa.Table) -> list[TrackRow]:
+    return [TrackRow.from_record(r) for r in table.to_pylist()]
+
+
+def _crop(
+    cache: SweepCache, log: AV2Log, ts: int, traj_SE3_city: SE3, traj_box: np.ndarray, t_ref_ns: int
+) -> np.ndarray:
+    """Points of the sweep at ``ts`` inside the enlarged BEV box, as (n, 4) x, y, z, t in the trajectory frame."""
+    sweep = cache.get(ts)
+    traj_SE3_ego = traj_SE3_city.compose(log.poses.city_SE3_ego(ts))
+    ego_box = transform_boxes(traj_SE3_ego.inverse(), traj_box[None])[0]
+    radius = BEV_ENLARGE_FACTOR * np.hypot(ego_box[3], ego_box[4]) / 2
+    near = np.flatnonzero(
+        (np.abs(sweep[:, 0] - ego_box[0]) <= radius) & (np.abs(sweep[:, 1] - ego_box[1]) <= radius)
+    )
+    xyz = traj_SE3_ego.transform_points(sweep[near, :3])
+    inside = points_in_bev_box(xyz, traj_box[[0, 1, 3, 4, 6]], BEV_ENLARGE_FACTOR)
+    t = (ts - t_ref_ns) * 1e-9 + sweep[near[inside], 4].astype(np.float64)
+    return np.c_[xyz[inside], t].astype(np.float32)
+
+
+def build_track_rows(
+    log: AV2Log,
+    tracks: list[Track],
+    cache: SweepCache | None = None,
+    truth: GroundTruthFrames | None = None,
+    sweep_period_ns: int = 100_000_000,
+) -> list[TrackRow]:
+    """One row per track. ``truth`` (city-frame ground truth) adds the association; false positives
+    get ``gt_uuid = ''`` and all-NaN ground truth."""
+    cache = cache or SweepCache(log)
+    rows = []
+    for trk in tracks:
+        city_SE3_traj = city_SE3_traj_from_boxes(trk.city_boxes)
+        traj_SE3_city = city_SE3_traj.inverse()
+        traj_boxes = transform_boxes(traj_SE3_city, trk.city_boxes)
+        t_ref = int(trk.timestamps_ns[len(trk) // 2]) + sweep_period_ns
+        pts = [
+            _crop(cache, log, int(ts), traj_SE3_city, b, t_ref)
+            for ts, b in zip(trk.timestamps_ns, traj_boxes)
+        ]
+        offsets = np.r_[0, np.cumsum([len(p) for p in pts])].astype(np.int64)
+        gt_uuid, gt_boxes = "", np.full((len(trk), 7), np.nan)
+        if truth is not None:
+            assoc = associate(trk.timestamps_ns, trk.city_boxes, truth)
+            if assoc.gt_uuid is not None:
+                gt_uuid = assoc.gt_uuid
+                city_gt = truth.trajectory(gt_uuid, trk.timestamps_ns)
+                ok = np.isfinite(city_gt).all(axis=1)
+                gt_boxes[ok] = transform_boxes(traj_SE3_city, city_gt[ok])
+        rows.append(
+            TrackRow(log.log_id, trk.track_id, trk.timestamps_ns.copy(), traj_boxes, city_SE3_traj.as_matrix(), trk.track_scores.copy(),
+                     np.concatenate(pts) if pts else np.zeros((0, 4), np.float32), offsets, gt_uuid, gt_boxes)
+        )  # fmt: skip
+    return rows
+
+
+def city_ground_truth(log: AV2Log, categories: tuple[str, ...]) -> GroundTruthFrames:
+    """A labelled log's ground truth of ``categories`` in the city frame (for track association)."""
+    cub = log.annotations()
+    cub = cub.select(np.flatnonzero(np.isin(cub.category, categories)))
+    boxes = np.zeros_like(cub.ego_boxes)
+    for ts in np.unique(cub.timestamp_ns):
+        sl = np.flatnonzero(cub.timestamp_ns == ts)
+        boxes[sl] = transform_boxes(log.poses.city_SE3_ego(int(ts)), cub.ego_boxes[sl])
+    return GroundTruthFrames(cub.timestamp_ns, cub.track_uuid.astype(str), boxes)

@@ -1,0 +1,84 @@
+"""Track rows: trajectory frame, cropped points, association, Arrow round trip."""
+
+import numpy as np
+import pytest
+
+from labelformer_core.detection.inputs import SweepCache
+from labelformer_core.geometry.boxes import BEV_ENLARGE_FACTOR, points_in_bev_box
+from labelformer_core.geometry.transforms import SE3, transform_boxes
+from labelformer_core.io import AV2Log
+from labelformer_core.io.schemas import VEHICLE_CATEGORIES
+from labelformer_core.sim import simulate_snippet
+from labelformer_core.tracking.tracker import Track
+from labelformer_core.tracks import build_track_rows, city_ground_truth, rows_to_table, table_to_rows
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory):
+    root = str(tmp_path_factory.mktemp("rows"))
+    simulate_snippet(root, "rows", 4, duration_s=0.5)
+    return AV2Log.open(root, "rows")
+
+
+def _gt_track(log, uuid):
+    truth = city_ground_truth(log, VEHICLE_CATEGORIES)
+    boxes = truth.trajectory(uuid, log.lidar_timestamps_ns)
+    m = len(boxes)
+    return truth, Track(
+        7,
+        np.arange(m),
+        log.lidar_timestamps_ns.copy(),
+        boxes,
+        np.linspace(0.5, 0.9, m),
+        np.ones(m),
+        np.ones(m, bool),
+    )
+
+
+def test_rows_of_a_ground_truth_track(log):
+    cub = log.annotations().at(int(log.lidar_timestamps_ns[0]))
+    veh = np.isin(cub.category, VEHICLE_CATEGORIES) & (cub.num_interior_pts > 50)
+    uuid = str(cub.track_uuid[veh][0])
+    truth, trk = _gt_track(log, uuid)
+    (row,) = build_track_rows(log, [trk], SweepCache(log), truth)
+    m = len(trk)
+    assert row.gt_uuid == uuid and row.traj_boxes.shape == (m, 7)
+    np.testing.assert_allclose(
+        row.traj_boxes[m // 2, [0, 1, 2, 6]], 0.0, atol=1e-9
+    )  # middle box at the origin
+    np.testing.assert_allclose(
+        row.gt_traj_boxes, row.traj_boxes, atol=1e-9
+    )  # the track *is* the ground truth
+    # back to the city frame through city_SE3_traj
+    np.testing.assert_allclose(
+        transform_boxes(SE3.from_matrix(row.city_SE3_traj), row.traj_boxes)[:, :3],
+        trk.city_boxes[:, :3],
+        atol=1e-9,
+    )
+    for i in range(m):
+        pts = row.frame_points(i)
+        assert len(pts) >= 50
+        assert points_in_bev_box(pts, row.traj_boxes[i, [0, 1, 3, 4, 6]], BEV_ENLARGE_FACTOR).all()
+        # t relative to the end of the middle sweep: frame i's points lie within its 100 ms sweep
+        t_lo = (i - m // 2) * 0.1 - 0.1 - 0.005
+        assert (pts[:, 3] >= t_lo).all() and (pts[:, 3] <= t_lo + 0.115).all()
+    back = table_to_rows(rows_to_table([row]))[0]
+    np.testing.assert_array_equal(back.points, row.points)
+    np.testing.assert_array_equal(back.traj_boxes, row.traj_boxes)
+
+
+def test_false_positive_and_unlabelled_rows(log):
+    truth, trk = _gt_track(log, str(log.annotations().track_uuid[0]))
+    far = Track(
+        1,
+        trk.frame_index,
+        trk.timestamps_ns,
+        trk.city_boxes + [500.0, 0, 0, 0, 0, 0, 0],
+        trk.track_scores,
+        trk.detection_scores,
+        trk.observed,
+    )
+    (fp,) = build_track_rows(log, [far], SweepCache(log), truth)
+    assert fp.gt_uuid == "" and np.isnan(fp.gt_traj_boxes).all() and len(fp.points) == 0
+    (unl,) = build_track_rows(log, [trk], SweepCache(log), None)
+    assert unl.gt_uuid == "" and np.isnan(unl.gt_traj_boxes).all()

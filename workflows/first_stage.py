@@ -1,0 +1,73 @@
+"""``labelformer first-stage``: detect + track every log of a folder (one Ray Data row per log) and
+write the initial auto-labels (no refinement), the input of ``labelformer evaluate``.
+
+The detector is loaded once per actor; each actor streams its log's sweeps.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+import ray
+import torch
+
+from labelformer_core.first_stage import first_stage_tracks, tracks_to_cuboids, write_auto_labels
+from labelformer_core.io.av2 import AV2Log, list_logs
+from labelformer_core.tracking.tracker import TrackerConfig
+from workflows.ray_env import RayConfig, init_ray
+from workflows.train_detector import load_detector
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class FirstStageConfig:
+    """Detect and track AV2-layout logs; write initial auto-labels."""
+
+    input: str = ""
+    output: str = ""
+    detector: str = "models/detector_urban.pt"
+    threads_per_actor: int = 1
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    ray: RayConfig = field(default_factory=RayConfig)
+
+
+class DetectAndTrack:
+    """Ray Data UDF: the detector is loaded once; one core call per log."""
+
+    def __init__(self, cfg: FirstStageConfig) -> None:
+        torch.set_num_threads(cfg.threads_per_actor)
+        self.cfg = cfg
+        self.model = load_detector(cfg.detector)
+
+    def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        n_tracks, n_boxes = [], []
+        for log_id in batch["log_id"]:
+            log = AV2Log.open(self.cfg.input, str(log_id))
+            tracks = first_stage_tracks(self.model, log, self.cfg.tracker)
+            cuboids = tracks_to_cuboids(tracks, log.poses)
+            write_auto_labels(self.cfg.output, log, cuboids)
+            n_tracks.append(len(tracks))
+            n_boxes.append(len(cuboids))
+        return {"log_id": batch["log_id"], "n_tracks": np.asarray(n_tracks), "n_boxes": np.asarray(n_boxes)}
+
+
+def run_first_stage(cfg: FirstStageConfig) -> list[dict]:
+    logs = list_logs(cfg.input)
+    if not logs:
+        raise ValueError(f"no AV2 logs in {cfg.input}")
+    load_detector(cfg.detector)  # fail here, clearly, rather than in every actor
+    init_ray(cfg.ray)
+    ds = ray.data.from_items([{"log_id": lid} for lid in logs], override_num_blocks=len(logs))
+    ds = ds.map_batches(
+        DetectAndTrack,
+        fn_constructor_kwargs={"cfg": cfg},
+        batch_size=1,
+        compute=ray.data.ActorPoolStrategy(size=min(cfg.ray.num_actors, len(logs))),
+        num_cpus=cfg.ray.cpus_per_actor,
+    )
+    rows = sorted(ds.take_all(), key=lambda r: r["log_id"])
+    logger.info("first stage: %d logs, %d tracks", len(rows), sum(int(r["n_tracks"]) for r in rows))
+    return rows
