@@ -14,9 +14,9 @@ AUTO_LABEL_CATEGORY = "VEHICLE"
 
 
 def first_stage_tracks(
-    model: PointPillars, log: AV2Log, tracker: TrackerConfig = TrackerConfig()
+    model: PointPillars, log: AV2Log, tracker: TrackerConfig | None = None
 ) -> list[Track]:
-    return track_objects(detect_log(model, log), tracker)
+    return track_objects(detect_log(model, log), tracker or TrackerConfig())
 
 
 def tracks_to_cuboids(
