@@ -50,6 +50,22 @@ def test_wrong_types_are_rejected():
 
 def test_every_shipped_config_loads():
     from jobs._entry import CONFIG_DIR
+    from jobs.evaluate import EvaluateJobConfig
+    from workflows.first_stage import FirstStageConfig
     from workflows.simulate import SimulateConfig
+    from workflows.train_detector import TrainDetectorConfig
 
-    load_config(SimulateConfig, CONFIG_DIR / "simulate.yaml")
+    pairs = {"simulate": SimulateConfig, "train_detector": TrainDetectorConfig, "first_stage": FirstStageConfig, "evaluate": EvaluateJobConfig}
+    assert {p.stem for p in CONFIG_DIR.glob("*.yaml")} == set(pairs)
+    for name, cls in pairs.items():
+        load_config(cls, CONFIG_DIR / f"{name}.yaml")
+
+
+def test_fixed_length_tuples():
+    @dataclass(frozen=True)
+    class Roi:
+        x: tuple[float, float] = (0.0, 1.0)
+
+    assert load_config(Roi, None, ["x=[-5, 5.5]"]).x == (-5.0, 5.5)
+    with pytest.raises(ConfigError, match="needs 2 items"):
+        load_config(Roi, None, ["x=[1, 2, 3]"])

@@ -1,0 +1,18 @@
+# labelformer train-detector: the settings the shipped CPU detectors were trained with
+# (models/detector_<domain>.md records the exact command). Pick the data and output per domain:
+#   labelformer train-detector "data=[data/urban-train]" out=models/detector_urban.pt name=detector-urban
+detector: weak
+storage: out/ray_train
+num_workers: 1
+cpus_per_worker: 1.0
+threads: 2
+train:
+  max_steps: 1100
+  time_budget_s: 1560
+  batch_size: 2
+  lr: 0.002
+  weight_decay: 0.01
+  warmup_steps: 50
+  frame_stride: 2
+  flip_prob: 0.5
+  checkpoint_every_steps: 100
