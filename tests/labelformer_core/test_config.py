@@ -55,7 +55,12 @@ def test_every_shipped_config_loads():
     from workflows.simulate import SimulateConfig
     from workflows.train_detector import TrainDetectorConfig
 
-    pairs = {"simulate": SimulateConfig, "train_detector": TrainDetectorConfig, "first_stage": FirstStageConfig, "evaluate": EvaluateJobConfig}
+    pairs = {
+        "simulate": SimulateConfig,
+        "train_detector": TrainDetectorConfig,
+        "first_stage": FirstStageConfig,
+        "evaluate": EvaluateJobConfig,
+    }
     assert {p.stem for p in CONFIG_DIR.glob("*.yaml")} == set(pairs)
     for name, cls in pairs.items():
         load_config(cls, CONFIG_DIR / f"{name}.yaml")
