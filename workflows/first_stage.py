@@ -10,13 +10,12 @@ import logging
 from dataclasses import dataclass, field
 
 import numpy as np
-import ray
 import torch
 
 from labelformer_core.first_stage import first_stage_tracks, tracks_to_cuboids, write_auto_labels
 from labelformer_core.io.av2 import AV2Log, list_logs
 from labelformer_core.tracking.tracker import TrackerConfig
-from workflows.ray_env import RayConfig, init_ray
+from workflows.ray_env import RayConfig, map_rows_with_actors
 from workflows.train_detector import load_detector
 
 logger = logging.getLogger(__name__)
@@ -59,15 +58,6 @@ def run_first_stage(cfg: FirstStageConfig) -> list[dict]:
     if not logs:
         raise ValueError(f"no AV2 logs in {cfg.input}")
     load_detector(cfg.detector)  # fail here, clearly, rather than in every actor
-    init_ray(cfg.ray)
-    ds = ray.data.from_items([{"log_id": lid} for lid in logs], override_num_blocks=len(logs))
-    ds = ds.map_batches(
-        DetectAndTrack,
-        fn_constructor_kwargs={"cfg": cfg},
-        batch_size=1,
-        compute=ray.data.ActorPoolStrategy(size=min(cfg.ray.num_actors, len(logs))),
-        num_cpus=cfg.ray.cpus_per_actor,
-    )
-    rows = sorted(ds.take_all(), key=lambda r: r["log_id"])
+    rows = map_rows_with_actors([{"log_id": lid} for lid in logs], DetectAndTrack, {"cfg": cfg}, cfg.ray)
     logger.info("first stage: %d logs, %d tracks", len(rows), sum(int(r["n_tracks"]) for r in rows))
     return rows

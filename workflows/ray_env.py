@@ -34,3 +34,20 @@ def init_ray(cfg: RayConfig) -> None:
     else:
         ray.init(address=cfg.address, configure_logging=False)
         logger.info("joined Ray cluster at %s", cfg.address)
+
+
+def map_rows_with_actors(
+    rows: list[dict], udf: type, udf_kwargs: dict, cfg: RayConfig, key: str = "log_id"
+) -> list[dict]:
+    """One Ray Data row per item through an actor pool of ``udf`` (constructed once per actor with
+    ``udf_kwargs``), one item per call; returns the output rows sorted by ``key``."""
+    init_ray(cfg)
+    ds = ray.data.from_items(rows, override_num_blocks=len(rows))
+    ds = ds.map_batches(
+        udf,
+        fn_constructor_kwargs=udf_kwargs,
+        batch_size=1,
+        compute=ray.data.ActorPoolStrategy(size=max(1, min(cfg.num_actors, len(rows)))),
+        num_cpus=cfg.cpus_per_actor,
+    )
+    return sorted(ds.take_all(), key=lambda r: r[key])

@@ -12,11 +12,10 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-import ray
 
 from labelformer_core.io.av2 import list_logs
 from labelformer_core.sim import simulate_snippet
-from workflows.ray_env import RayConfig, init_ray
+from workflows.ray_env import RayConfig, map_rows_with_actors
 
 logger = logging.getLogger(__name__)
 
@@ -83,16 +82,7 @@ def run_simulate(cfg: SimulateConfig) -> list[dict]:
         raise ValueError(
             f"nothing to simulate (num_snippets={cfg.num_snippets}, replay_from={cfg.replay_from})"
         )
-    init_ray(cfg.ray)
-    ds = ray.data.from_items(rows, override_num_blocks=len(rows))
-    ds = ds.map_batches(
-        SimulateSnippets,
-        fn_constructor_kwargs={"cfg": cfg},
-        batch_size=1,
-        compute=ray.data.ActorPoolStrategy(size=min(cfg.ray.num_actors, len(rows))),
-        num_cpus=cfg.ray.cpus_per_actor,
-    )
-    results = sorted(ds.take_all(), key=lambda r: r["log_id"])
+    results = map_rows_with_actors(rows, SimulateSnippets, {"cfg": cfg}, cfg.ray)
     logger.info(
         "simulated %d snippets, %d sweeps, %d points into %s",
         len(results),
