@@ -33,7 +33,7 @@ def main() -> None:
         log = AV2Log.open(d, "bench")
         for name in ("weak", "strong"):
             cfg = detector_config(name)
-            model = PointPillars(cfg).eval()
+            model = PointPillars(cfg).fused()  # the inference path: BN folded, as load_detector returns it
             cache = SweepCache(log)
             inputs = [multi_frame_points(cache, f, cfg) for f in range(4, 4 + args.frames)]
             with torch.no_grad(), FlopCounterMode(display=False) as fc:

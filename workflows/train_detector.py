@@ -122,7 +122,7 @@ def run_train_detector(cfg: TrainDetectorConfig) -> Path:
 
 
 def load_detector(path: str | Path) -> PointPillars:
-    """A shipped or exported detector, loaded with ``weights_only=True``."""
+    """A shipped or exported detector for inference (BatchNorm folded), loaded with ``weights_only=True``."""
     if not Path(path).is_file():
         raise FileNotFoundError(f"detector checkpoint not found: {path}")
     state = torch.load(path, weights_only=True, map_location="cpu")
@@ -131,4 +131,4 @@ def load_detector(path: str | Path) -> PointPillars:
         model.load_state_dict(state["model"])
     except (KeyError, TypeError, RuntimeError) as err:
         raise ValueError(f"{path}: not a detector checkpoint of this code version: {err}") from err
-    return model.eval()
+    return model.fused()

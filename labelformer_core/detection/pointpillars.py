@@ -17,12 +17,14 @@ Decoding takes heatmap peaks (3x3 max-pool), then rotated NMS. The BEV grid is x
 
 from __future__ import annotations
 
+import copy
 from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
+from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from labelformer_core.geometry.nms import rotated_nms
 
@@ -58,11 +60,24 @@ class DetectorConfig:
         return 2
 
 
+# The two first-stage detectors of every refinement table (the paper's PointPillars and VoxelNeXt roles).
+# Weak: the CPU default, coarse grid, every 3rd point of the context sweeps (benchmarks/detector_speed.py).
 WEAK = DetectorConfig(
-    pillar_m=0.5, pillar_channels=24, stage_channels=(24, 48, 96), stage_depth=(1, 2, 2), neck_channels=32
+    pillar_m=0.5,
+    pillar_channels=24,
+    stage_channels=(24, 48, 96),
+    stage_depth=(1, 2, 2),
+    neck_channels=32,
+    context_stride=3,
 )
+# Strong: finer grid, wider and deeper, denser context.
 STRONG = DetectorConfig(
-    pillar_m=0.32, pillar_channels=32, stage_channels=(32, 64, 128), stage_depth=(2, 3, 3), neck_channels=64
+    pillar_m=0.4,
+    pillar_channels=32,
+    stage_channels=(32, 64, 128),
+    stage_depth=(2, 2, 2),
+    neck_channels=48,
+    context_stride=2,
 )
 
 
@@ -101,17 +116,49 @@ class PillarFeatureNet(nn.Module):
         ix = torch.floor((points[:, 0] - cfg.roi_x_m[0]) / cfg.pillar_m).long()
         iy = torch.floor((points[:, 1] - cfg.roi_y_m[0]) / cfg.pillar_m).long()
         inside = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)  # callers crop to the ROI; this guards the edges
-        points, ix, iy, batch_index = points[inside], ix[inside], iy[inside], batch_index[inside]
-        cx = cfg.roi_x_m[0] + (ix.to(points.dtype) + 0.5) * cfg.pillar_m
-        cy = cfg.roi_y_m[0] + (iy.to(points.dtype) + 0.5) * cfg.pillar_m
-        feats = torch.cat(
-            [points, (points[:, 0] - cx)[:, None], (points[:, 1] - cy)[:, None]], dim=1
-        )  # (P, 7)
-        f = self.norm(self.linear(feats))  # (P, C); the ReLU happens in the scatter below
+        if not bool(inside.all()):
+            points, ix, iy, batch_index = points[inside], ix[inside], iy[inside], batch_index[inside]
         cell = (batch_index * h + iy) * w + ix  # (P,)
-        bev = f.new_zeros(batch_size * h * w, f.shape[1])
+        if self.training:
+            cx = cfg.roi_x_m[0] + (ix.to(points.dtype) + 0.5) * cfg.pillar_m
+            cy = cfg.roi_y_m[0] + (iy.to(points.dtype) + 0.5) * cfg.pillar_m
+            feats = torch.cat([points, (points[:, 0] - cx)[:, None], (points[:, 1] - cy)[:, None]], dim=1)  # (P, 7)
+            f = self.norm(self.linear(feats))  # (P, C); the ReLU happens in the scatter below
+            bev = f.new_zeros(batch_size * h * w, f.shape[1])
+            bev.scatter_reduce_(0, cell[:, None].expand_as(f), f, reduce="amax", include_self=True)
+        else:
+            bev = self._eval_scatter(points, cell, batch_size * h * w)
+        return bev.view(batch_size, h, w, -1).permute(0, 3, 1, 2)  # (B, C, H, W), channels-last in memory
+
+    def _eval_scatter(self, points: torch.Tensor, cell: torch.Tensor, n_cells: int) -> torch.Tensor:
+        """The same pillar features with BN folded into the linear and the pillar-centre terms moved out.
+
+        With BN as ``a * y + b`` folded into ``W``: ``W [p, p_xy - c] = (W_p + W_xy) p - W_xy c``, and
+        ``c`` is constant within a pillar, so the max over a pillar's points is taken of ``(W_p + W_xy) p``
+        (5 inputs, no per-point concatenation) and ``b - W_xy c`` is added once per cell; empty cells
+        stay at -inf until the final ReLU makes them 0.
+        """
+        cfg = self.cfg
+        h, w = cfg.grid_hw
+        weight, bias = _folded_linear(self.linear, self.norm)  # (C, 7), (C,)
+        w_xy = weight[:, 5:7]  # (C, 2)
+        w_p = weight[:, :5].clone()
+        w_p[:, :2] += w_xy
+        f = points @ w_p.t()  # (P, C)
+        bev = f.new_full((n_cells, f.shape[1]), float("-inf"))
         bev.scatter_reduce_(0, cell[:, None].expand_as(f), f, reduce="amax", include_self=True)
-        return bev.view(batch_size, h, w, -1).permute(0, 3, 1, 2).contiguous()  # (B, C, H, W)
+        cells = torch.arange(h * w, device=points.device)
+        cx = cfg.roi_x_m[0] + ((cells % w).to(f.dtype) + 0.5) * cfg.pillar_m
+        cy = cfg.roi_y_m[0] + ((cells // w).to(f.dtype) + 0.5) * cfg.pillar_m
+        centre_term = bias - torch.stack([cx, cy], dim=1) @ w_xy.t()  # (H*W, C)
+        bev = bev.view(-1, h * w, f.shape[1]) + centre_term  # (B, H*W, C)
+        return bev.clamp_min_(0.0).view(n_cells, -1)
+
+
+def _folded_linear(linear: nn.Linear, norm: nn.BatchNorm1d) -> tuple[torch.Tensor, torch.Tensor]:
+    """Eval-mode ``norm(linear(x))`` as ``x @ W.T + b``."""
+    scale = norm.weight / torch.sqrt(norm.running_var + norm.eps)  # (C,)
+    return linear.weight * scale[:, None], norm.bias - norm.running_mean * scale
 
 
 class PointPillars(nn.Module):
@@ -161,6 +208,16 @@ class PointPillars(nn.Module):
         )  # (B, 3N, H/2, W/2)
         shared = self.shared(neck)
         return self.heatmap(shared), self.regression(shared)
+
+    def fused(self) -> PointPillars:
+        """An inference copy: every BatchNorm folded into the conv before it, channels-last convs (same outputs)."""
+        model = copy.deepcopy(self).eval()
+        for seq in model.modules():
+            if isinstance(seq, nn.Sequential) and len(seq) == 3 and isinstance(seq[1], nn.BatchNorm2d):
+                transpose = isinstance(seq[0], nn.ConvTranspose2d)
+                seq[0] = fuse_conv_bn_eval(seq[0], seq[1], transpose=transpose)
+                seq[1] = nn.Identity()
+        return model.to(memory_format=torch.channels_last)  # the pillar scatter already yields NHWC
 
 
 def crop_to_roi(points: torch.Tensor, cfg: DetectorConfig) -> torch.Tensor:

@@ -131,3 +131,50 @@ def test_points_outside_the_grid_are_ignored():
     h, w = SMALL.grid_hw
     assert bev.shape == (1, SMALL.pillar_channels, h, w)
     assert int((bev.abs().sum(1) > 0).sum()) <= 2  # (0, 0) and (0, -20) fall inside; the others are dropped
+
+
+def _randomise_batchnorm(model: torch.nn.Module) -> None:
+    g = torch.Generator().manual_seed(0)
+    for m in model.modules():
+        if isinstance(m, (torch.nn.BatchNorm1d, torch.nn.BatchNorm2d)):
+            m.running_mean.copy_(torch.randn(m.num_features, generator=g))
+            m.running_var.copy_(torch.rand(m.num_features, generator=g) + 0.5)
+            m.weight.data.copy_(torch.randn(m.num_features, generator=g))  # negative scales too
+            m.bias.data.copy_(torch.randn(m.num_features, generator=g))
+
+
+def test_eval_pillar_features_match_the_per_point_formula():
+    """The eval path (BN folded, pillar-centre terms per cell) equals ReLU(BN(Linear([p, p_xy - c]))) maxed per pillar."""
+    model = PointPillars(SMALL)
+    _randomise_batchnorm(model)
+    pfn = model.pfn.eval()
+    g = torch.Generator().manual_seed(1)
+    pts = torch.rand(3000, 5, generator=g) * torch.tensor([50.0, 30.0, 3.0, 1.0, 0.4]) - torch.tensor(
+        [25.0, 15.0, 1.0, 0.0, 0.2]
+    )
+    idx = torch.randint(0, 2, (3000,), generator=g)
+    h, w = SMALL.grid_hw
+    ix = torch.floor((pts[:, 0] - SMALL.roi_x_m[0]) / SMALL.pillar_m).long()
+    iy = torch.floor((pts[:, 1] - SMALL.roi_y_m[0]) / SMALL.pillar_m).long()
+    cx = SMALL.roi_x_m[0] + (ix + 0.5) * SMALL.pillar_m
+    cy = SMALL.roi_y_m[0] + (iy + 0.5) * SMALL.pillar_m
+    feats = torch.cat([pts, (pts[:, 0] - cx)[:, None], (pts[:, 1] - cy)[:, None]], dim=1)
+    with torch.no_grad():
+        f = torch.relu(pfn.norm(pfn.linear(feats)))
+        ref = torch.zeros(2 * h * w, f.shape[1])
+        ref.scatter_reduce_(0, ((idx * h + iy) * w + ix)[:, None].expand_as(f), f, reduce="amax")
+        ref = ref.view(2, h, w, -1).permute(0, 3, 1, 2)
+        torch.testing.assert_close(pfn(pts, idx, 2), ref, atol=1e-5, rtol=1e-5)
+
+
+def test_fused_model_matches_the_unfused_one():
+    model = PointPillars(SMALL)
+    _randomise_batchnorm(model)
+    model.eval()
+    fused = model.fused()
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fused.modules())
+    pts = torch.rand(2000, 5) * torch.tensor([50.0, 30.0, 2.0, 1.0, 0.0]) - torch.tensor([25.0, 15.0, 0.0, 0.0, 0.0])
+    with torch.no_grad():
+        a, b = model(pts, torch.zeros(2000, dtype=torch.long), 1), fused(pts, torch.zeros(2000, dtype=torch.long), 1)
+    torch.testing.assert_close(a[0], b[0], atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(a[1], b[1], atol=1e-4, rtol=1e-4)
