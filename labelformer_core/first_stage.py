@@ -13,9 +13,7 @@ from labelformer_core.tracking.tracker import Track, TrackerConfig, track_object
 AUTO_LABEL_CATEGORY = "VEHICLE"
 
 
-def first_stage_tracks(
-    model: PointPillars, log: AV2Log, tracker: TrackerConfig | None = None
-) -> list[Track]:
+def first_stage_tracks(model: PointPillars, log: AV2Log, tracker: TrackerConfig | None = None) -> list[Track]:
     return track_objects(detect_log(model, log), tracker or TrackerConfig())
 
 

@@ -173,8 +173,13 @@ def test_fused_model_matches_the_unfused_one():
     model.eval()
     fused = model.fused()
     assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fused.modules())
-    pts = torch.rand(2000, 5) * torch.tensor([50.0, 30.0, 2.0, 1.0, 0.0]) - torch.tensor([25.0, 15.0, 0.0, 0.0, 0.0])
+    pts = torch.rand(2000, 5) * torch.tensor([50.0, 30.0, 2.0, 1.0, 0.0]) - torch.tensor(
+        [25.0, 15.0, 0.0, 0.0, 0.0]
+    )
     with torch.no_grad():
-        a, b = model(pts, torch.zeros(2000, dtype=torch.long), 1), fused(pts, torch.zeros(2000, dtype=torch.long), 1)
+        a, b = (
+            model(pts, torch.zeros(2000, dtype=torch.long), 1),
+            fused(pts, torch.zeros(2000, dtype=torch.long), 1),
+        )
     torch.testing.assert_close(a[0], b[0], atol=1e-4, rtol=1e-4)
     torch.testing.assert_close(a[1], b[1], atol=1e-4, rtol=1e-4)
