@@ -26,6 +26,7 @@ from labelformer_core.detection.inputs import (
 )
 from labelformer_core.detection.pointpillars import DetectorConfig, PointPillars, config_to_dict, crop_to_roi
 from labelformer_core.io.av2 import AV2Log
+from labelformer_core.schedule import warmup_cosine_lr
 
 logger = logging.getLogger(__name__)
 
@@ -77,11 +78,7 @@ def iter_samples(
 
 
 def lr_at(step: int, total: int, cfg: DetectorTrainConfig) -> float:
-    """Linear warm-up, then cosine to lr / 10."""
-    if step < cfg.warmup_steps:
-        return cfg.lr * (step + 1) / cfg.warmup_steps
-    frac = min(1.0, (step - cfg.warmup_steps) / max(1, total - cfg.warmup_steps))
-    return cfg.lr * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * frac)))
+    return warmup_cosine_lr(step, total, cfg.lr, cfg.warmup_steps)
 
 
 def train_detector(

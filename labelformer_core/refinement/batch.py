@@ -1,0 +1,93 @@
+"""A padded batch of tracks for the refiners: tracks of different lengths, one tensor set.
+
+Tracks are padded at the end to the longest one; ``mask`` marks the real frames. Points are not
+padded: all frames' points are concatenated and ``point_frame`` says which (track, frame) slot,
+as ``b * T + t``, each point belongs to.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from labelformer_core.tracks import TrackRow
+
+
+@dataclass(frozen=True)
+class TrackBatch:
+    boxes: torch.Tensor  # (B, T, 7) trajectory frame x, y, z, l, w, h, yaw; zeros where padded
+    mask: torch.Tensor  # (B, T) bool, True on real frames
+    points: torch.Tensor  # (P, 4) trajectory frame x, y, z, t
+    point_frame: torch.Tensor  # (P,) int64 slot b * T + t
+    gt_boxes: torch.Tensor | None = None  # (B, T, 7), NaN rows where there is no ground truth
+
+    def __post_init__(self) -> None:
+        b, t = self.mask.shape
+        if (
+            self.boxes.shape != (b, t, 7)
+            or self.points.shape[1:] != (4,)
+            or len(self.point_frame) != len(self.points)
+        ):
+            raise ValueError(
+                f"TrackBatch: boxes {tuple(self.boxes.shape)}, mask {(b, t)}, points {tuple(self.points.shape)}, "
+                f"point_frame {tuple(self.point_frame.shape)} do not agree"
+            )
+        if self.gt_boxes is not None and self.gt_boxes.shape != (b, t, 7):
+            raise ValueError(f"TrackBatch: gt_boxes {tuple(self.gt_boxes.shape)} != {(b, t, 7)}")
+
+    @property
+    def lengths(self) -> torch.Tensor:
+        return self.mask.sum(dim=1)
+
+    def to(self, device: torch.device | str) -> TrackBatch:
+        move = lambda x: None if x is None else x.to(device)  # noqa: E731
+        return TrackBatch(
+            move(self.boxes), move(self.mask), move(self.points), move(self.point_frame), move(self.gt_boxes)
+        )
+
+
+def collate(
+    boxes: list[np.ndarray],
+    points: list[list[np.ndarray]],
+    gt_boxes: list[np.ndarray] | None = None,
+) -> TrackBatch:
+    """Per track: boxes (M, 7), each frame's points (n_i, 4), optionally ground truth (M, 7)."""
+    if not boxes:
+        raise ValueError("collate: no tracks")
+    t_max = max(len(b) for b in boxes)
+    b_n = len(boxes)
+    out_boxes = np.zeros((b_n, t_max, 7), np.float32)
+    out_gt = np.full((b_n, t_max, 7), np.nan, np.float32)
+    mask = np.zeros((b_n, t_max), bool)
+    pts, slots = [], []
+    for i, (bx, frames) in enumerate(zip(boxes, points)):
+        m = len(bx)
+        if m == 0 or len(frames) != m:
+            raise ValueError(f"collate: track {i} has {m} boxes and {len(frames)} point frames")
+        out_boxes[i, :m] = bx
+        mask[i, :m] = True
+        if gt_boxes is not None:
+            out_gt[i, :m] = gt_boxes[i]
+        for t, p in enumerate(frames):
+            pts.append(p)
+            slots.append(np.full(len(p), i * t_max + t, np.int64))
+    return TrackBatch(
+        boxes=torch.from_numpy(out_boxes),
+        mask=torch.from_numpy(mask),
+        points=torch.from_numpy(
+            np.concatenate(pts).astype(np.float32) if pts else np.zeros((0, 4), np.float32)
+        ),
+        point_frame=torch.from_numpy(np.concatenate(slots) if slots else np.zeros(0, np.int64)),
+        gt_boxes=torch.from_numpy(out_gt) if gt_boxes is not None else None,
+    )
+
+
+def collate_rows(rows: list[TrackRow], with_gt: bool = False) -> TrackBatch:
+    """Track rows (trajectory frame already) -> one padded batch."""
+    return collate(
+        [r.traj_boxes for r in rows],
+        [[r.frame_points(i) for i in range(len(r.timestamps_ns))] for r in rows],
+        [r.gt_traj_boxes for r in rows] if with_gt else None,
+    )

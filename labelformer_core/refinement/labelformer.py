@@ -1,0 +1,271 @@
+"""LabelFormer (paper §3.2, supp. A): refine a whole object trajectory with one transformer.
+
+    flip vote        headings inconsistent with the majority are turned by 180 deg
+    box encoder      a_i = Linear(x, y, l, w, yaw)                                 (D,)
+    point encoder    object-frame points of frame i -> p_i (point_encoder.py)       (D',)
+    fusion           f_i = a_i + MLP(p_i)                                           (D,)
+    L blocks         h' = LN(g) + MHA(LN(g)) with ALiBi bias -m|i - j|, key padding mask
+                     g  = LN(h') + FFN(LN(h')), FFN 256 -> 512 -> 256, dropout 0.1 (the paper's equations)
+    decoders         per frame (dx, dy, dyaw) = MLP(g_i); (dl, dw) = MLP(mean_i g_i)
+    output           x + dx, y + dy, yaw + dyaw; one size mean(l) + dl, mean(w) + dw for all frames;
+                     z per frame and h = mean(h) are kept from the initialisation
+
+Every frame is encoded on its own and attention is masked to the track's real frames, so a track
+gives the same output alone or in a padded batch.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from labelformer_core.geometry.iou import aligned_bev_iou
+from labelformer_core.refinement.batch import TrackBatch
+from labelformer_core.refinement.point_encoder import PointEncoder, PointEncoderConfig
+
+
+@dataclass(frozen=True)
+class LabelFormerConfig:
+    d_model: int = 256
+    n_heads: int = 4
+    n_blocks: int = 6
+    ffn_dim: int = 512
+    dropout: float = 0.1
+    points: PointEncoderConfig = field(default_factory=PointEncoderConfig)
+    # ablations (paper Table 3, supp. Tables 6-7); the defaults are the paper's model
+    use_boxes: bool = True
+    use_points: bool = True
+    mixer: str = "attention"  # "attention" | "mlp" (per-frame blocks, no cross-frame reasoning)
+    positions: str = "alibi"  # "alibi" | "absolute" (sinusoidal frame-index embedding)
+
+    def __post_init__(self) -> None:
+        if self.d_model % self.n_heads:
+            raise ValueError(f"d_model {self.d_model} is not divisible by n_heads {self.n_heads}")
+        if self.mixer not in ("attention", "mlp") or self.positions not in ("alibi", "absolute"):
+            raise ValueError(
+                f"mixer must be attention|mlp and positions alibi|absolute, got {self.mixer}, {self.positions}"
+            )
+        if not (self.use_boxes or self.use_points):
+            raise ValueError("LabelFormer needs box or point features (or both)")
+
+
+PAPER = LabelFormerConfig()
+CPU = LabelFormerConfig(
+    d_model=128,
+    n_heads=4,
+    n_blocks=4,
+    ffn_dim=256,
+    points=PointEncoderConfig(
+        voxel_m=0.2,
+        stem_channels=(32, 32, 32),
+        stage_blocks=(1, 1, 1),
+        stage_channels=(48, 64, 96),
+        fpn_channels=64,
+    ),
+)
+
+
+def labelformer_config(name: str) -> LabelFormerConfig:
+    """``paper`` (exact sizes, for a GPU) or ``cpu`` (the same code, smaller grid and widths)."""
+    configs = {"paper": PAPER, "cpu": CPU}
+    if name not in configs:
+        raise ValueError(f"unknown LabelFormer config '{name}' (paper, cpu)")
+    return configs[name]
+
+
+def config_to_dict(cfg: LabelFormerConfig) -> dict:
+    """Plain lists and numbers, safe in a ``weights_only=True`` checkpoint."""
+    d = asdict(cfg)
+    d["points"] = {k: list(v) if isinstance(v, tuple) else v for k, v in d["points"].items()}
+    return d
+
+
+def config_from_dict(d: dict) -> LabelFormerConfig:
+    points = PointEncoderConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["points"].items()})
+    return LabelFormerConfig(**{**d, "points": points})
+
+
+def flip_vote(yaw: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """(B, T) headings -> the same with those against each track's majority direction turned by pi.
+
+    The majority is taken over the sign of cos(yaw_i - yaw_ref), yaw_ref the track's middle frame;
+    a tie keeps the middle frame's direction.
+    """
+    mid = (mask.sum(dim=1) // 2).clamp(min=0)  # (B,)
+    ref = yaw.gather(1, mid[:, None])  # (B, 1)
+    agree = torch.cos(yaw - ref) >= 0  # (B, T)
+    votes = torch.where(mask, torch.where(agree, 1, -1), 0).sum(dim=1, keepdim=True)  # (B, 1)
+    majority_agrees = votes >= 0
+    flip = (agree != majority_agrees) & mask
+    out = torch.where(flip, yaw + math.pi, yaw)
+    return torch.atan2(torch.sin(out), torch.cos(out))
+
+
+def alibi_slopes(n_heads: int) -> torch.Tensor:
+    """ALiBi's geometric per-head slopes 2^(-8 h / H), h = 1..H (Press et al. 2022)."""
+    return torch.tensor([2.0 ** (-8.0 * (h + 1) / n_heads) for h in range(n_heads)])
+
+
+def to_object_frame(points: torch.Tensor, slot: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
+    """Trajectory-frame points (P, 4) -> each one's frame's box frame: x along the box, z from its bottom."""
+    b = boxes.reshape(-1, 7)[slot]  # (P, 7)
+    c, s = torch.cos(b[:, 6]), torch.sin(b[:, 6])
+    dx, dy = points[:, 0] - b[:, 0], points[:, 1] - b[:, 1]
+    return torch.stack(
+        [c * dx + s * dy, -s * dx + c * dy, points[:, 2] - (b[:, 2] - b[:, 5] / 2), points[:, 3]], dim=1
+    )
+
+
+class Block(nn.Module):
+    """One attention block as the paper writes it (LN'd residuals); ``mixer='mlp'`` drops the attention."""
+
+    def __init__(self, cfg: LabelFormerConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.d_model
+        self.norm1, self.norm2 = nn.LayerNorm(d), nn.LayerNorm(d)
+        self.qkv = nn.Linear(d, 3 * d)
+        self.proj = nn.Linear(d, d)
+        self.ffn = nn.Sequential(
+            nn.Linear(d, cfg.ffn_dim), nn.ReLU(inplace=True), nn.Dropout(cfg.dropout), nn.Linear(cfg.ffn_dim, d), nn.Dropout(cfg.dropout)
+        )  # fmt: skip
+
+    def forward(self, g: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+        """g (B, T, D), bias (B, H, T, T) additive (ALiBi + key padding) -> (B, T, D)."""
+        x = self.norm1(g)
+        if self.cfg.mixer == "attention":
+            b, t, d = x.shape
+            q, k, v = (
+                self.qkv(x).view(b, t, 3, self.cfg.n_heads, d // self.cfg.n_heads).permute(2, 0, 3, 1, 4)
+            )  # 3 x (B, H, T, d/H)
+            drop = self.cfg.dropout if self.training else 0.0
+            h = F.scaled_dot_product_attention(q, k, v, attn_mask=bias, dropout_p=drop)  # (B, H, T, d/H)
+            x = x + self.proj(h.transpose(1, 2).reshape(b, t, d))  # (B, T, D)
+        x = self.norm2(x)
+        return x + self.ffn(x)
+
+
+def _mlp(cin: int, hidden: int, cout: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(cin, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, cout))
+
+
+@dataclass(frozen=True)
+class Refinement:
+    boxes: torch.Tensor  # (B, T, 7) refined, trajectory frame (padded slots hold the initial boxes)
+    init_boxes: torch.Tensor  # (B, T, 7) the initialisation after the flip vote
+
+
+class LabelFormer(nn.Module):
+    def __init__(self, cfg: LabelFormerConfig, point_encoder: PointEncoder | None = None) -> None:
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.d_model
+        self.box_encoder = nn.Linear(5, d)
+        self.point_encoder = point_encoder or PointEncoder(cfg.points)
+        self.point_fusion = _mlp(cfg.points.fpn_channels, d, d)
+        self.blocks = nn.ModuleList([Block(cfg) for _ in range(cfg.n_blocks)])
+        self.norm = nn.LayerNorm(d)
+        self.pose_head = _mlp(d, d, 3)
+        self.size_head = _mlp(d, d, 2)
+        self.register_buffer("slopes", alibi_slopes(cfg.n_heads), persistent=False)
+        for head in (self.pose_head, self.size_head):  # start at the initialisation
+            nn.init.zeros_(head[-1].weight)
+            nn.init.zeros_(head[-1].bias)
+
+    def _bias(self, mask: torch.Tensor) -> torch.Tensor:
+        """(B, T) -> (B, H, T, T): ALiBi -m|i - j| (when enabled) plus -inf on padded keys."""
+        t = mask.shape[1]
+        pos = torch.arange(t, device=mask.device, dtype=torch.float32)
+        dist = (pos[None, :] - pos[:, None]).abs()  # (T, T)
+        bias = (
+            -self.slopes[:, None, None] * dist
+            if self.cfg.positions == "alibi"
+            else torch.zeros(1, t, t, device=mask.device)
+        )
+        keys = torch.where(mask, 0.0, float("-inf"))[:, None, None, :]  # (B, 1, 1, T)
+        return bias[None] + keys  # (B, H, T, T)
+
+    def _absolute_positions(self, t: int, device: torch.device) -> torch.Tensor:
+        d = self.cfg.d_model
+        pos = torch.arange(t, device=device, dtype=torch.float32)[:, None]  # (T, 1)
+        freq = torch.exp(torch.arange(0, d, 2, device=device, dtype=torch.float32) * (-math.log(10000.0) / d))
+        return torch.cat([torch.sin(pos * freq), torch.cos(pos * freq)], dim=1)  # (T, D)
+
+    def forward(self, batch: TrackBatch) -> Refinement:
+        cfg, mask = self.cfg, batch.mask
+        b, t = mask.shape
+        yaw = flip_vote(batch.boxes[..., 6], mask)
+        init = torch.cat([batch.boxes[..., :6], yaw[..., None]], dim=-1)  # (B, T, 7)
+        tokens = init.new_zeros(b, t, cfg.d_model)
+        if cfg.use_boxes:
+            tokens = tokens + self.box_encoder(init[..., [0, 1, 3, 4, 6]])  # (B, T, D)
+        if cfg.use_points:
+            real = mask.reshape(-1).nonzero().squeeze(1)  # (F,) slots of the real frames
+            compact = torch.full((b * t,), -1, dtype=torch.long, device=mask.device)
+            compact[real] = torch.arange(len(real), device=mask.device)
+            keep = compact[batch.point_frame] >= 0
+            slot = batch.point_frame[keep]
+            obj = to_object_frame(batch.points[keep], slot, init)  # (P, 4)
+            p = self.point_encoder(obj, compact[slot], len(real))  # (F, D')
+            fused = tokens.new_zeros(b * t, cfg.d_model)
+            fused[real] = self.point_fusion(p)
+            tokens = tokens + fused.view(b, t, -1)  # (B, T, D)
+        if cfg.positions == "absolute":
+            tokens = tokens + self._absolute_positions(t, tokens.device)
+        bias = self._bias(mask)
+        g = tokens
+        for block in self.blocks:
+            g = block(g, bias)
+        g = self.norm(g)  # (B, T, D)
+        pose = self.pose_head(g)  # (B, T, 3)
+        m = mask[..., None].to(g.dtype)  # (B, T, 1)
+        n = m.sum(dim=1).clamp(min=1.0)  # (B, 1)
+        size = self.size_head((g * m).sum(dim=1) / n)  # (B, 2)
+        mean_lwh = (init[..., 3:6] * m).sum(dim=1) / n  # (B, 3)
+        lw = (mean_lwh[:, :2] + size).clamp(min=0.1)  # (B, 2)
+        refined = torch.stack(
+            [
+                init[..., 0] + pose[..., 0],
+                init[..., 1] + pose[..., 1],
+                init[..., 2],
+                lw[:, None, 0].expand(b, t),
+                lw[:, None, 1].expand(b, t),
+                mean_lwh[:, None, 2].expand(b, t),
+                init[..., 6] + pose[..., 2],
+            ],
+            dim=-1,
+        )  # (B, T, 7)
+        refined = torch.where(mask[..., None], refined, init)
+        return Refinement(refined, init)
+
+
+def refinement_loss(
+    out: Refinement, gt: torch.Tensor, mask: torch.Tensor, reg_weight: float = 0.1
+) -> torch.Tensor:
+    """Supp. A: lambda * smoothL1(x, y, l, w) + smoothL1(sin 2yaw, cos 2yaw) + (1 - IoU) of the axis-aligned boxes.
+
+    Each track's loss is the mean over its frames that have ground truth (``gt`` rows are NaN
+    elsewhere), as the paper's 1/M sums; the batch loss is the mean over tracks. The paper writes
+    the IoU term as IoU; minimising it needs 1 - IoU.
+    """
+    valid = mask & torch.isfinite(gt).all(dim=-1)  # (B, T)
+    has_gt = valid.any(dim=1)  # (B,)
+    if not bool(has_gt.any()):
+        return out.boxes.sum() * 0.0
+    g = torch.where(valid[..., None], gt, out.boxes.detach())  # (B, T, 7), no NaN anywhere
+    p = out.boxes
+    reg = F.smooth_l1_loss(p[..., [0, 1, 3, 4]], g[..., [0, 1, 3, 4]], reduction="none").sum(dim=-1)  # (B, T)
+    two_p, two_g = 2 * p[..., 6], 2 * g[..., 6]
+    ang = F.smooth_l1_loss(
+        torch.stack([torch.sin(two_p), torch.cos(two_p)], dim=-1),
+        torch.stack([torch.sin(two_g), torch.cos(two_g)], dim=-1),
+        reduction="none",
+    ).sum(dim=-1)  # (B, T)
+    iou = aligned_bev_iou(p[..., [0, 1, 3, 4]], g[..., [0, 1, 3, 4]])  # (B, T)
+    per_frame = (reg_weight * reg + ang + (1.0 - iou)) * valid
+    per_track = per_frame.sum(dim=1) / valid.sum(dim=1).clamp(min=1)  # (B,)
+    return per_track[has_gt].mean()

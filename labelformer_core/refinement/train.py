@@ -1,0 +1,147 @@
+"""LabelFormer training, framework-free (paper §3.3, supp. A): the loop, its schedule and checkpoints.
+
+The Ray Train job (``workflows/train_refiner.py``) supplies ``report``; the same loop runs in one
+process in tests. The training set is first-stage tracks of labelled logs associated with ground
+truth (false positives, ``gt_uuid == ''``, are excluded, as supp. C says). Each epoch visits every
+track once in a random order, in batches of tracks of similar length (little padding).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from labelformer_core.geometry.iou import bev_iou_pairs_torch
+from labelformer_core.refinement.augment import AugmentConfig, augment
+from labelformer_core.refinement.batch import collate
+from labelformer_core.refinement.labelformer import LabelFormer, config_to_dict, refinement_loss
+from labelformer_core.schedule import warmup_cosine_lr
+from labelformer_core.tracks import TrackRow
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RefinerTrainConfig:
+    epochs: int = 50
+    max_steps: int = 0  # > 0: stop after this many optimizer steps
+    time_budget_s: float = 0.0  # > 0: stop (and checkpoint) when the wall time is spent
+    batch_size: int = 8  # tracks per step
+    lr: float = 5e-5  # AdamW, paper supp. A
+    weight_decay: float = 1e-5
+    warmup_steps: int = 100
+    grad_clip: float = 5.0
+    reg_weight: float = 0.1  # lambda of the x, y, l, w smooth-L1 terms
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    checkpoint_every_steps: int = 200
+    seed: int = 0
+
+
+def true_positive_tracks(rows: Sequence[TrackRow]) -> list[TrackRow]:
+    """The tracks associated with ground truth; the rest are first-stage false positives."""
+    return [r for r in rows if r.gt_uuid and np.isfinite(r.gt_traj_boxes).all(axis=1).any()]
+
+
+def length_batches(lengths: np.ndarray, batch_size: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """Indices in batches of similar length: shuffle, sort within chunks of 8 batches, shuffle the batches."""
+    order = rng.permutation(len(lengths))
+    chunk = batch_size * 8
+    batches = []
+    for s in range(0, len(order), chunk):
+        part = order[s : s + chunk]
+        part = part[np.argsort(lengths[part], kind="stable")]
+        batches += [part[i : i + batch_size] for i in range(0, len(part), batch_size)]
+    return [batches[i] for i in rng.permutation(len(batches))]
+
+
+def train_refiner(
+    model: LabelFormer,
+    rows: Sequence[TrackRow],
+    cfg: RefinerTrainConfig,
+    report: Callable[[dict, dict | None], None],
+    state: dict | None = None,
+) -> dict:
+    """Train ``model`` on associated track rows; ``report(metrics, checkpoint_state_or_None)`` every
+    20 steps, with a checkpoint every ``checkpoint_every_steps`` and at the end. ``state`` resumes."""
+    rows = true_positive_tracks(rows)
+    if not rows:
+        raise ValueError("no track associated with ground truth: nothing to train the refiner on")
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    step, epoch = 0, 0
+    if state is not None:
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        step, epoch = int(state["step"]), int(state["epoch"])
+    lengths = np.array([len(r.timestamps_ns) for r in rows])
+    steps_per_epoch = int(np.ceil(len(rows) / cfg.batch_size))
+    total = cfg.max_steps or cfg.epochs * steps_per_epoch
+    logger.info(
+        "refiner training: %d tracks, %d steps per epoch, %d steps", len(rows), steps_per_epoch, total
+    )
+    t0 = time.monotonic()
+    model.train()
+
+    def checkpoint() -> dict:
+        return {
+            "model": model.state_dict(),
+            "optimizer": opt.state_dict(),
+            "step": step,
+            "epoch": epoch,
+            "config": config_to_dict(model.cfg),
+        }
+
+    done = False
+    last: dict = {"step": step, "epoch": epoch, "loss": float("nan")}
+    running, ious = [], []
+    while epoch < cfg.epochs and not done:
+        rng = np.random.default_rng([cfg.seed, epoch])
+        for idx in length_batches(lengths, cfg.batch_size, rng):
+            tracks = [augment(rows[i], rng, cfg.augment) for i in idx]
+            batch = collate(
+                [t.boxes for t in tracks], [t.points for t in tracks], [t.gt_boxes for t in tracks]
+            )
+            for g in opt.param_groups:
+                g["lr"] = warmup_cosine_lr(step, total, cfg.lr, cfg.warmup_steps)
+            out = model(batch)
+            loss = refinement_loss(out, batch.gt_boxes, batch.mask, cfg.reg_weight)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+            opt.step()
+            step += 1
+            running.append(float(loss.detach()))
+            ious.append(_batch_iou(out.boxes.detach(), batch.gt_boxes, batch.mask))
+            out_of_time = cfg.time_budget_s > 0 and time.monotonic() - t0 > cfg.time_budget_s
+            done = step >= total or out_of_time
+            if step % 20 == 0 or done:
+                last = {
+                    "step": step,
+                    "epoch": epoch,
+                    "loss": float(np.mean(running)),
+                    "train_iou": float(np.nanmean(ious)),
+                    "lr": warmup_cosine_lr(step, total, cfg.lr, cfg.warmup_steps),
+                    "elapsed_s": time.monotonic() - t0,
+                }
+                running, ious = [], []
+                report(last, checkpoint() if (step % cfg.checkpoint_every_steps == 0 or done) else None)
+            if done:
+                break
+        else:
+            epoch += 1
+    if not done:  # every epoch ran: the final checkpoint
+        report({**last, "epoch": epoch}, checkpoint())
+    return checkpoint()
+
+
+def _batch_iou(boxes: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor) -> float:
+    """Mean rotated BEV IoU of the refined boxes over the frames with ground truth (for progress only)."""
+    valid = mask & torch.isfinite(gt).all(dim=-1)
+    if not bool(valid.any()):
+        return float("nan")
+    cols = [0, 1, 3, 4, 6]
+    return float(bev_iou_pairs_torch(boxes[valid][:, cols].double(), gt[valid][:, cols].double()).mean())

@@ -1,0 +1,171 @@
+import dataclasses
+import io
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from labelformer_core.geometry.iou import bev_iou_pairs
+from labelformer_core.refinement.batch import collate
+from labelformer_core.refinement.labelformer import (
+    CPU,
+    LabelFormer,
+    Refinement,
+    config_from_dict,
+    config_to_dict,
+    flip_vote,
+    refinement_loss,
+)
+from labelformer_core.refinement.point_encoder import PointEncoderConfig, centre_feature
+
+TINY = dataclasses.replace(
+    CPU,
+    d_model=32,
+    n_blocks=2,
+    ffn_dim=64,
+    points=PointEncoderConfig(
+        voxel_m=0.4,
+        stem_channels=(8, 8, 8),
+        stage_blocks=(1, 1, 1),
+        stage_channels=(16, 16, 16),
+        fpn_channels=16,
+    ),
+)
+
+
+def synthetic_track(m: int, rng: np.random.Generator, noise: float = 0.3):
+    """A car driving along x: ground truth, a noisy initialisation, and points on the two visible sides."""
+    gt = np.zeros((m, 7))
+    gt[:, 0] = np.linspace(-0.5 * m, 0.5 * m, m)
+    gt[:, 3:6] = (4.6, 1.9, 1.5)
+    gt[:, 2] = 0.75
+    init = gt.copy()
+    init[:, :2] += rng.normal(0, noise, (m, 2))
+    init[:, 3] += rng.normal(0, 0.3)
+    init[:, 6] += rng.normal(0, 0.05, m)
+    points = []
+    for b in gt:
+        n = 150
+        along = rng.uniform(-b[3] / 2, b[3] / 2, n)
+        side = np.c_[b[0] + along, np.full(n, b[1] + b[4] / 2), rng.uniform(0, b[5], n)]
+        back = np.c_[
+            np.full(n // 2, b[0] - b[3] / 2),
+            b[1] + rng.uniform(-b[4] / 2, b[4] / 2, n // 2),
+            rng.uniform(0, b[5], n // 2),
+        ]
+        xyz = np.r_[side, back]
+        points.append(np.c_[xyz, np.zeros(len(xyz))].astype(np.float32))
+    return init, points, gt
+
+
+def test_padding_invariance_batch_equals_each_track_alone():
+    torch.manual_seed(0)
+    model = LabelFormer(TINY).eval()
+    for p in model.parameters():  # the heads start at zero: make every path matter
+        p.data.normal_(0, 0.1)
+    rng = np.random.default_rng(0)
+    tracks = [synthetic_track(m, rng) for m in (9, 1, 4, 17)]
+    with torch.no_grad():
+        together = model(collate([t[0] for t in tracks], [t[1] for t in tracks])).boxes
+        for i, (init, pts, _) in enumerate(tracks):
+            alone = model(collate([init], [pts])).boxes[0]
+            torch.testing.assert_close(together[i, : len(init)], alone, atol=1e-5, rtol=0)
+            assert not torch.allclose(alone, torch.as_tensor(init, dtype=torch.float32), atol=1e-3)
+
+
+def test_flip_vote_turns_the_minority():
+    yaw = torch.tensor([[0.1, math.pi - 0.1, 0.0, -0.05, 0.0]])
+    mask = torch.tensor([[True, True, True, True, False]])
+    out = flip_vote(yaw, mask)
+    torch.testing.assert_close(out[0, :4], torch.tensor([0.1, -0.1, 0.0, -0.05]))
+    # the middle frame is the odd one out: the majority still wins
+    yaw = torch.tensor([[math.pi, math.pi + 0.1, 0.0, math.pi - 0.1]])
+    out = flip_vote(yaw, torch.ones(1, 4, dtype=torch.bool))
+    assert (torch.cos(out - math.pi) > 0.99).all()
+
+
+def test_loss_on_hand_built_boxes():
+    gt = torch.tensor([[[0.0, 0.0, 0.0, 4.0, 2.0, 1.5, 0.0]]])
+    mask = torch.ones(1, 1, dtype=torch.bool)
+    assert float(refinement_loss(Refinement(gt.clone(), gt), gt, mask)) == pytest.approx(0.0, abs=1e-6)
+    shifted = gt.clone()
+    shifted[..., 0] = 1.0
+    # lambda * smoothL1(1) = 0.1 * 0.5; IoU of 4x2 boxes 1 m apart = 6 / 10 -> 1 - IoU = 0.4
+    assert float(refinement_loss(Refinement(shifted, gt), gt, mask)) == pytest.approx(0.45, abs=1e-6)
+    turned = gt.clone()
+    turned[..., 6] = (
+        math.pi / 2
+    )  # sin 2yaw 0 -> 0, cos 2yaw 1 -> -1: smoothL1(2) = 1.5; IoU 4x2 vs 4x2 axis-aligned unchanged
+    assert float(refinement_loss(Refinement(turned, gt), gt, mask)) == pytest.approx(1.5, abs=1e-6)
+    nan_gt = torch.full_like(gt, float("nan"))  # no ground truth: no loss, no NaN
+    assert float(refinement_loss(Refinement(shifted, gt), nan_gt, mask)) == 0.0
+
+
+def test_centre_feature_reads_the_exact_centre():
+    fmap = torch.arange(4 * 6, dtype=torch.float32).view(1, 1, 4, 6)
+    assert float(centre_feature(fmap)[0, 0]) == pytest.approx((8 + 9 + 14 + 15) / 4)
+    assert float(centre_feature(torch.arange(9.0).view(1, 1, 3, 3))[0, 0]) == 4.0
+
+
+def test_tiny_overfit_loss_falls_iou_rises():
+    torch.manual_seed(0)
+    rng = np.random.default_rng(1)
+    tracks = [synthetic_track(m, rng) for m in (12, 8, 15, 10)]
+    batch = collate([t[0] for t in tracks], [t[1] for t in tracks], [t[2] for t in tracks])
+    model = LabelFormer(dataclasses.replace(TINY, dropout=0.0))
+    opt = torch.optim.AdamW(model.parameters(), lr=2e-3)
+    losses = []
+    for _ in range(80):
+        loss = refinement_loss(model(batch), batch.gt_boxes, batch.mask)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert np.mean(losses[-5:]) < 0.5 * losses[0]
+    cols = [0, 1, 3, 4, 6]
+    m = batch.mask.numpy()
+    with torch.no_grad():
+        refined = model.eval()(batch).boxes.numpy()[m][:, cols]
+    init, gt = batch.boxes.numpy()[m][:, cols], batch.gt_boxes.numpy()[m][:, cols]
+    assert bev_iou_pairs(refined, gt).mean() > bev_iou_pairs(init, gt).mean() + 0.1
+
+
+def test_checkpoint_round_trip_weights_only():
+    model = LabelFormer(TINY).eval()
+    buf = io.BytesIO()
+    torch.save({"model": model.state_dict(), "config": config_to_dict(model.cfg)}, buf)
+    buf.seek(0)
+    state = torch.load(buf, weights_only=True)
+    again = LabelFormer(config_from_dict(state["config"]))
+    again.load_state_dict(state["model"])
+    assert again.cfg == model.cfg
+    rng = np.random.default_rng(2)
+    init, pts, _ = synthetic_track(5, rng)
+    with torch.no_grad():
+        torch.testing.assert_close(
+            model(collate([init], [pts])).boxes, again.eval()(collate([init], [pts])).boxes
+        )
+
+
+@pytest.mark.parametrize(
+    "variant", [dict(use_points=False), dict(use_boxes=False), dict(mixer="mlp"), dict(positions="absolute")]
+)
+def test_ablation_variants_run(variant):
+    model = LabelFormer(dataclasses.replace(TINY, **variant)).eval()
+    rng = np.random.default_rng(3)
+    init, pts, _ = synthetic_track(6, rng)
+    with torch.no_grad():
+        out = model(collate([init], [pts])).boxes
+    assert out.shape == (1, 6, 7) and torch.isfinite(out).all()
+
+
+def test_track_with_no_points_and_bad_config():
+    model = LabelFormer(TINY).eval()
+    init = np.zeros((3, 7))
+    init[:, 3:6] = (4.0, 2.0, 1.5)
+    with torch.no_grad():
+        out = model(collate([init], [[np.zeros((0, 4), np.float32)] * 3])).boxes
+    assert torch.isfinite(out).all()
+    with pytest.raises(ValueError, match="n_heads"):
+        dataclasses.replace(TINY, n_heads=5)
