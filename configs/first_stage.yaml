@@ -1,6 +1,7 @@
 # labelformer first-stage input=<dir> output=<dir> [detector=models/detector_highway.pt]
 detector: models/detector_urban.pt
 threads_per_actor: 1
+track_rows: false  # true: also write <output>/<log_id>/track_rows.feather (the refiner's input)
 tracker:
   nms_iou: 0.1
   tracklet_nms_iou: 0.1

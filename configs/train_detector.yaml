@@ -3,9 +3,10 @@
 #   labelformer train-detector "data=[data/urban-train]" out=models/detector_urban.pt name=detector-urban
 detector: weak
 storage: out/ray_train
-num_workers: 1
-cpus_per_worker: 1.0
-threads: 2
+resources:
+  num_workers: 1
+  cpus_per_worker: 1.0
+  threads: 2
 train:
   max_steps: 1100
   time_budget_s: 1560

@@ -5,16 +5,20 @@ from __future__ import annotations
 import numpy as np
 
 from labelformer_core.detection.infer import detect_log
+from labelformer_core.detection.inputs import SweepCache
 from labelformer_core.detection.pointpillars import PointPillars
-from labelformer_core.geometry.transforms import transform_boxes
+from labelformer_core.geometry.transforms import SE3, transform_boxes
 from labelformer_core.io.av2 import AV2Log, Cuboids, EgoPoses, LogWriter
 from labelformer_core.tracking.tracker import Track, TrackerConfig, track_objects
+from labelformer_core.tracks import TrackRow
 
 AUTO_LABEL_CATEGORY = "VEHICLE"
 
 
-def first_stage_tracks(model: PointPillars, log: AV2Log, tracker: TrackerConfig | None = None) -> list[Track]:
-    return track_objects(detect_log(model, log), tracker or TrackerConfig())
+def first_stage_tracks(
+    model: PointPillars, log: AV2Log, tracker: TrackerConfig | None = None, cache: SweepCache | None = None
+) -> list[Track]:
+    return track_objects(detect_log(model, log, cache), tracker or TrackerConfig())
 
 
 def tracks_to_cuboids(
@@ -22,12 +26,31 @@ def tracks_to_cuboids(
 ) -> Cuboids:
     """Tracks (city frame) -> AV2 cuboids in the ego frame of each timestamp, sorted by time.
     ``boxes_city`` replaces each track's boxes (a refiner's output); ``score`` is the track score."""
+    return _cuboids(
+        [(t.track_id, t.timestamps_ns, t.city_boxes if boxes_city is None else boxes_city[k], t.track_scores) for k, t in enumerate(tracks)],
+        poses,
+        refiner,
+    )  # fmt: skip
+
+
+def track_rows_to_cuboids(rows: list[TrackRow], poses: EgoPoses, refiner: str) -> Cuboids:
+    """(Refined) track rows of one log -> AV2 cuboids, as ``tracks_to_cuboids``."""
+    return _cuboids(
+        [(r.track_id, r.timestamps_ns, transform_boxes(SE3.from_matrix(r.city_SE3_traj), r.traj_boxes), r.scores) for r in rows],
+        poses,
+        refiner,
+    )  # fmt: skip
+
+
+def _cuboids(
+    tracks: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]], poses: EgoPoses, refiner: str
+) -> Cuboids:
+    """(track id, timestamps (M,), city boxes (M, 7), scores (M,)) per track -> ego-frame cuboids by time."""
     rows_t, rows_u, rows_b, rows_s = [], [], [], []
-    for k, trk in enumerate(tracks):
-        boxes = trk.city_boxes if boxes_city is None else boxes_city[k]
-        for t, b, s in zip(trk.timestamps_ns, boxes, trk.track_scores):
+    for track_id, stamps, boxes, scores in tracks:
+        for t, b, s in zip(stamps, boxes, scores):
             rows_t.append(int(t))
-            rows_u.append(f"track-{trk.track_id:05d}")
+            rows_u.append(f"track-{int(track_id):05d}")
             rows_b.append(transform_boxes(poses.city_SE3_ego(int(t)).inverse(), b[None])[0])
             rows_s.append(float(s))
     order = np.argsort(np.asarray(rows_t, dtype=np.int64), kind="stable")
@@ -43,11 +66,14 @@ def tracks_to_cuboids(
     )
 
 
-def write_auto_labels(out_url: str, log: AV2Log, cuboids: Cuboids) -> None:
-    """An auto-label log: the annotations and the ego poses at the sweep times."""
-    w = LogWriter(out_url, log.log_id)
-    idx = np.array([log.poses.index(int(t)) for t in log.lidar_timestamps_ns])
-    w.write_poses(
-        EgoPoses(log.poses.timestamp_ns[idx], log.poses.quat_wxyz[idx], log.poses.translation_m[idx])
-    )
+def sweep_poses(log: AV2Log) -> EgoPoses:
+    """The ego poses at the log's sweep times (what an auto-label log carries)."""
+    idx = np.array([log.poses.index(int(t)) for t in log.lidar_timestamps_ns], dtype=np.int64)
+    return EgoPoses(log.poses.timestamp_ns[idx], log.poses.quat_wxyz[idx], log.poses.translation_m[idx])
+
+
+def write_auto_labels(out_url: str, log_id: str, poses: EgoPoses, cuboids: Cuboids) -> None:
+    """An auto-label log ``<out_url>/<log_id>``: the annotations and the ego poses."""
+    w = LogWriter(out_url, log_id)
+    w.write_poses(poses)
     w.write_annotations(cuboids)

@@ -17,6 +17,7 @@ A row holds, for a track of M frames (shapes as stored, flattened row-major in t
 
 from __future__ import annotations
 
+import posixpath
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,7 +26,9 @@ import pyarrow as pa
 from labelformer_core.detection.inputs import SweepCache
 from labelformer_core.geometry.boxes import BEV_ENLARGE_FACTOR, points_in_bev_box
 from labelformer_core.geometry.transforms import SE3, city_SE3_traj_from_boxes, transform_boxes
-from labelformer_core.io.av2 import AV2Log
+from labelformer_core.io.av2 import AV2Log, check_log_id
+from labelformer_core.io.errors import AV2FormatError
+from labelformer_core.io.fs import join, read_feather, resolve, write_feather_atomic
 from labelformer_core.tracking.association import GroundTruthFrames, associate
 from labelformer_core.tracking.tracker import Track
 
@@ -72,42 +75,95 @@ class TrackRow:
     def frame_points(self, i: int) -> np.ndarray:
         return self.points[self.points_offsets[i] : self.points_offsets[i + 1]]
 
-    def to_record(self) -> dict:
-        return {
-            "log_id": self.log_id,
-            "track_id": int(self.track_id),
-            "timestamps_ns": self.timestamps_ns.tolist(),
-            "traj_boxes": self.traj_boxes.reshape(-1).tolist(),
-            "city_SE3_traj": self.city_SE3_traj.reshape(-1).tolist(),
-            "scores": self.scores.tolist(),
-            "points": self.points.reshape(-1).tolist(),
-            "points_offsets": self.points_offsets.tolist(),
-            "gt_uuid": self.gt_uuid,
-            "gt_traj_boxes": self.gt_traj_boxes.reshape(-1).tolist(),
-        }
 
-    @classmethod
-    def from_record(cls, r: dict) -> TrackRow:
-        return cls(
-            log_id=r["log_id"],
-            track_id=int(r["track_id"]),
-            timestamps_ns=np.asarray(r["timestamps_ns"], dtype=np.int64),
-            traj_boxes=np.asarray(r["traj_boxes"], dtype=np.float64).reshape(-1, 7),
-            city_SE3_traj=np.asarray(r["city_SE3_traj"], dtype=np.float64).reshape(4, 4),
-            scores=np.asarray(r["scores"], dtype=np.float64),
-            points=np.asarray(r["points"], dtype=np.float32).reshape(-1, 4),
-            points_offsets=np.asarray(r["points_offsets"], dtype=np.int64),
-            gt_uuid=r["gt_uuid"],
-            gt_traj_boxes=np.asarray(r["gt_traj_boxes"], dtype=np.float64).reshape(-1, 7),
-        )
+_LIST_COLUMNS = {  # column -> (dtype, per-row array shape after the first axis)
+    "timestamps_ns": (np.int64, ()),
+    "traj_boxes": (np.float64, (7,)),
+    "city_SE3_traj": (np.float64, (4, 4)),
+    "scores": (np.float64, ()),
+    "points": (np.float32, (4,)),
+    "points_offsets": (np.int64, ()),
+    "gt_traj_boxes": (np.float64, (7,)),
+}
+TRACK_ROWS_FILE = "track_rows.feather"
 
 
 def rows_to_table(rows: list[TrackRow]) -> pa.Table:
-    return pa.Table.from_pylist([r.to_record() for r in rows], schema=TRACK_ROW_SCHEMA)
+    """Track rows -> one Arrow table (list columns built from flat numpy buffers, no Python lists)."""
+    columns: dict[str, pa.Array] = {
+        "log_id": pa.array([r.log_id for r in rows], pa.string()),
+        "track_id": pa.array([int(r.track_id) for r in rows], pa.int64()),
+        "gt_uuid": pa.array([r.gt_uuid for r in rows], pa.string()),
+    }
+    for name, (dtype, _) in _LIST_COLUMNS.items():
+        flat = [np.ascontiguousarray(getattr(r, name), dtype=dtype).reshape(-1) for r in rows]
+        offsets = np.r_[0, np.cumsum([len(f) for f in flat])].astype(np.int32)
+        values = np.concatenate(flat) if flat else np.zeros(0, dtype)
+        columns[name] = pa.ListArray.from_arrays(pa.array(offsets), pa.array(values))
+    return pa.table({f.name: columns[f.name] for f in TRACK_ROW_SCHEMA}, schema=TRACK_ROW_SCHEMA)
 
 
 def table_to_rows(table: pa.Table) -> list[TrackRow]:
-    return [TrackRow.from_record(r) for r in table.to_pylist()]
+    table = table.combine_chunks()
+    lists = {}
+    for name, (dtype, shape) in _LIST_COLUMNS.items():
+        col = table.column(name).chunk(0) if table.num_rows else None
+        if col is None:
+            continue
+        offsets = col.offsets.to_numpy()
+        values = col.values.to_numpy(zero_copy_only=False).astype(dtype, copy=False)
+        lists[name] = [
+            values[offsets[i] : offsets[i + 1]].reshape((-1, *shape)) for i in range(table.num_rows)
+        ]
+    log_ids, track_ids, gt_uuids = (table.column(c).to_pylist() for c in ("log_id", "track_id", "gt_uuid"))
+    return [
+        TrackRow(
+            log_id=log_ids[i],
+            track_id=int(track_ids[i]),
+            timestamps_ns=lists["timestamps_ns"][i],
+            traj_boxes=lists["traj_boxes"][i],
+            city_SE3_traj=lists["city_SE3_traj"][i].reshape(4, 4),
+            scores=lists["scores"][i],
+            points=lists["points"][i],
+            points_offsets=lists["points_offsets"][i],
+            gt_uuid=gt_uuids[i],
+            gt_traj_boxes=lists["gt_traj_boxes"][i],
+        )
+        for i in range(table.num_rows)
+    ]
+
+
+def write_track_rows(root_url: str, log_id: str, rows: list[TrackRow]) -> None:
+    """``<root>/<log_id>/track_rows.feather``, written atomically."""
+    fs, root = resolve(root_url)
+    write_feather_atomic(fs, join(root, check_log_id(log_id), TRACK_ROWS_FILE), rows_to_table(rows))
+
+
+def read_track_rows(root_url: str, log_id: str) -> list[TrackRow]:
+    fs, root = resolve(root_url)
+    path = join(root, check_log_id(log_id), TRACK_ROWS_FILE)
+    table = read_feather(fs, path)
+    missing = [f.name for f in TRACK_ROW_SCHEMA if f.name not in table.column_names]
+    if missing or not table.select([f.name for f in TRACK_ROW_SCHEMA]).schema.equals(TRACK_ROW_SCHEMA):
+        raise AV2FormatError(
+            fs.unstrip_protocol(path), f"not a track-row table (missing columns {missing} or wrong types)"
+        )
+    try:
+        return table_to_rows(table.select([f.name for f in TRACK_ROW_SCHEMA]))
+    except ValueError as err:
+        raise AV2FormatError(fs.unstrip_protocol(path), str(err)) from err
+
+
+def list_track_logs(root_url: str) -> list[str]:
+    """Log ids under ``root_url`` that hold a track-row file, sorted."""
+    fs, root = resolve(root_url)
+    if not fs.isdir(root):
+        raise FileNotFoundError(f"track-row folder not found: {root_url}")
+    return sorted(
+        posixpath.basename(p.rstrip("/"))
+        for p in fs.ls(root, detail=False)
+        if fs.exists(join(p, TRACK_ROWS_FILE)) and not posixpath.basename(p.rstrip("/")).startswith(".")
+    )
 
 
 def _crop(

@@ -1,6 +1,10 @@
 """``labelformer first-stage``: detect + track every log of a folder (one Ray Data row per log) and
 write the initial auto-labels (no refinement), the input of ``labelformer evaluate``.
 
+With ``track_rows: true`` each log also gets ``track_rows.feather``: the per-object track rows
+(trajectory-frame boxes and cropped points), associated with ground truth where the log is
+labelled: the refiner's training set, and the input of ``labelformer refine``.
+
 The detector is loaded once per actor; each actor streams its log's sweeps.
 """
 
@@ -12,9 +16,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from labelformer_core.first_stage import first_stage_tracks, tracks_to_cuboids, write_auto_labels
+from labelformer_core.detection.inputs import SweepCache
+from labelformer_core.first_stage import first_stage_tracks, sweep_poses, tracks_to_cuboids, write_auto_labels
 from labelformer_core.io.av2 import AV2Log, list_logs
+from labelformer_core.io.schemas import VEHICLE_CATEGORIES
 from labelformer_core.tracking.tracker import TrackerConfig
+from labelformer_core.tracks import build_track_rows, city_ground_truth, write_track_rows
 from workflows.ray_env import RayConfig, map_rows_with_actors
 from workflows.train_detector import load_detector
 
@@ -29,6 +36,7 @@ class FirstStageConfig:
     output: str = ""
     detector: str = "models/detector_urban.pt"
     threads_per_actor: int = 1
+    track_rows: bool = False  # also write <output>/<log_id>/track_rows.feather
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     ray: RayConfig = field(default_factory=RayConfig)
 
@@ -45,9 +53,15 @@ class DetectAndTrack:
         n_tracks, n_boxes = [], []
         for log_id in batch["log_id"]:
             log = AV2Log.open(self.cfg.input, str(log_id))
-            tracks = first_stage_tracks(self.model, log, self.cfg.tracker)
+            cache = SweepCache(log)
+            tracks = first_stage_tracks(self.model, log, self.cfg.tracker, cache)
             cuboids = tracks_to_cuboids(tracks, log.poses)
-            write_auto_labels(self.cfg.output, log, cuboids)
+            write_auto_labels(self.cfg.output, log.log_id, sweep_poses(log), cuboids)
+            if self.cfg.track_rows:
+                truth = city_ground_truth(log, VEHICLE_CATEGORIES) if log.has_annotations else None
+                write_track_rows(
+                    self.cfg.output, log.log_id, build_track_rows(log, tracks, SweepCache(log), truth)
+                )
             n_tracks.append(len(tracks))
             n_boxes.append(len(cuboids))
         return {"log_id": batch["log_id"], "n_tracks": np.asarray(n_tracks), "n_boxes": np.asarray(n_boxes)}

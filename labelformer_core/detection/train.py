@@ -89,12 +89,14 @@ def train_detector(
     state: dict | None = None,
 ) -> dict:
     """Train ``model``; ``report(metrics, checkpoint_state_or_None)`` is called every 20 steps and
-    with a checkpoint every ``checkpoint_every_steps`` and at the end. ``state`` resumes."""
-    det = model.cfg
+    with a checkpoint every ``checkpoint_every_steps`` and at the end. ``state`` resumes.
+    ``model`` may be DDP-wrapped: forward goes through the wrapper, state through the module."""
+    core = getattr(model, "module", model)
+    det = core.cfg
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     step, epoch = 0, 0
     if state is not None:
-        model.load_state_dict(state["model"])
+        core.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
         step, epoch = int(state["step"]), int(state["epoch"])
     frames_per_epoch = sum(
@@ -107,7 +109,7 @@ def train_detector(
 
     def checkpoint() -> dict:
         return {
-            "model": model.state_dict(),
+            "model": core.state_dict(),
             "optimizer": opt.state_dict(),
             "step": step,
             "epoch": epoch,

@@ -67,14 +67,16 @@ def train_refiner(
     state: dict | None = None,
 ) -> dict:
     """Train ``model`` on associated track rows; ``report(metrics, checkpoint_state_or_None)`` every
-    20 steps, with a checkpoint every ``checkpoint_every_steps`` and at the end. ``state`` resumes."""
+    20 steps, with a checkpoint every ``checkpoint_every_steps`` and at the end. ``state`` resumes.
+    ``model`` may be DDP-wrapped: forward goes through the wrapper, state through the module."""
+    core = getattr(model, "module", model)
     rows = true_positive_tracks(rows)
     if not rows:
         raise ValueError("no track associated with ground truth: nothing to train the refiner on")
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     step, epoch = 0, 0
     if state is not None:
-        model.load_state_dict(state["model"])
+        core.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
         step, epoch = int(state["step"]), int(state["epoch"])
     lengths = np.array([len(r.timestamps_ns) for r in rows])
@@ -88,11 +90,11 @@ def train_refiner(
 
     def checkpoint() -> dict:
         return {
-            "model": model.state_dict(),
+            "model": core.state_dict(),
             "optimizer": opt.state_dict(),
             "step": step,
             "epoch": epoch,
-            "config": config_to_dict(model.cfg),
+            "config": config_to_dict(core.cfg),
         }
 
     done = False

@@ -14,7 +14,7 @@ from labelformer_core.detection.inputs import (
 )
 from labelformer_core.detection.pointpillars import WEAK, PointPillars
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
-from labelformer_core.first_stage import first_stage_tracks, tracks_to_cuboids, write_auto_labels
+from labelformer_core.first_stage import first_stage_tracks, sweep_poses, tracks_to_cuboids, write_auto_labels
 from labelformer_core.io import AV2Log
 from labelformer_core.sim import simulate_snippet
 
@@ -48,7 +48,7 @@ def test_overfitted_detector_tracks_and_evaluates(tmp_path):
     labels = str(tmp_path / "labels")
     cuboids = tracks_to_cuboids(tracks, log.poses)
     assert set(cuboids.category) == {"VEHICLE"} and (cuboids.refiner == "none").all()
-    write_auto_labels(labels, log, cuboids)
+    write_auto_labels(labels, log.log_id, sweep_poses(log), cuboids)
     report = evaluate(labels, truth, EvalConfig(roi_x_m=SMALL.roi_x_m, roi_y_m=SMALL.roi_y_m))
     assert report["overall"]["n_tracks"] >= 3
     assert report["overall"]["mean_iou"] > 0.4

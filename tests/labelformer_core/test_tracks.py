@@ -7,10 +7,19 @@ from labelformer_core.detection.inputs import SweepCache
 from labelformer_core.geometry.boxes import BEV_ENLARGE_FACTOR, points_in_bev_box
 from labelformer_core.geometry.transforms import SE3, transform_boxes
 from labelformer_core.io import AV2Log
+from labelformer_core.io.errors import AV2FormatError
 from labelformer_core.io.schemas import VEHICLE_CATEGORIES
 from labelformer_core.sim import simulate_snippet
 from labelformer_core.tracking.tracker import Track
-from labelformer_core.tracks import build_track_rows, city_ground_truth, rows_to_table, table_to_rows
+from labelformer_core.tracks import (
+    build_track_rows,
+    city_ground_truth,
+    list_track_logs,
+    read_track_rows,
+    rows_to_table,
+    table_to_rows,
+    write_track_rows,
+)
 
 
 @pytest.fixture(scope="module")
@@ -82,3 +91,27 @@ def test_false_positive_and_unlabelled_rows(log):
     assert fp.gt_uuid == "" and np.isnan(fp.gt_traj_boxes).all() and len(fp.points) == 0
     (unl,) = build_track_rows(log, [trk], SweepCache(log), None)
     assert unl.gt_uuid == "" and np.isnan(unl.gt_traj_boxes).all()
+
+
+def test_track_row_file_round_trip_and_bad_file(log, tmp_path):
+    truth, trk = _gt_track(log, str(log.annotations().track_uuid[0]))
+    rows = build_track_rows(log, [trk], truth=truth)
+    write_track_rows(str(tmp_path), log.log_id, rows)
+    write_track_rows(str(tmp_path), "empty-log", [])
+    assert list_track_logs(str(tmp_path)) == sorted([log.log_id, "empty-log"])
+    (back,) = read_track_rows(str(tmp_path), log.log_id)
+    for name in (
+        "timestamps_ns",
+        "traj_boxes",
+        "city_SE3_traj",
+        "scores",
+        "points",
+        "points_offsets",
+        "gt_traj_boxes",
+    ):
+        np.testing.assert_array_equal(getattr(back, name), getattr(rows[0], name))
+    assert back.gt_uuid == rows[0].gt_uuid and read_track_rows(str(tmp_path), "empty-log") == []
+    path = tmp_path / log.log_id / "track_rows.feather"
+    path.write_bytes(path.read_bytes()[:100])
+    with pytest.raises(AV2FormatError, match="track_rows.feather"):
+        read_track_rows(str(tmp_path), log.log_id)

@@ -2,21 +2,9 @@
 
 import filecmp
 
-import pytest
-import ray
-
 from labelformer_core.io import AV2Log, list_logs
 from workflows.ray_env import RayConfig
 from workflows.simulate import SimulateConfig, run_simulate
-
-
-@pytest.fixture(scope="module")
-def local_ray():
-    ray.init(
-        num_cpus=2, object_store_memory=256 * 1024 * 1024, include_dashboard=False, configure_logging=False
-    )
-    yield
-    ray.shutdown()
 
 
 def test_parallel_equals_single_actor(local_ray, tmp_path):
