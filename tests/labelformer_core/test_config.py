@@ -52,14 +52,18 @@ def test_every_shipped_config_loads():
     from jobs._entry import CONFIG_DIR
     from jobs.evaluate import EvaluateJobConfig
     from workflows.first_stage import FirstStageConfig
+    from workflows.refine import RefineConfig
     from workflows.simulate import SimulateConfig
     from workflows.train_detector import TrainDetectorConfig
+    from workflows.train_refiner import TrainRefinerConfig
 
     pairs = {
         "simulate": SimulateConfig,
         "train_detector": TrainDetectorConfig,
         "first_stage": FirstStageConfig,
         "evaluate": EvaluateJobConfig,
+        "train_refiner": TrainRefinerConfig,
+        "refine": RefineConfig,
     }
     assert {p.stem for p in CONFIG_DIR.glob("*.yaml")} == set(pairs)
     for name, cls in pairs.items():

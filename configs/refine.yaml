@@ -1,0 +1,10 @@
+# labelformer refine input=<first-stage dir with track rows> output=<dir> [checkpoint=models/labelformer_highway.pt]
+checkpoint: models/labelformer_urban.pt
+batch_size: 16
+max_frames_per_batch: 1200
+threads_per_actor: 1
+ray:
+  num_cpus: 2
+  object_store_mb: 512
+  num_actors: 2
+  cpus_per_actor: 0.5

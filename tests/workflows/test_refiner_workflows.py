@@ -1,0 +1,63 @@
+"""train-refiner and refine on a local Ray: track rows -> checkpoint -> refined auto-label logs -> evaluate."""
+
+import numpy as np
+import torch
+
+from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
+from labelformer_core.first_stage import sweep_poses, tracks_to_cuboids, write_auto_labels
+from labelformer_core.io import AV2Log
+from labelformer_core.io.schemas import VEHICLE_CATEGORIES
+from labelformer_core.refinement.refine import load_refiner
+from labelformer_core.refinement.train import RefinerTrainConfig
+from labelformer_core.sim import simulate_snippet
+from labelformer_core.tracking.tracker import Track
+from labelformer_core.tracks import build_track_rows, city_ground_truth, write_track_rows
+from workflows.ray_env import RayConfig
+from workflows.refine import RefineConfig, run_refine
+from workflows.train_refiner import TrainRefinerConfig, run_train_refiner
+
+
+def noisy_ground_truth_tracks(log: AV2Log, rng: np.random.Generator) -> list[Track]:
+    """Every vehicle's ground truth with per-frame noise: a stand-in first stage."""
+    truth = city_ground_truth(log, VEHICLE_CATEGORIES)
+    tracks = []
+    for k, uuid in enumerate(np.unique(truth.track_uuid)):
+        boxes = truth.trajectory(str(uuid), log.lidar_timestamps_ns)
+        ok = np.flatnonzero(np.isfinite(boxes).all(axis=1))
+        boxes = boxes[ok] + np.c_[rng.normal(0, 0.2, (len(ok), 2)), np.zeros((len(ok), 5))]
+        m = len(ok)
+        tracks.append(
+            Track(k, ok, log.lidar_timestamps_ns[ok], boxes, np.full(m, 0.8), np.ones(m), np.ones(m, bool))
+        )
+    return tracks
+
+
+def test_train_refine_evaluate(local_ray, tmp_path):
+    logs, rows_dir = tmp_path / "logs", tmp_path / "rows"
+    simulate_snippet(str(logs), "r0", 3, duration_s=0.6)
+    log = AV2Log.open(str(logs), "r0")
+    tracks = noisy_ground_truth_tracks(log, np.random.default_rng(0))
+    rows = build_track_rows(log, tracks, truth=city_ground_truth(log, VEHICLE_CATEGORIES))
+    write_track_rows(str(rows_dir), "r0", rows)
+    write_auto_labels(str(rows_dir), "r0", sweep_poses(log), tracks_to_cuboids(tracks, log.poses))
+    cfg = TrainRefinerConfig(
+        data=(str(rows_dir),),
+        out=str(tmp_path / "lf.pt"),
+        name="lf",
+        storage=str(tmp_path / "runs"),
+        train=RefinerTrainConfig(max_steps=2, batch_size=4, warmup_steps=1, checkpoint_every_steps=1),
+    )
+    out = run_train_refiner(cfg)
+    assert torch.load(out, weights_only=True)["step"] == 2
+    assert load_refiner(out).cfg.d_model == 128  # the cpu config
+    labels = tmp_path / "refined"
+    (row,) = run_refine(
+        RefineConfig(
+            input=str(rows_dir), output=str(labels), checkpoint=str(out), ray=RayConfig(num_actors=1)
+        )
+    )
+    assert row["n_tracks"] == len(tracks)
+    refined = AV2Log.open(str(labels), "r0").annotations()
+    assert len(refined) == sum(len(t) for t in tracks) and set(refined.refiner) == {"labelformer"}
+    report = evaluate(str(labels), str(logs), EvalConfig())
+    assert report["overall"]["n_tracks"] == len(tracks) and 0.3 < report["overall"]["mean_iou"] <= 1.0

@@ -1,0 +1,67 @@
+"""``labelformer refine``: refine the first stage's track rows of every log (one Ray Data row per log)
+and write the refined auto-label logs, the input of ``labelformer evaluate``.
+
+The refiner is loaded once per actor; tracks are batched by length inside each log.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from labelformer_core.first_stage import track_rows_to_cuboids, write_auto_labels
+from labelformer_core.io.av2 import AV2Log
+from labelformer_core.refinement.refine import load_refiner, refine
+from labelformer_core.tracks import list_track_logs, read_track_rows
+from workflows.ray_env import RayConfig, map_rows_with_actors
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """Refine first-stage track rows; write auto-label logs."""
+
+    input: str = ""  # a folder written by `labelformer first-stage track_rows=true`
+    output: str = ""
+    checkpoint: str = "models/labelformer_urban.pt"
+    batch_size: int = 16
+    max_frames_per_batch: int = 1200
+    threads_per_actor: int = 1
+    ray: RayConfig = field(default_factory=RayConfig)
+
+
+class RefineLogs:
+    """Ray Data UDF: the refiner is loaded once; one core call per log."""
+
+    def __init__(self, cfg: RefineConfig) -> None:
+        torch.set_num_threads(cfg.threads_per_actor)
+        self.cfg = cfg
+        self.model = load_refiner(cfg.checkpoint)
+
+    def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        n_tracks = []
+        for log_id in batch["log_id"]:
+            rows = read_track_rows(self.cfg.input, str(log_id))
+            refined = refine(self.model, rows, self.cfg.batch_size, self.cfg.max_frames_per_batch)
+            poses = AV2Log.open(self.cfg.input, str(log_id)).poses
+            write_auto_labels(
+                self.cfg.output, str(log_id), poses, track_rows_to_cuboids(refined, poses, "labelformer")
+            )
+            n_tracks.append(len(rows))
+        return {"log_id": batch["log_id"], "n_tracks": np.asarray(n_tracks)}
+
+
+def run_refine(cfg: RefineConfig) -> list[dict]:
+    logs = list_track_logs(cfg.input)
+    if not logs:
+        raise ValueError(
+            f"no track_rows.feather under {cfg.input} (run `labelformer first-stage track_rows=true`)"
+        )
+    load_refiner(cfg.checkpoint)  # fail here, clearly, rather than in every actor
+    rows = map_rows_with_actors([{"log_id": lid} for lid in logs], RefineLogs, {"cfg": cfg}, cfg.ray)
+    logger.info("refine: %d logs, %d tracks", len(rows), sum(int(r["n_tracks"]) for r in rows))
+    return rows

@@ -1,0 +1,72 @@
+"""``labelformer train-refiner``: LabelFormer's training loop under Ray Train's TorchTrainer.
+
+The training set is the track rows that ``labelformer first-stage track_rows=true`` wrote for
+labelled logs. Each worker reads its shard of the logs' track-row files (``logs[rank::world_size]``),
+so the driver never holds the points. Checkpoints and resume as in ``workflows/ray_train.py``.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import ray.train
+import torch
+
+from labelformer_core.refinement.labelformer import (
+    LabelFormer,
+    config_from_dict,
+    config_to_dict,
+    labelformer_config,
+)
+from labelformer_core.refinement.train import RefinerTrainConfig, train_refiner
+from labelformer_core.tracks import list_track_logs, read_track_rows
+from workflows.ray_env import RayConfig, init_ray
+from workflows.ray_train import TrainerResources, fit_and_export, prepare, resume_state, worker_report
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TrainRefinerConfig:
+    """Train a trajectory refiner on first-stage track rows of labelled logs."""
+
+    data: tuple[str, ...] = ()  # folders written by `labelformer first-stage track_rows=true`
+    method: str = "labelformer"
+    model: str = "cpu"  # cpu | paper
+    out: str = "models/labelformer.pt"
+    name: str = "train-refiner"
+    storage: str = "out/ray_train"
+    resources: TrainerResources = field(default_factory=TrainerResources)
+    train: RefinerTrainConfig = field(default_factory=RefinerTrainConfig)
+    ray: RayConfig = field(default_factory=RayConfig)
+
+
+def _train_loop(config: dict) -> None:
+    torch.set_num_threads(int(config["threads"]))
+    torch.manual_seed(int(config["train"].seed))
+    ctx = ray.train.get_context()
+    rows = [
+        row
+        for root, log_id in config["logs"][ctx.get_world_rank() :: ctx.get_world_size()]
+        for row in read_track_rows(root, log_id)
+    ]
+    state = resume_state()
+    model = prepare(LabelFormer(config_from_dict(config["model"])))
+    train_refiner(model, rows, config["train"], worker_report, state)
+
+
+def run_train_refiner(cfg: TrainRefinerConfig) -> Path:
+    if cfg.method != "labelformer":
+        raise ValueError(f"unknown refiner method '{cfg.method}' (labelformer)")
+    if not cfg.data:
+        raise ValueError("train-refiner needs data=[<folder of first-stage track rows>, ...]")
+    logs = [(root, log_id) for root in cfg.data for log_id in list_track_logs(root)]
+    if not logs:
+        raise ValueError(
+            f"no track_rows.feather under {list(cfg.data)} (run `labelformer first-stage track_rows=true`)"
+        )
+    init_ray(cfg.ray)
+    loop_config = {"logs": logs, "model": config_to_dict(labelformer_config(cfg.model)), "train": cfg.train}
+    return fit_and_export(_train_loop, loop_config, cfg.resources, cfg.name, cfg.storage, cfg.out)
