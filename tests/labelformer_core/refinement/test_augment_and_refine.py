@@ -1,0 +1,94 @@
+"""Augmentations (sub-sequence re-centring, perturbation bounds), length batching, the refine API."""
+
+import numpy as np
+import torch
+
+from labelformer_core.geometry.transforms import SE3, transform_boxes
+from labelformer_core.refinement.augment import AugmentConfig, perturb_boxes, subsequence
+from labelformer_core.refinement.labelformer import LabelFormer
+from labelformer_core.refinement.refine import length_sorted_batches, refine
+from labelformer_core.refinement.train import length_batches, true_positive_tracks
+from labelformer_core.tracks import TrackRow
+from tests.labelformer_core.refinement.test_labelformer import TINY
+
+
+def make_row(m: int, gt_uuid: str = "gt", seed: int = 0) -> TrackRow:
+    rng = np.random.default_rng(seed)
+    boxes = np.zeros((m, 7))
+    boxes[:, 0] = np.arange(m) - m // 2  # 1 m per frame along x, middle box at the origin
+    boxes[:, 3:6] = (4.0, 2.0, 1.5)
+    pts = [
+        np.c_[rng.uniform(-2, 2, (5, 3)) + boxes[i, :3], np.full(5, (i - m // 2) * 0.1 - 0.05)]
+        for i in range(m)
+    ]
+    return TrackRow(
+        "log",
+        seed,
+        np.arange(m, dtype=np.int64) * 100_000_000,
+        boxes,
+        np.eye(4),
+        np.full(m, 0.9),
+        np.concatenate(pts).astype(np.float32),
+        np.arange(m + 1, dtype=np.int64) * 5,
+        gt_uuid,
+        boxes + [0.1, 0, 0, 0, 0, 0, 0] if gt_uuid else np.full((m, 7), np.nan),
+    )
+
+
+def test_subsequence_is_recentred_on_its_own_middle_frame():
+    row = make_row(9)
+    sub = subsequence(row, 5, 9)  # frames 5..8, middle frame 7 at x = 3 m
+    assert sub.boxes.shape == (4, 7) and len(sub.points) == 4
+    np.testing.assert_allclose(sub.boxes[2, [0, 1, 6]], 0.0, atol=1e-12)
+    np.testing.assert_allclose(sub.boxes[:, 0], [-2, -1, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(sub.gt_boxes[:, 0], [-1.9, -0.9, 0.1, 1.1], atol=1e-12)
+    new_SE3_old = SE3.from_yaw_translation(0.0, np.array([3.0, 0.0, 0.0])).inverse()
+    np.testing.assert_allclose(
+        sub.points[0][:, :3], new_SE3_old.transform_points(row.frame_points(5)[:, :3]), atol=1e-5
+    )
+    # times are relative to the new middle frame (7): frame 5 is 0.2 s before it
+    np.testing.assert_allclose(sub.points[0][:, 3], row.frame_points(5)[:, 3] - 0.3, atol=1e-6)
+    turned = transform_boxes(
+        SE3.from_yaw_translation(np.pi / 2, np.zeros(3)), row.traj_boxes
+    )  # any yaw: still centred
+    sub2 = subsequence(TrackRow(**{**row.__dict__, "traj_boxes": turned}), 0, 3)
+    np.testing.assert_allclose(sub2.boxes[1, [0, 1, 6]], 0.0, atol=1e-12)
+
+
+def test_perturbation_stays_in_the_papers_ranges():
+    boxes = np.zeros((2000, 7))
+    boxes[:, 3:6] = (0.3, 0.15, 1.0)  # a tiny box: size offsets capped at half the size
+    out = perturb_boxes(boxes, np.random.default_rng(0), AugmentConfig())
+    d = out - boxes
+    assert np.abs(d[:, :2]).max() <= 0.25 and np.abs(d[:, :2]).max() > 0.2
+    assert np.abs(np.rad2deg(d[:, 6])).max() <= 10.0
+    assert (
+        d[:, 3].min() >= -0.15
+        and d[:, 3].max() <= 0.15
+        and d[:, 4].min() >= -0.075
+        and d[:, 4].max() <= 0.075
+    )
+    assert (d[:, [2, 5]] == 0).all()
+
+
+def test_length_batches_cover_everything_once():
+    lengths = np.random.default_rng(0).integers(1, 150, 101)
+    batches = length_batches(lengths, 8, np.random.default_rng(1))
+    assert sorted(np.concatenate(batches).tolist()) == list(range(101))
+    sorted_batches = length_sorted_batches(lengths.tolist(), 16, 1200)
+    assert sorted(i for b in sorted_batches for i in b) == list(range(101))
+    assert all(len(b) <= 16 and lengths[b[0]] * len(b) <= 1200 or len(b) == 1 for b in sorted_batches)
+
+
+def test_refine_keeps_order_and_false_positives_are_excluded_from_training():
+    rows = [make_row(m, seed=i) for i, m in enumerate((5, 1, 12, 3))]
+    model = LabelFormer(TINY).eval()
+    for p in model.parameters():
+        torch.nn.init.normal_(p, 0, 0.05)
+    out = refine(model, rows, batch_size=2)
+    assert [len(r.timestamps_ns) for r in out] == [5, 1, 12, 3]
+    for r, o in zip(rows, out):
+        alone = refine(model, [r])[0]
+        np.testing.assert_allclose(o.traj_boxes, alone.traj_boxes, atol=1e-5)
+        assert o.track_id == r.track_id and o.points is r.points
+    assert [r.track_id for r in true_positive_tracks([make_row(3, ""), make_row(3, "a", seed=1)])] == [1]
