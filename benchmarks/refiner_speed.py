@@ -1,0 +1,86 @@
+"""Refinement speed: ms per track (150 frames) for the LabelFormer `cpu` and `paper` configs, GFLOP per
+track, and the GFLOP/s achieved against this machine's measured matmul and conv throughput.
+
+    python benchmarks/refiner_speed.py [--threads 2] [--frames 150] [--points 300] [--repeats 3]
+
+The track is a car driving past with points on its two visible sides (``--points`` per frame).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from labelformer_core.refinement.batch import collate
+from labelformer_core.refinement.labelformer import LabelFormer, labelformer_config
+
+
+def synthetic_track(m: int, n_points: int, rng: np.random.Generator) -> tuple[np.ndarray, list[np.ndarray]]:
+    boxes = np.zeros((m, 7))
+    boxes[:, 0] = np.linspace(-0.5 * m, 0.5 * m, m) * 0.2
+    boxes[:, 2:6] = (0.75, 4.6, 1.9, 1.5)
+    pts = []
+    for i, b in enumerate(boxes):
+        along = rng.uniform(-b[3] / 2, b[3] / 2, n_points)
+        xyz = np.c_[b[0] + along, np.full(n_points, b[4] / 2), rng.uniform(0, b[5], n_points)]
+        pts.append(np.c_[xyz, np.full(n_points, (i - m // 2) * 0.1)].astype(np.float32))
+    return boxes, pts
+
+
+def peak_gflops(repeats: int = 5) -> tuple[float, float]:
+    """(matmul, 3x3 conv) GFLOP/s on this machine at the current thread count."""
+    a, b = torch.randn(2048, 2048), torch.randn(2048, 2048)
+    conv = torch.nn.Conv2d(128, 128, 3, padding=1, bias=False).eval()
+    x = torch.randn(8, 128, 64, 64)
+    with torch.inference_mode():
+        a @ b
+        conv(x)
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            a @ b
+        mm = 2 * 2048**3 * repeats / (time.perf_counter() - t0) / 1e9
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            conv(x)
+        cv = 2 * 8 * 128 * 128 * 9 * 64 * 64 * repeats / (time.perf_counter() - t0) / 1e9
+    return mm, cv
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--frames", type=int, default=150)
+    ap.add_argument("--points", type=int, default=300)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--configs", nargs="+", default=["cpu", "paper"])
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    mm, cv = peak_gflops()
+    print(f"machine ({args.threads} threads): matmul {mm:.1f} GFLOP/s, 3x3 conv {cv:.1f} GFLOP/s")
+    boxes, pts = synthetic_track(args.frames, args.points, np.random.default_rng(0))
+    batch = collate([boxes], [pts])
+    for name in args.configs:
+        model = LabelFormer(labelformer_config(name)).eval()
+        with torch.inference_mode(), FlopCounterMode(display=False) as fc:
+            model(batch)
+        gflop = fc.get_total_flops() / 1e9
+        times = []
+        with torch.inference_mode():
+            for _ in range(args.repeats):
+                t0 = time.perf_counter()
+                model(batch)
+                times.append(time.perf_counter() - t0)
+        t = float(np.median(times))
+        params = sum(p.numel() for p in model.parameters()) / 1e6
+        print(
+            f"{name:6s}: {1e3 * t:8.1f} ms per {args.frames}-frame track, {gflop:7.1f} GFLOP per track, "
+            f"{gflop / t:6.1f} GFLOP/s achieved ({100 * gflop / t / cv:.0f} % of conv peak), {params:.2f} M params"
+        )
+
+
+if __name__ == "__main__":
+    main()
