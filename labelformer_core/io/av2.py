@@ -225,7 +225,9 @@ def list_logs(root_url: str) -> list[str]:
     for entry in fs.ls(root, detail=True):
         name = posixpath.basename(entry["name"].rstrip("/"))
         if (
-            (entry["type"] == "directory" or (entry.get("islink") and fs.isdir(entry["name"])))  # symlinked logs too
+            (
+                entry["type"] == "directory" or (entry.get("islink") and fs.isdir(entry["name"]))
+            )  # symlinked logs too
             and not name.startswith(".")
             and fs.exists(join(entry["name"], schemas.POSES_FILE))
         ):

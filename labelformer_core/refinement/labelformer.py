@@ -41,6 +41,7 @@ class LabelFormerConfig:
     use_points: bool = True
     mixer: str = "attention"  # "attention" | "mlp" (per-frame blocks, no cross-frame reasoning)
     positions: str = "alibi"  # "alibi" | "absolute" (sinusoidal frame-index embedding)
+    window: int = 0  # > 0: the windowed ablation, each frame refined from the `window` frames around it
 
     def __post_init__(self) -> None:
         if self.d_model % self.n_heads:
@@ -216,31 +217,62 @@ class LabelFormer(nn.Module):
             tokens = tokens + fused.view(b, t, -1)  # (B, T, D)
         if cfg.positions == "absolute":
             tokens = tokens + self._absolute_positions(t, tokens.device)
-        bias = self._bias(mask)
-        g = tokens
-        for block in self.blocks:
-            g = block(g, bias)
-        g = self.norm(g)  # (B, T, D)
-        pose = self.pose_head(g)  # (B, T, 3)
-        m = mask[..., None].to(g.dtype)  # (B, T, 1)
-        n = m.sum(dim=1).clamp(min=1.0)  # (B, 1)
-        size = self.size_head((g * m).sum(dim=1) / n)  # (B, 2)
-        mean_lwh = (init[..., 3:6] * m).sum(dim=1) / n  # (B, 3)
-        lw = (mean_lwh[:, :2] + size).clamp(min=0.1)  # (B, 2)
+        if cfg.window > 0:
+            pose, lw, h = self._windowed(tokens, mask, init)
+        else:
+            pose, lw, h = self._decode(tokens, mask, init[..., 3:6])
+            lw, h = lw[:, None].expand(b, t, 2), h[:, None].expand(b, t)
         refined = torch.stack(
             [
                 init[..., 0] + pose[..., 0],
                 init[..., 1] + pose[..., 1],
                 init[..., 2],
-                lw[:, None, 0].expand(b, t),
-                lw[:, None, 1].expand(b, t),
-                mean_lwh[:, None, 2].expand(b, t),
+                lw[..., 0],
+                lw[..., 1],
+                h,
                 init[..., 6] + pose[..., 2],
             ],
             dim=-1,
         )  # (B, T, 7)
         refined = torch.where(mask[..., None], refined, init)
         return Refinement(refined, init)
+
+    def _decode(
+        self, tokens: torch.Tensor, mask: torch.Tensor, lwh: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """tokens (N, T, D), mask (N, T), initial sizes (N, T, 3) -> pose residuals (N, T, 3),
+        refined (l, w) (N, 2), mean initial h (N,)."""
+        bias = self._bias(mask)
+        g = tokens
+        for block in self.blocks:
+            g = block(g, bias)
+        g = self.norm(g)  # (N, T, D)
+        pose = self.pose_head(g)  # (N, T, 3)
+        m = mask[..., None].to(g.dtype)  # (N, T, 1)
+        n = m.sum(dim=1).clamp(min=1.0)  # (N, 1)
+        size = self.size_head((g * m).sum(dim=1) / n)  # (N, 2)
+        mean_lwh = (lwh * m).sum(dim=1) / n  # (N, 3)
+        return pose, (mean_lwh[:, :2] + size).clamp(min=0.1), mean_lwh[:, 2]
+
+    def _windowed(
+        self, tokens: torch.Tensor, mask: torch.Tensor, init: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The windowed ablation: every frame refined from the ``window`` frames centred on it only
+        (per-frame features computed once); pose, size and h of the window's centre frame."""
+        b, t, d = tokens.shape
+        w = self.cfg.window
+        half = w // 2
+        idx = torch.arange(t, device=mask.device)[:, None] + torch.arange(
+            -half, w - half, device=mask.device
+        )  # (T, w)
+        inside = (idx >= 0) & (idx < t)
+        idx = idx.clamp(0, t - 1)
+        win_mask = mask[:, idx] & inside  # (B, T, w)
+        win_mask[..., half] = True  # the centre itself, so a window on a padded slot is never empty
+        win_tokens = tokens[:, idx].reshape(b * t, w, d)  # (B*T, w, D)
+        lwh = init[..., 3:6][:, idx].reshape(b * t, w, 3)  # (B*T, w, 3)
+        pose, lw, h = self._decode(win_tokens, win_mask.reshape(b * t, w), lwh)
+        return pose[:, half].view(b, t, 3), lw.view(b, t, 2), h.view(b, t)  # centre frames
 
 
 def refinement_loss(

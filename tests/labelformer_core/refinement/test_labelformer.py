@@ -149,7 +149,14 @@ def test_checkpoint_round_trip_weights_only():
 
 
 @pytest.mark.parametrize(
-    "variant", [dict(use_points=False), dict(use_boxes=False), dict(mixer="mlp"), dict(positions="absolute")]
+    "variant",
+    [
+        dict(use_points=False),
+        dict(use_boxes=False),
+        dict(mixer="mlp"),
+        dict(positions="absolute"),
+        dict(window=5),
+    ],
 )
 def test_ablation_variants_run(variant):
     model = LabelFormer(dataclasses.replace(TINY, **variant)).eval()
@@ -169,3 +176,23 @@ def test_track_with_no_points_and_bad_config():
     assert torch.isfinite(out).all()
     with pytest.raises(ValueError, match="n_heads"):
         dataclasses.replace(TINY, n_heads=5)
+
+
+def test_windowed_ablation_sees_only_its_window():
+    """With window 3, a frame's output depends on frames i-1..i+1 only; padding still does not matter."""
+    torch.manual_seed(0)
+    model = LabelFormer(dataclasses.replace(TINY, window=3)).eval()
+    for p in model.parameters():
+        p.data.normal_(0, 0.1)
+    rng = np.random.default_rng(4)
+    init, pts, _ = synthetic_track(8, rng)
+    with torch.no_grad():
+        base = model(collate([init], [pts])).boxes[0]
+        moved = init.copy()
+        moved[7, 0] += 3.0  # the last frame only
+        out = model(collate([moved], [pts])).boxes[0]
+        torch.testing.assert_close(out[:6], base[:6])  # frames 0..5 never see frame 7
+        assert not torch.allclose(out[6], base[6])
+        other, _, _ = synthetic_track(3, rng)
+        batched = model(collate([init, other], [pts, [p[:10] for p in pts[:3]]])).boxes[0]
+        torch.testing.assert_close(batched, base, atol=1e-5, rtol=0)
