@@ -7,6 +7,7 @@ so the driver never holds the points. Checkpoints and resume as in ``workflows/r
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,6 +17,7 @@ import torch
 
 from labelformer_core.refinement.labelformer import (
     LabelFormer,
+    LabelFormerConfig,
     config_from_dict,
     config_to_dict,
     labelformer_config,
@@ -29,12 +31,36 @@ logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
+class Ablation:
+    """Departures from the base model for the ablation study (the defaults change nothing)."""
+
+    use_boxes: bool = True
+    use_points: bool = True
+    n_blocks: int = 0  # 0: the base config's
+    mixer: str = "attention"  # attention | mlp
+    positions: str = "alibi"  # alibi | absolute
+    window: int = 0  # > 0: windowed
+
+    def apply(self, cfg: LabelFormerConfig) -> LabelFormerConfig:
+        return dataclasses.replace(
+            cfg,
+            use_boxes=self.use_boxes,
+            use_points=self.use_points,
+            n_blocks=self.n_blocks or cfg.n_blocks,
+            mixer=self.mixer,
+            positions=self.positions,
+            window=self.window,
+        )
+
+
+@dataclass(frozen=True)
 class TrainRefinerConfig:
     """Train a trajectory refiner on first-stage track rows of labelled logs."""
 
     data: tuple[str, ...] = ()  # folders written by `labelformer first-stage track_rows=true`
     method: str = "labelformer"
     model: str = "cpu"  # cpu | paper
+    ablation: Ablation = field(default_factory=Ablation)
     out: str = "models/labelformer.pt"
     name: str = "train-refiner"
     storage: str = "out/ray_train"
@@ -68,5 +94,9 @@ def run_train_refiner(cfg: TrainRefinerConfig) -> Path:
             f"no track_rows.feather under {list(cfg.data)} (run `labelformer first-stage track_rows=true`)"
         )
     init_ray(cfg.ray)
-    loop_config = {"logs": logs, "model": config_to_dict(labelformer_config(cfg.model)), "train": cfg.train}
+    loop_config = {
+        "logs": logs,
+        "model": config_to_dict(cfg.ablation.apply(labelformer_config(cfg.model))),
+        "train": cfg.train,
+    }
     return fit_and_export(_train_loop, loop_config, cfg.resources, cfg.name, cfg.storage, cfg.out)

@@ -39,7 +39,7 @@ class LabelFormerConfig:
     # ablations (paper Table 3, supp. Tables 6-7); the defaults are the paper's model
     use_boxes: bool = True
     use_points: bool = True
-    mixer: str = "attention"  # "attention" | "mlp" (per-frame blocks, no cross-frame reasoning)
+    mixer: str = "attention"  # "attention" | "mlp" (supp. Table 6: f_i + MLP(mean_j f_j), n_blocks layers)
     positions: str = "alibi"  # "alibi" | "absolute" (sinusoidal frame-index embedding)
     window: int = 0  # > 0: the windowed ablation, each frame refined from the `window` frames around it
 
@@ -58,7 +58,7 @@ PAPER = LabelFormerConfig()
 CPU = LabelFormerConfig(
     d_model=128,
     n_heads=4,
-    n_blocks=4,
+    n_blocks=6,
     ffn_dim=256,
     points=PointEncoderConfig(
         voxel_m=0.2,
@@ -122,7 +122,7 @@ def to_object_frame(points: torch.Tensor, slot: torch.Tensor, boxes: torch.Tenso
 
 
 class Block(nn.Module):
-    """One attention block as the paper writes it (LN'd residuals); ``mixer='mlp'`` drops the attention."""
+    """One attention block as the paper writes it (LN'd residuals)."""
 
     def __init__(self, cfg: LabelFormerConfig) -> None:
         super().__init__()
@@ -138,16 +138,36 @@ class Block(nn.Module):
     def forward(self, g: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
         """g (B, T, D), bias (B, H, T, T) additive (ALiBi + key padding) -> (B, T, D)."""
         x = self.norm1(g)
-        if self.cfg.mixer == "attention":
-            b, t, d = x.shape
-            q, k, v = (
-                self.qkv(x).view(b, t, 3, self.cfg.n_heads, d // self.cfg.n_heads).permute(2, 0, 3, 1, 4)
-            )  # 3 x (B, H, T, d/H)
-            drop = self.cfg.dropout if self.training else 0.0
-            h = F.scaled_dot_product_attention(q, k, v, attn_mask=bias, dropout_p=drop)  # (B, H, T, d/H)
-            x = x + self.proj(h.transpose(1, 2).reshape(b, t, d))  # (B, T, D)
+        b, t, d = x.shape
+        q, k, v = (
+            self.qkv(x).view(b, t, 3, self.cfg.n_heads, d // self.cfg.n_heads).permute(2, 0, 3, 1, 4)
+        )  # 3 x (B, H, T, d/H)
+        drop = self.cfg.dropout if self.training else 0.0
+        h = F.scaled_dot_product_attention(q, k, v, attn_mask=bias, dropout_p=drop)  # (B, H, T, d/H)
+        x = x + self.proj(h.transpose(1, 2).reshape(b, t, d))  # (B, T, D)
         x = self.norm2(x)
         return x + self.ffn(x)
+
+
+class PooledMLP(nn.Module):
+    """Supp. Table 6's replacement of the attention module: ``f_i + MLP(mean_j f_j)``, each MLP layer
+    Linear -> LN -> ReLU; the only cross-frame path is the mean."""
+
+    def __init__(self, cfg: LabelFormerConfig) -> None:
+        super().__init__()
+        d = cfg.d_model
+        self.mlp = nn.Sequential(
+            *[
+                nn.Sequential(nn.Linear(d, d), nn.LayerNorm(d), nn.ReLU(inplace=True))
+                for _ in range(cfg.n_blocks)
+            ]
+        )
+
+    def forward(self, f: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """f (B, T, D), mask (B, T) -> (B, T, D)."""
+        m = mask[..., None].to(f.dtype)  # (B, T, 1)
+        pooled = (f * m).sum(dim=1) / m.sum(dim=1).clamp(min=1.0)  # (B, D)
+        return f + self.mlp(pooled)[:, None]
 
 
 def _mlp(cin: int, hidden: int, cout: int) -> nn.Sequential:
@@ -168,7 +188,10 @@ class LabelFormer(nn.Module):
         self.box_encoder = nn.Linear(5, d)
         self.point_encoder = point_encoder or PointEncoder(cfg.points)
         self.point_fusion = _mlp(cfg.points.fpn_channels, d, d)
-        self.blocks = nn.ModuleList([Block(cfg) for _ in range(cfg.n_blocks)])
+        self.blocks = nn.ModuleList(
+            [Block(cfg) for _ in range(cfg.n_blocks)] if cfg.mixer == "attention" else []
+        )
+        self.pooled_mlp = PooledMLP(cfg) if cfg.mixer == "mlp" else None
         self.norm = nn.LayerNorm(d)
         self.pose_head = _mlp(d, d, 3)
         self.size_head = _mlp(d, d, 2)
@@ -242,10 +265,13 @@ class LabelFormer(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """tokens (N, T, D), mask (N, T), initial sizes (N, T, 3) -> pose residuals (N, T, 3),
         refined (l, w) (N, 2), mean initial h (N,)."""
-        bias = self._bias(mask)
         g = tokens
-        for block in self.blocks:
-            g = block(g, bias)
+        if self.pooled_mlp is not None:
+            g = self.pooled_mlp(g, mask)
+        else:
+            bias = self._bias(mask)
+            for block in self.blocks:
+                g = block(g, bias)
         g = self.norm(g)  # (N, T, D)
         pose = self.pose_head(g)  # (N, T, 3)
         m = mask[..., None].to(g.dtype)  # (N, T, 1)

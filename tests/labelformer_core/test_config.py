@@ -54,6 +54,7 @@ def test_every_shipped_config_loads():
     from workflows.first_stage import FirstStageConfig
     from workflows.refine import RefineConfig
     from workflows.simulate import SimulateConfig
+    from workflows.study_ablations import StudyAblationsConfig
     from workflows.train_detector import TrainDetectorConfig
     from workflows.train_refiner import TrainRefinerConfig
 
@@ -64,6 +65,7 @@ def test_every_shipped_config_loads():
         "evaluate": EvaluateJobConfig,
         "train_refiner": TrainRefinerConfig,
         "refine": RefineConfig,
+        "study_ablations": StudyAblationsConfig,
     }
     assert {p.stem for p in CONFIG_DIR.glob("*.yaml")} == set(pairs)
     for name, cls in pairs.items():

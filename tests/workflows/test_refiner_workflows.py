@@ -14,6 +14,7 @@ from labelformer_core.tracking.tracker import Track
 from labelformer_core.tracks import build_track_rows, city_ground_truth, write_track_rows
 from workflows.ray_env import RayConfig
 from workflows.refine import RefineConfig, run_refine
+from workflows.study_ablations import StudyAblationsConfig, run_study_ablations
 from workflows.train_refiner import TrainRefinerConfig, run_train_refiner
 
 
@@ -32,7 +33,8 @@ def noisy_ground_truth_tracks(log: AV2Log, rng: np.random.Generator) -> list[Tra
     return tracks
 
 
-def test_train_refine_evaluate(local_ray, tmp_path):
+def stand_in_first_stage(tmp_path):
+    """A labelled log and a first-stage output (auto-labels + track rows) made from noisy ground truth."""
     logs, rows_dir = tmp_path / "logs", tmp_path / "rows"
     simulate_snippet(str(logs), "r0", 3, duration_s=0.6)
     log = AV2Log.open(str(logs), "r0")
@@ -40,6 +42,11 @@ def test_train_refine_evaluate(local_ray, tmp_path):
     rows = build_track_rows(log, tracks, truth=city_ground_truth(log, VEHICLE_CATEGORIES))
     write_track_rows(str(rows_dir), "r0", rows)
     write_auto_labels(str(rows_dir), "r0", sweep_poses(log), tracks_to_cuboids(tracks, log.poses))
+    return logs, rows_dir, tracks
+
+
+def test_train_refine_evaluate(local_ray, tmp_path):
+    logs, rows_dir, tracks = stand_in_first_stage(tmp_path)
     cfg = TrainRefinerConfig(
         data=(str(rows_dir),),
         out=str(tmp_path / "lf.pt"),
@@ -61,3 +68,24 @@ def test_train_refine_evaluate(local_ray, tmp_path):
     assert len(refined) == sum(len(t) for t in tracks) and set(refined.refiner) == {"labelformer"}
     report = evaluate(str(labels), str(logs), EvalConfig())
     assert report["overall"]["n_tracks"] == len(tracks) and 0.3 < report["overall"]["mean_iou"] <= 1.0
+
+
+def test_study_ablations_writes_the_table(local_ray, tmp_path):
+    logs, rows_dir, _ = stand_in_first_stage(tmp_path)
+    cfg = StudyAblationsConfig(
+        train_data=(str(rows_dir),),
+        val_tracks=str(rows_dir),
+        truth=str(logs),
+        rows=("M3", "MLP1"),
+        out=str(tmp_path / "abl"),
+        report=str(tmp_path / "ablations.md"),
+        train=RefinerTrainConfig(max_steps=1, batch_size=4, warmup_steps=1),
+        ray=RayConfig(num_actors=1),
+    )
+    table = run_study_ablations(cfg).read_text().splitlines()
+    assert [line.split(" | ")[0] for line in table if line.startswith("| ") and "---" not in line][1:] == [
+        "| init",
+        "| M3",
+        "| MLP1",
+    ]
+    assert "1 (MLP)" in table[-1]

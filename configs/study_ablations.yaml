@@ -1,0 +1,16 @@
+# labelformer study-ablations: the paper's ablations (Table 3, supp. Tables 6-7), every row the same
+# short schedule. Point it at the training track rows, the validation first stage and its logs:
+#   labelformer study-ablations "train_data=[out/tracks-highway-train]" val_tracks=out/fs/highway-val-weak truth=data/highway-val
+model: cpu
+rows: [M1, M2, M3, M4, M5, M6, M7, M8, M9, MLP1, MLP3, MLP6, ABS]
+out: out/ablations
+report: reports/ablations.md
+train:
+  max_steps: 300
+  batch_size: 8
+  lr: 5.0e-4
+  warmup_steps: 30
+resources:
+  num_workers: 1
+  cpus_per_worker: 1.0
+  threads: 2
