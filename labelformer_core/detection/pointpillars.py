@@ -3,7 +3,7 @@
 Points of the current sweep and its 4 past / 4 future sweeps, all in the current ego frame, each
 with its time offset ``dt`` (s) as a feature (paper supp. A), go through:
 
-  pillar feature net  per point (x, y, z, intensity, dt, dx_p, dy_p) -> Linear -> BN -> ReLU,
+  pillar feature net  per point (x, y, z, intensity, dt, |dt|, dx_p, dy_p) -> Linear -> BN -> ReLU,
                       max over each pillar (scatter) -> BEV map (B, C, H, W); computed as
                       max(0, max_p BN(Linear(p))), the same value without a per-point ReLU
   backbone            three conv stages (stride 2, 2, 2), each a strided 3x3 conv + 3x3 convs
@@ -28,7 +28,9 @@ from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from labelformer_core.geometry.nms import rotated_nms
 
-POINT_FEATURES = 7  # x, y, z, intensity, dt, dx to pillar centre, dy to pillar centre
+# x, y, z, intensity, dt, |dt|, dx and dy to the pillar centre. |dt| lets the max over a pillar say how
+# close to the current sweep its points are, which locates fast movers inside their 9-sweep streak.
+POINT_FEATURES = 8
 REG_CHANNELS = 8  # dx, dy, z, log l, log w, log h, sin yaw, cos yaw
 
 
@@ -123,8 +125,8 @@ class PillarFeatureNet(nn.Module):
             cx = cfg.roi_x_m[0] + (ix.to(points.dtype) + 0.5) * cfg.pillar_m
             cy = cfg.roi_y_m[0] + (iy.to(points.dtype) + 0.5) * cfg.pillar_m
             feats = torch.cat(
-                [points, (points[:, 0] - cx)[:, None], (points[:, 1] - cy)[:, None]], dim=1
-            )  # (P, 7)
+                [points, points[:, 4:5].abs(), (points[:, 0] - cx)[:, None], (points[:, 1] - cy)[:, None]], dim=1
+            )  # (P, 8)
             f = self.norm(self.linear(feats))  # (P, C); the ReLU happens in the scatter below
             bev = f.new_zeros(batch_size * h * w, f.shape[1])
             bev.scatter_reduce_(0, cell[:, None].expand_as(f), f, reduce="amax", include_self=True)
@@ -137,16 +139,16 @@ class PillarFeatureNet(nn.Module):
 
         With BN as ``a * y + b`` folded into ``W``: ``W [p, p_xy - c] = (W_p + W_xy) p - W_xy c``, and
         ``c`` is constant within a pillar, so the max over a pillar's points is taken of ``(W_p + W_xy) p``
-        (5 inputs, no per-point concatenation) and ``b - W_xy c`` is added once per cell; empty cells
-        stay at -inf until the final ReLU makes them 0.
+        (6 inputs: p and |dt|) and ``b - W_xy c`` is added once per cell; empty cells stay at -inf until
+        the final ReLU makes them 0.
         """
         cfg = self.cfg
         h, w = cfg.grid_hw
-        weight, bias = _folded_linear(self.linear, self.norm)  # (C, 7), (C,)
-        w_xy = weight[:, 5:7]  # (C, 2)
-        w_p = weight[:, :5].clone()
+        weight, bias = _folded_linear(self.linear, self.norm)  # (C, 8), (C,)
+        w_xy = weight[:, 6:8]  # (C, 2)
+        w_p = weight[:, :6].clone()
         w_p[:, :2] += w_xy
-        f = points @ w_p.t()  # (P, C)
+        f = torch.cat([points, points[:, 4:5].abs()], dim=1) @ w_p.t()  # (P, 6) @ (6, C) -> (P, C)
         bev = f.new_full((n_cells, f.shape[1]), float("-inf"))
         bev.scatter_reduce_(0, cell[:, None].expand_as(f), f, reduce="amax", include_self=True)
         cells = torch.arange(h * w, device=points.device)

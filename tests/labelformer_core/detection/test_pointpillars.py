@@ -144,7 +144,7 @@ def _randomise_batchnorm(model: torch.nn.Module) -> None:
 
 
 def test_eval_pillar_features_match_the_per_point_formula():
-    """The eval path (BN folded, pillar-centre terms per cell) equals ReLU(BN(Linear([p, p_xy - c]))) maxed per pillar."""
+    """The eval path (BN folded, pillar-centre terms per cell) equals ReLU(BN(Linear([p, |dt|, p_xy - c]))) maxed per pillar."""
     model = PointPillars(SMALL)
     _randomise_batchnorm(model)
     pfn = model.pfn.eval()
@@ -158,7 +158,7 @@ def test_eval_pillar_features_match_the_per_point_formula():
     iy = torch.floor((pts[:, 1] - SMALL.roi_y_m[0]) / SMALL.pillar_m).long()
     cx = SMALL.roi_x_m[0] + (ix + 0.5) * SMALL.pillar_m
     cy = SMALL.roi_y_m[0] + (iy + 0.5) * SMALL.pillar_m
-    feats = torch.cat([pts, (pts[:, 0] - cx)[:, None], (pts[:, 1] - cy)[:, None]], dim=1)
+    feats = torch.cat([pts, pts[:, 4:5].abs(), (pts[:, 0] - cx)[:, None], (pts[:, 1] - cy)[:, None]], dim=1)
     with torch.no_grad():
         f = torch.relu(pfn.norm(pfn.linear(feats)))
         ref = torch.zeros(2 * h * w, f.shape[1])
