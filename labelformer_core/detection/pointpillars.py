@@ -125,7 +125,8 @@ class PillarFeatureNet(nn.Module):
             cx = cfg.roi_x_m[0] + (ix.to(points.dtype) + 0.5) * cfg.pillar_m
             cy = cfg.roi_y_m[0] + (iy.to(points.dtype) + 0.5) * cfg.pillar_m
             feats = torch.cat(
-                [points, points[:, 4:5].abs(), (points[:, 0] - cx)[:, None], (points[:, 1] - cy)[:, None]], dim=1
+                [points, points[:, 4:5].abs(), (points[:, 0] - cx)[:, None], (points[:, 1] - cy)[:, None]],
+                dim=1,
             )  # (P, 8)
             f = self.norm(self.linear(feats))  # (P, C); the ReLU happens in the scatter below
             bev = f.new_zeros(batch_size * h * w, f.shape[1])

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import logging
 import math
-import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
@@ -26,7 +25,7 @@ from labelformer_core.detection.inputs import (
 )
 from labelformer_core.detection.pointpillars import DetectorConfig, PointPillars, config_to_dict, crop_to_roi
 from labelformer_core.io.av2 import AV2Log
-from labelformer_core.schedule import warmup_cosine_lr
+from labelformer_core.training import OptimSettings, TrainingRun
 
 logger = logging.getLogger(__name__)
 
@@ -77,10 +76,6 @@ def iter_samples(
             yield points, make_targets(boxes, det)
 
 
-def lr_at(step: int, total: int, cfg: DetectorTrainConfig) -> float:
-    return warmup_cosine_lr(step, total, cfg.lr, cfg.warmup_steps)
-
-
 def train_detector(
     model: PointPillars,
     roots_and_logs: Sequence[tuple[str, str]],
@@ -88,72 +83,34 @@ def train_detector(
     report: Callable[[dict, dict | None], None],
     state: dict | None = None,
 ) -> dict:
-    """Train ``model``; ``report(metrics, checkpoint_state_or_None)`` is called every 20 steps and
-    with a checkpoint every ``checkpoint_every_steps`` and at the end. ``state`` resumes.
-    ``model`` may be DDP-wrapped: forward goes through the wrapper, state through the module."""
-    core = getattr(model, "module", model)
-    det = core.cfg
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    step, epoch = 0, 0
-    if state is not None:
-        core.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        step, epoch = int(state["step"]), int(state["epoch"])
+    """Train ``model`` (``report`` and ``state`` as in ``labelformer_core.training.TrainingRun``)."""
+    det = getattr(model, "module", model).cfg
     frames_per_epoch = sum(
         math.ceil(len(AV2Log.open(r, lid).lidar_timestamps_ns) / cfg.frame_stride)
         for r, lid in roots_and_logs
     )
-    total = cfg.max_steps or max(1, cfg.epochs * frames_per_epoch // cfg.batch_size)
-    t0 = time.monotonic()
-    model.train()
-
-    def checkpoint() -> dict:
-        return {
-            "model": core.state_dict(),
-            "optimizer": opt.state_dict(),
-            "step": step,
-            "epoch": epoch,
-            "config": config_to_dict(det),
-        }
-
-    done = False
-    last: dict = {"step": step, "epoch": epoch, "loss": float("nan")}
-    while epoch < cfg.epochs and not done:
-        rng = np.random.default_rng([cfg.seed, epoch])
+    settings = OptimSettings(
+        cfg.lr,
+        cfg.weight_decay,
+        cfg.warmup_steps,
+        cfg.grad_clip,
+        cfg.time_budget_s,
+        cfg.checkpoint_every_steps,
+    )
+    total = cfg.max_steps or cfg.epochs * frames_per_epoch // cfg.batch_size
+    run = TrainingRun(model, settings, total, report, config_to_dict(det), state)
+    while run.epoch < cfg.epochs and not run.done:
         batch: list[tuple[torch.Tensor, Targets]] = []
-        running = []
-        for sample in iter_samples(roots_and_logs, det, cfg, rng):
+        for sample in iter_samples(roots_and_logs, det, cfg, np.random.default_rng([cfg.seed, run.epoch])):
             batch.append(sample)
             if len(batch) < cfg.batch_size:
                 continue
             points = torch.cat([p for p, _ in batch])
             index = torch.cat([torch.full((len(p),), i, dtype=torch.long) for i, (p, _) in enumerate(batch)])
-            for g in opt.param_groups:
-                g["lr"] = lr_at(step, total, cfg)
             heat, reg = model(points, index, len(batch))
             loss, parts = detection_loss(heat, reg, [t for _, t in batch])
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-            opt.step()
-            step += 1
-            running.append(float(loss.detach()))
             batch = []
-            out_of_time = cfg.time_budget_s > 0 and time.monotonic() - t0 > cfg.time_budget_s
-            done = step >= total or out_of_time
-            if step % 20 == 0 or done:
-                last = {
-                    "step": step,
-                    "epoch": epoch,
-                    "loss": float(np.mean(running)),
-                    "lr": lr_at(step, total, cfg),
-                    **parts,
-                }
-                running = []
-                report(last, checkpoint() if (step % cfg.checkpoint_every_steps == 0 or done) else None)
-            if done:
+            if run.optimize(loss, parts):
                 break
-        epoch += 1
-    if not done:  # every epoch ran: the final checkpoint
-        report({**last, "epoch": epoch}, checkpoint())
-    return checkpoint()
+        run.end_epoch()
+    return run.finish()

@@ -9,7 +9,6 @@ track once in a random order, in batches of tracks of similar length (little pad
 from __future__ import annotations
 
 import logging
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -20,8 +19,8 @@ from labelformer_core.geometry.iou import bev_iou_pairs_torch
 from labelformer_core.refinement.augment import AugmentConfig, augment
 from labelformer_core.refinement.batch import collate
 from labelformer_core.refinement.labelformer import LabelFormer, config_to_dict, refinement_loss
-from labelformer_core.schedule import warmup_cosine_lr
 from labelformer_core.tracks import TrackRow
+from labelformer_core.training import OptimSettings, TrainingRun
 
 logger = logging.getLogger(__name__)
 
@@ -66,78 +65,40 @@ def train_refiner(
     report: Callable[[dict, dict | None], None],
     state: dict | None = None,
 ) -> dict:
-    """Train ``model`` on associated track rows; ``report(metrics, checkpoint_state_or_None)`` every
-    20 steps, with a checkpoint every ``checkpoint_every_steps`` and at the end. ``state`` resumes.
-    ``model`` may be DDP-wrapped: forward goes through the wrapper, state through the module."""
-    core = getattr(model, "module", model)
+    """Train ``model`` on associated track rows (``report`` and ``state`` as in ``TrainingRun``)."""
     rows = true_positive_tracks(rows)
     if not rows:
         raise ValueError("no track associated with ground truth: nothing to train the refiner on")
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    step, epoch = 0, 0
-    if state is not None:
-        core.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        step, epoch = int(state["step"]), int(state["epoch"])
     lengths = np.array([len(r.timestamps_ns) for r in rows])
     steps_per_epoch = int(np.ceil(len(rows) / cfg.batch_size))
     total = cfg.max_steps or cfg.epochs * steps_per_epoch
     logger.info(
         "refiner training: %d tracks, %d steps per epoch, %d steps", len(rows), steps_per_epoch, total
     )
-    t0 = time.monotonic()
-    model.train()
-
-    def checkpoint() -> dict:
-        return {
-            "model": core.state_dict(),
-            "optimizer": opt.state_dict(),
-            "step": step,
-            "epoch": epoch,
-            "config": config_to_dict(core.cfg),
-        }
-
-    done = False
-    last: dict = {"step": step, "epoch": epoch, "loss": float("nan")}
-    running, ious = [], []
-    while epoch < cfg.epochs and not done:
-        rng = np.random.default_rng([cfg.seed, epoch])
+    settings = OptimSettings(
+        cfg.lr,
+        cfg.weight_decay,
+        cfg.warmup_steps,
+        cfg.grad_clip,
+        cfg.time_budget_s,
+        cfg.checkpoint_every_steps,
+    )
+    run = TrainingRun(
+        model, settings, total, report, config_to_dict(getattr(model, "module", model).cfg), state
+    )
+    while run.epoch < cfg.epochs and not run.done:
+        rng = np.random.default_rng([cfg.seed, run.epoch])
         for idx in length_batches(lengths, cfg.batch_size, rng):
             tracks = [augment(rows[i], rng, cfg.augment) for i in idx]
             batch = collate(
                 [t.boxes for t in tracks], [t.points for t in tracks], [t.gt_boxes for t in tracks]
             )
-            for g in opt.param_groups:
-                g["lr"] = warmup_cosine_lr(step, total, cfg.lr, cfg.warmup_steps)
             out = model(batch)
             loss = refinement_loss(out, batch.gt_boxes, batch.mask, cfg.reg_weight)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-            opt.step()
-            step += 1
-            running.append(float(loss.detach()))
-            ious.append(_batch_iou(out.boxes.detach(), batch.gt_boxes, batch.mask))
-            out_of_time = cfg.time_budget_s > 0 and time.monotonic() - t0 > cfg.time_budget_s
-            done = step >= total or out_of_time
-            if step % 20 == 0 or done:
-                last = {
-                    "step": step,
-                    "epoch": epoch,
-                    "loss": float(np.mean(running)),
-                    "train_iou": float(np.nanmean(ious)),
-                    "lr": warmup_cosine_lr(step, total, cfg.lr, cfg.warmup_steps),
-                    "elapsed_s": time.monotonic() - t0,
-                }
-                running, ious = [], []
-                report(last, checkpoint() if (step % cfg.checkpoint_every_steps == 0 or done) else None)
-            if done:
+            if run.optimize(loss, {"train_iou": _batch_iou(out.boxes.detach(), batch.gt_boxes, batch.mask)}):
                 break
-        else:
-            epoch += 1
-    if not done:  # every epoch ran: the final checkpoint
-        report({**last, "epoch": epoch}, checkpoint())
-    return checkpoint()
+        run.end_epoch()
+    return run.finish()
 
 
 def _batch_iou(boxes: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor) -> float:

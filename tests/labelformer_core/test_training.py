@@ -1,0 +1,40 @@
+"""The shared training bookkeeping: schedule, budgets, report cadence, resume."""
+
+import pytest
+import torch
+
+from labelformer_core.training import OptimSettings, TrainingRun, warmup_cosine_lr
+
+
+def test_schedule_by_hand():
+    assert warmup_cosine_lr(0, 100, 1.0, 10) == pytest.approx(0.1)
+    assert warmup_cosine_lr(9, 100, 1.0, 10) == pytest.approx(1.0)
+    assert warmup_cosine_lr(10, 100, 1.0, 10) == pytest.approx(1.0)
+    assert warmup_cosine_lr(55, 100, 1.0, 10) == pytest.approx(0.55)  # half-way: 0.1 + 0.9 / 2
+    assert warmup_cosine_lr(100, 100, 1.0, 10) == pytest.approx(0.1)
+
+
+def test_reports_checkpoints_and_resume():
+    reports = []
+    model = torch.nn.Linear(2, 1)
+    settings = OptimSettings(
+        lr=0.1,
+        weight_decay=0.0,
+        warmup_steps=1,
+        grad_clip=1.0,
+        checkpoint_every_steps=4,
+        report_every_steps=2,
+    )
+    run = TrainingRun(
+        model, settings, 5, lambda m, s: reports.append((m["step"], s is not None)), {"kind": "test"}
+    )
+    x = torch.ones(3, 2)
+    while not run.done:
+        run.optimize(model(x).pow(2).mean(), {"extra": 1.0})
+    assert [r[0] for r in reports] == [2, 4, 5] and [r[1] for r in reports] == [False, True, True]
+    state = run.finish()
+    assert (
+        state["step"] == 5 and state["config"] == {"kind": "test"} and len(reports) == 3
+    )  # a budget ended it
+    again = TrainingRun(torch.nn.Linear(2, 1), settings, 7, lambda m, s: None, {"kind": "test"}, state)
+    assert again.step == 5 and torch.equal(again.core.weight, model.weight)
