@@ -80,3 +80,13 @@ def test_fixed_length_tuples():
     assert load_config(Roi, None, ["x=[-5, 5.5]"]).x == (-5.0, 5.5)
     with pytest.raises(ConfigError, match="needs 2 items"):
         load_config(Roi, None, ["x=[1, 2, 3]"])
+
+
+def test_exponent_floats_without_a_dot():
+    @dataclass(frozen=True)
+    class Opt:
+        lr: float = 1.0
+
+    assert load_config(Opt, None, ["lr=5e-4"]).lr == 5e-4
+    with pytest.raises(ConfigError, match="must be a number"):
+        load_config(Opt, None, ["lr=fast"])
