@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 from dataclasses import dataclass
 
 import ray
@@ -17,6 +18,11 @@ class RayConfig:
     object_store_mb: int = 512  # local Ray only: capped so a 24 GiB machine keeps its memory
     num_actors: int = 2
     cpus_per_actor: float = 0.5  # fractional, so two actors and the driver's tasks never deadlock on 2 cores
+
+
+def absolute_url(url: str) -> str:
+    """A local path made absolute (Ray workers run in another working directory); URLs unchanged."""
+    return url if "://" in url else os.path.abspath(url)
 
 
 def init_ray(cfg: RayConfig) -> None:

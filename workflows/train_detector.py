@@ -22,7 +22,7 @@ from labelformer_core.detection.pointpillars import (
 )
 from labelformer_core.detection.train import DetectorTrainConfig, train_detector
 from labelformer_core.io.av2 import list_logs
-from workflows.ray_env import RayConfig, init_ray
+from workflows.ray_env import RayConfig, absolute_url, init_ray
 from workflows.ray_train import TrainerResources, fit_and_export, prepare, resume_state, worker_report
 
 logger = logging.getLogger(__name__)
@@ -57,7 +57,7 @@ def run_train_detector(cfg: TrainDetectorConfig) -> Path:
     """Train, then export ``cfg.out`` (weights + config) from the final checkpoint."""
     if not cfg.data:
         raise ValueError("train-detector needs data=[<folder of labelled logs>, ...]")
-    logs = [(root, log_id) for root in cfg.data for log_id in list_logs(root)]
+    logs = [(root, log_id) for root in map(absolute_url, cfg.data) for log_id in list_logs(root)]
     if not logs:
         raise ValueError(f"no logs found in {list(cfg.data)}")
     init_ray(cfg.ray)

@@ -24,7 +24,7 @@ from labelformer_core.refinement.labelformer import (
 )
 from labelformer_core.refinement.train import RefinerTrainConfig, train_refiner
 from labelformer_core.tracks import list_track_logs, read_track_rows
-from workflows.ray_env import RayConfig, init_ray
+from workflows.ray_env import RayConfig, absolute_url, init_ray
 from workflows.ray_train import TrainerResources, fit_and_export, prepare, resume_state, worker_report
 
 logger = logging.getLogger(__name__)
@@ -88,7 +88,7 @@ def run_train_refiner(cfg: TrainRefinerConfig) -> Path:
         raise ValueError(f"unknown refiner method '{cfg.method}' (labelformer)")
     if not cfg.data:
         raise ValueError("train-refiner needs data=[<folder of first-stage track rows>, ...]")
-    logs = [(root, log_id) for root in cfg.data for log_id in list_track_logs(root)]
+    logs = [(root, log_id) for root in map(absolute_url, cfg.data) for log_id in list_track_logs(root)]
     if not logs:
         raise ValueError(
             f"no track_rows.feather under {list(cfg.data)} (run `labelformer first-stage track_rows=true`)"

@@ -10,3 +10,6 @@ class AV2FormatError(ValueError):
         super().__init__(f"{path}: {problem}")
         self.path = path
         self.problem = problem
+
+    def __reduce__(self):  # picklable, so it crosses Ray process boundaries intact
+        return (AV2FormatError, (self.path, self.problem))

@@ -45,10 +45,11 @@ def stand_in_first_stage(tmp_path):
     return logs, rows_dir, tracks
 
 
-def test_train_refine_evaluate(local_ray, tmp_path):
+def test_train_refine_evaluate(local_ray, tmp_path, monkeypatch):
     logs, rows_dir, tracks = stand_in_first_stage(tmp_path)
+    monkeypatch.chdir(tmp_path)  # a relative data path must reach the Ray Train workers too
     cfg = TrainRefinerConfig(
-        data=(str(rows_dir),),
+        data=(rows_dir.name,),
         out=str(tmp_path / "lf.pt"),
         name="lf",
         storage=str(tmp_path / "runs"),
