@@ -71,6 +71,15 @@ class TrackRow:
             or self.points.shape[1:] != (4,)
         ):
             raise ValueError(f"track row {self.log_id}/{self.track_id}: points / offsets do not match")
+        if m == 0:
+            raise ValueError(f"track row {self.log_id}/{self.track_id}: a track needs at least one frame")
+        if np.any(np.diff(self.timestamps_ns) <= 0) or np.any(np.diff(self.points_offsets) < 0):
+            raise ValueError(
+                f"track row {self.log_id}/{self.track_id}: timestamps or point offsets not increasing"
+            )
+        for name in ("traj_boxes", "city_SE3_traj", "scores", "points"):
+            if not np.isfinite(getattr(self, name)).all():
+                raise ValueError(f"track row {self.log_id}/{self.track_id}: non-finite values in {name}")
 
     def frame_points(self, i: int) -> np.ndarray:
         return self.points[self.points_offsets[i] : self.points_offsets[i + 1]]

@@ -115,3 +115,17 @@ def test_track_row_file_round_trip_and_bad_file(log, tmp_path):
     path.write_bytes(path.read_bytes()[:100])
     with pytest.raises(AV2FormatError, match="track_rows.feather"):
         read_track_rows(str(tmp_path), log.log_id)
+
+
+def test_track_row_validation(log):
+    truth, trk = _gt_track(log, str(log.annotations().track_uuid[0]))
+    (row,) = build_track_rows(log, [trk], truth=truth)
+    bad_boxes = row.traj_boxes.copy()
+    bad_boxes[1, 0] = np.nan
+    fields = row.__dict__
+    with pytest.raises(ValueError, match="non-finite values in traj_boxes"):
+        type(row)(**{**fields, "traj_boxes": bad_boxes})
+    with pytest.raises(ValueError, match="not increasing"):
+        type(row)(**{**fields, "timestamps_ns": row.timestamps_ns[::-1].copy()})
+    with pytest.raises(ValueError, match="points / offsets"):
+        type(row)(**{**fields, "points": row.points[:-1]})
