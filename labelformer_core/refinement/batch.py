@@ -91,3 +91,20 @@ def collate_rows(rows: list[TrackRow], with_gt: bool = False) -> TrackBatch:
         [[r.frame_points(i) for i in range(len(r.timestamps_ns))] for r in rows],
         [r.gt_traj_boxes for r in rows] if with_gt else None,
     )
+
+
+def centred_windows(
+    t: int, window: int, device: torch.device | str = "cpu"
+) -> tuple[torch.Tensor, torch.Tensor, int]:
+    """Sliding windows of ``window`` frames centred on each of ``t`` frames (truncated at the ends).
+
+    -> (index (T, w) into the frames, clamped; inside (T, w) bool, False where the window runs past
+    an end; the centre position ``c``, so ``index[i, c] == i``: every frame is the centre of exactly
+    one window, so a windowed refiner refines every frame exactly once).
+    """
+    half = window // 2
+    idx = torch.arange(t, device=device)[:, None] + torch.arange(
+        -half, window - half, device=device
+    )  # (T, w)
+    inside = (idx >= 0) & (idx < t)
+    return idx.clamp(0, t - 1), inside, half

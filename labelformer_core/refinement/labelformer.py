@@ -24,7 +24,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from labelformer_core.geometry.iou import aligned_bev_iou
-from labelformer_core.refinement.batch import TrackBatch
+from labelformer_core.refinement.batch import TrackBatch, centred_windows
 from labelformer_core.refinement.point_encoder import PointEncoder, PointEncoderConfig
 
 
@@ -287,12 +287,7 @@ class LabelFormer(nn.Module):
         (per-frame features computed once); pose, size and h of the window's centre frame."""
         b, t, d = tokens.shape
         w = self.cfg.window
-        half = w // 2
-        idx = torch.arange(t, device=mask.device)[:, None] + torch.arange(
-            -half, w - half, device=mask.device
-        )  # (T, w)
-        inside = (idx >= 0) & (idx < t)
-        idx = idx.clamp(0, t - 1)
+        idx, inside, half = centred_windows(t, w, mask.device)  # (T, w), (T, w)
         win_mask = mask[:, idx] & inside  # (B, T, w)
         win_mask[..., half] = True  # the centre itself, so a window on a padded slot is never empty
         win_tokens = tokens[:, idx].reshape(b * t, w, d)  # (B*T, w, D)
