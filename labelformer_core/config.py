@@ -170,3 +170,8 @@ def _build_partial_check(cls: type, update: dict, text: str) -> None:
             _build_partial_check(tp, v, text)
         else:
             _coerce(v, tp, k, f"override '{text}'")
+
+
+def from_dict(cls: type[T], data: dict, source: str = "dict") -> T:
+    """Build ``cls`` from plain data (as ``to_dict`` wrote it), with the same checks as a YAML file."""
+    return _build(cls, data, "", source)

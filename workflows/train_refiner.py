@@ -15,13 +15,9 @@ from pathlib import Path
 import ray.train
 import torch
 
-from labelformer_core.refinement.labelformer import (
-    LabelFormer,
-    LabelFormerConfig,
-    config_from_dict,
-    config_to_dict,
-    labelformer_config,
-)
+from labelformer_core.config import to_dict
+from labelformer_core.refinement.labelformer import LabelFormerConfig, labelformer_config
+from labelformer_core.refinement.methods import build_refiner
 from labelformer_core.refinement.train import RefinerTrainConfig, train_refiner
 from labelformer_core.tracks import list_track_logs, read_track_rows
 from workflows.ray_env import RayConfig, absolute_url, init_ray
@@ -79,7 +75,7 @@ def _train_loop(config: dict) -> None:
         for row in read_track_rows(root, log_id)
     ]
     state = resume_state()
-    model = prepare(LabelFormer(config_from_dict(config["model"])))
+    model = prepare(build_refiner(config["model"]))
     train_refiner(model, rows, config["train"], worker_report, state)
 
 
@@ -96,7 +92,7 @@ def run_train_refiner(cfg: TrainRefinerConfig) -> Path:
     init_ray(cfg.ray)
     loop_config = {
         "logs": logs,
-        "model": config_to_dict(cfg.ablation.apply(labelformer_config(cfg.model))),
+        "model": {"method": "labelformer", **to_dict(cfg.ablation.apply(labelformer_config(cfg.model)))},
         "train": cfg.train,
     }
     return fit_and_export(_train_loop, loop_config, cfg.resources, cfg.name, cfg.storage, cfg.out)

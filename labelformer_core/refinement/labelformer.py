@@ -17,7 +17,7 @@ gives the same output alone or in a padded batch.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import torch
 import torch.nn.functional as F
@@ -76,18 +76,6 @@ def labelformer_config(name: str) -> LabelFormerConfig:
     if name not in configs:
         raise ValueError(f"unknown LabelFormer config '{name}' (paper, cpu)")
     return configs[name]
-
-
-def config_to_dict(cfg: LabelFormerConfig) -> dict:
-    """Plain lists and numbers, safe in a ``weights_only=True`` checkpoint."""
-    d = asdict(cfg)
-    d["points"] = {k: list(v) if isinstance(v, tuple) else v for k, v in d["points"].items()}
-    return d
-
-
-def config_from_dict(d: dict) -> LabelFormerConfig:
-    points = PointEncoderConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["points"].items()})
-    return LabelFormerConfig(**{**d, "points": points})
 
 
 def flip_vote(yaw: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from labelformer_core.refinement.batch import collate_rows
-from labelformer_core.refinement.labelformer import LabelFormer, config_from_dict
+from labelformer_core.refinement.methods import build_refiner
 from labelformer_core.tracks import TrackRow
 
 
@@ -39,7 +39,7 @@ def length_sorted_batches(
 
 @torch.inference_mode()
 def refine(
-    model: LabelFormer, rows: Sequence[TrackRow], batch_size: int = 16, max_frames_per_batch: int = 1200
+    model: torch.nn.Module, rows: Sequence[TrackRow], batch_size: int = 16, max_frames_per_batch: int = 1200
 ) -> list[TrackRow]:
     """Refined copies of ``rows`` (trajectory-frame boxes replaced), in the input order."""
     model.eval()
@@ -54,14 +54,14 @@ def refine(
     return out  # type: ignore[return-value]
 
 
-def load_refiner(path: str | Path, device: str = "cpu") -> LabelFormer:
-    """A shipped or exported LabelFormer checkpoint, loaded with ``weights_only=True``."""
+def load_refiner(path: str | Path, device: str = "cpu") -> torch.nn.Module:
+    """A shipped or exported refiner checkpoint (any method), loaded with ``weights_only=True``."""
     if not Path(path).is_file():
         raise FileNotFoundError(f"refiner checkpoint not found: {path}")
     state = torch.load(path, weights_only=True, map_location=device)
     try:
-        model = LabelFormer(config_from_dict(state["config"]))
+        model = build_refiner(state["config"])
         model.load_state_dict(state["model"])
-    except (KeyError, TypeError, RuntimeError) as err:
-        raise ValueError(f"{path}: not a LabelFormer checkpoint of this code version: {err}") from err
+    except (KeyError, TypeError, ValueError, RuntimeError) as err:
+        raise ValueError(f"{path}: not a refiner checkpoint of this code version: {err}") from err
     return model.to(device).eval()

@@ -18,7 +18,8 @@ import torch
 from labelformer_core.geometry.iou import bev_iou_pairs_torch
 from labelformer_core.refinement.augment import AugmentConfig, augment
 from labelformer_core.refinement.batch import collate
-from labelformer_core.refinement.labelformer import LabelFormer, config_to_dict, refinement_loss
+from labelformer_core.refinement.labelformer import LabelFormer, refinement_loss
+from labelformer_core.refinement.methods import model_config_dict
 from labelformer_core.tracks import TrackRow
 from labelformer_core.training import OptimSettings, TrainingRun
 
@@ -83,9 +84,7 @@ def train_refiner(
         cfg.time_budget_s,
         cfg.checkpoint_every_steps,
     )
-    run = TrainingRun(
-        model, settings, total, report, config_to_dict(getattr(model, "module", model).cfg), state
-    )
+    run = TrainingRun(model, settings, total, report, model_config_dict(model), state)
     while run.epoch < cfg.epochs and not run.done:
         rng = np.random.default_rng([cfg.seed, run.epoch])
         for idx in length_batches(lengths, cfg.batch_size, rng):

@@ -12,11 +12,10 @@ from labelformer_core.refinement.labelformer import (
     CPU,
     LabelFormer,
     Refinement,
-    config_from_dict,
-    config_to_dict,
     flip_vote,
     refinement_loss,
 )
+from labelformer_core.refinement.methods import build_refiner, model_config_dict
 from labelformer_core.refinement.point_encoder import PointEncoderConfig, centre_feature
 
 TINY = dataclasses.replace(
@@ -134,10 +133,10 @@ def test_tiny_overfit_loss_falls_iou_rises():
 def test_checkpoint_round_trip_weights_only():
     model = LabelFormer(TINY).eval()
     buf = io.BytesIO()
-    torch.save({"model": model.state_dict(), "config": config_to_dict(model.cfg)}, buf)
+    torch.save({"model": model.state_dict(), "config": model_config_dict(model)}, buf)
     buf.seek(0)
     state = torch.load(buf, weights_only=True)
-    again = LabelFormer(config_from_dict(state["config"]))
+    again = build_refiner(state["config"])
     again.load_state_dict(state["model"])
     assert again.cfg == model.cfg
     rng = np.random.default_rng(2)
