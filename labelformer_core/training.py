@@ -41,6 +41,19 @@ class OptimSettings:
     checkpoint_every_steps: int = 200
     report_every_steps: int = 20
 
+    @classmethod
+    def of(cls, train_cfg) -> OptimSettings:
+        """From a trainer's config with the fields lr, weight_decay, warmup_steps, grad_clip,
+        time_budget_s and checkpoint_every_steps."""
+        return cls(
+            train_cfg.lr,
+            train_cfg.weight_decay,
+            train_cfg.warmup_steps,
+            train_cfg.grad_clip,
+            train_cfg.time_budget_s,
+            train_cfg.checkpoint_every_steps,
+        )
+
 
 class TrainingRun:
     """Optimizer, schedule, resume, budgets and reporting for one training run.

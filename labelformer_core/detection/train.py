@@ -89,14 +89,7 @@ def train_detector(
         math.ceil(len(AV2Log.open(r, lid).lidar_timestamps_ns) / cfg.frame_stride)
         for r, lid in roots_and_logs
     )
-    settings = OptimSettings(
-        cfg.lr,
-        cfg.weight_decay,
-        cfg.warmup_steps,
-        cfg.grad_clip,
-        cfg.time_budget_s,
-        cfg.checkpoint_every_steps,
-    )
+    settings = OptimSettings.of(cfg)
     total = cfg.max_steps or cfg.epochs * frames_per_epoch // cfg.batch_size
     run = TrainingRun(model, settings, total, report, config_to_dict(det), state)
     while run.epoch < cfg.epochs and not run.done:

@@ -22,7 +22,13 @@ import torch
 from torch import nn
 
 from labelformer_core.refinement.batch import TrackBatch, centred_windows
-from labelformer_core.refinement.labelformer import Refinement, _mlp, flip_vote, to_object_frame
+from labelformer_core.refinement.labelformer import (
+    Refinement,
+    _mlp,
+    flip_vote,
+    residual_refinement,
+    to_object_frame,
+)
 from labelformer_core.refinement.point_encoder import PointEncoder, PointEncoderConfig
 
 SWEEP_PERIOD_S = 0.1
@@ -122,16 +128,4 @@ class Auto4D(nn.Module):
         pose = init.new_zeros(b, t, 3) if size_only else self.motion(batch, init)
         m = batch.mask[..., None].to(init.dtype)
         h = ((init[..., 5:6] * m).sum(dim=1) / m.sum(dim=1).clamp(min=1.0)).expand(b, t)  # (B, T)
-        refined = torch.stack(
-            [
-                init[..., 0] + pose[..., 0],
-                init[..., 1] + pose[..., 1],
-                init[..., 2],
-                lw[..., 0],
-                lw[..., 1],
-                h,
-                init[..., 6] + pose[..., 2],
-            ],
-            dim=-1,
-        )  # (B, T, 7)
-        return Refinement(torch.where(batch.mask[..., None], refined, init), init)
+        return residual_refinement(init, pose, lw, h, batch.mask)

@@ -168,6 +168,26 @@ class Refinement:
     init_boxes: torch.Tensor  # (B, T, 7) the initialisation after the flip vote
 
 
+def residual_refinement(
+    init: torch.Tensor, pose: torch.Tensor, lw: torch.Tensor, h: torch.Tensor, mask: torch.Tensor
+) -> Refinement:
+    """Initial boxes (B, T, 7) + pose residuals (B, T, 3) with sizes (B, T, 2) and heights (B, T);
+    z kept per frame; padded slots keep the initial boxes."""
+    refined = torch.stack(
+        [
+            init[..., 0] + pose[..., 0],
+            init[..., 1] + pose[..., 1],
+            init[..., 2],
+            lw[..., 0],
+            lw[..., 1],
+            h,
+            init[..., 6] + pose[..., 2],
+        ],
+        dim=-1,
+    )  # (B, T, 7)
+    return Refinement(torch.where(mask[..., None], refined, init), init)
+
+
 class LabelFormer(nn.Module):
     def __init__(self, cfg: LabelFormerConfig, point_encoder: PointEncoder | None = None) -> None:
         super().__init__()
@@ -233,20 +253,7 @@ class LabelFormer(nn.Module):
         else:
             pose, lw, h = self._decode(tokens, mask, init[..., 3:6])
             lw, h = lw[:, None].expand(b, t, 2), h[:, None].expand(b, t)
-        refined = torch.stack(
-            [
-                init[..., 0] + pose[..., 0],
-                init[..., 1] + pose[..., 1],
-                init[..., 2],
-                lw[..., 0],
-                lw[..., 1],
-                h,
-                init[..., 6] + pose[..., 2],
-            ],
-            dim=-1,
-        )  # (B, T, 7)
-        refined = torch.where(mask[..., None], refined, init)
-        return Refinement(refined, init)
+        return residual_refinement(init, pose, lw, h, mask)
 
     def _decode(
         self, tokens: torch.Tensor, mask: torch.Tensor, lwh: torch.Tensor

@@ -76,14 +76,7 @@ def train_refiner(
     logger.info(
         "refiner training: %d tracks, %d steps per epoch, %d steps", len(rows), steps_per_epoch, total
     )
-    settings = OptimSettings(
-        cfg.lr,
-        cfg.weight_decay,
-        cfg.warmup_steps,
-        cfg.grad_clip,
-        cfg.time_budget_s,
-        cfg.checkpoint_every_steps,
-    )
+    settings = OptimSettings.of(cfg)
     run = TrainingRun(model, settings, total, report, model_config_dict(model), state)
     while run.epoch < cfg.epochs and not run.done:
         rng = np.random.default_rng([cfg.seed, run.epoch])
