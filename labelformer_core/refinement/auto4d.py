@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import nn
 
-from labelformer_core.refinement.batch import TrackBatch, centred_windows
+from labelformer_core.refinement.batch import TrackBatch, centred_windows, window_point_copies
 from labelformer_core.refinement.labelformer import (
     Refinement,
     _mlp,
@@ -92,21 +92,9 @@ class MotionBranch(nn.Module):
         )
         path = self.path((rel * ok[..., None]).flatten(2))  # (B, T, 5w) -> (B, T, D)
         # points: every point once per window holding its frame, in the window centre's box frame
-        slot = batch.point_frame
-        pt_b, pt_t = slot // t, slot % t
-        pt_mid = (batch.lengths // 2)[pt_b]  # point times are relative to their track's middle frame
-        copies_pts, copies_win = [], []
-        for k in range(self.cfg.window):
-            centre_t = pt_t - (k - centre)  # the window in which this point sits at position k
-            valid = (centre_t >= 0) & (centre_t < t)
-            valid &= batch.mask.reshape(-1)[(pt_b * t + centre_t.clamp(0, t - 1))]
-            p = batch.points[valid].clone()
-            p[:, 3] -= (centre_t[valid] - pt_mid[valid]).to(
-                p.dtype
-            ) * SWEEP_PERIOD_S  # relative to the centre frame
-            copies_pts.append(p)
-            copies_win.append(pt_b[valid] * t + centre_t[valid])
-        pts, win_slot = torch.cat(copies_pts), torch.cat(copies_win)  # (P', 4), (P',)
+        pts, win_slot = window_point_copies(
+            batch.points, batch.point_frame, batch.mask, self.cfg.window, SWEEP_PERIOD_S
+        )
         obj = to_object_frame(pts, win_slot, init)
         feat = self.encoder(obj, win_slot, b * t).view(b, t, -1)  # (B, T, D')
         return self.fuse(torch.cat([feat, path], dim=-1))  # (B, T, 3)

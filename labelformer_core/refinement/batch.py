@@ -108,3 +108,32 @@ def centred_windows(
     )  # (T, w)
     inside = (idx >= 0) & (idx < t)
     return idx.clamp(0, t - 1), inside, half
+
+
+def window_point_copies(
+    points: torch.Tensor,
+    slot: torch.Tensor,
+    mask: torch.Tensor,
+    window: int,
+    sweep_period_s: float = 0.1,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Every point once per centred window holding its frame (``centred_windows``), for windowed refiners.
+
+    points (P, 4) with times relative to their track's middle frame, slot (P,) = b * T + t, mask (B, T)
+    -> (copies (P', 4) with times relative to the window's centre frame, the centre slot of each (P',)).
+    Frame times assume consecutive sweeps ``sweep_period_s`` apart, as the tracker's tracks are.
+    """
+    _, t = mask.shape
+    centre = window // 2
+    pt_b, pt_t = slot // t, slot % t
+    pt_mid = (mask.sum(dim=1) // 2)[pt_b]
+    copies, centres = [], []
+    for k in range(window):
+        centre_t = pt_t - (k - centre)  # the window in which this point sits at position k
+        valid = (centre_t >= 0) & (centre_t < t)
+        valid &= mask.reshape(-1)[pt_b * t + centre_t.clamp(0, t - 1)]
+        p = points[valid].clone()
+        p[:, 3] -= (centre_t[valid] - pt_mid[valid]).to(p.dtype) * sweep_period_s
+        copies.append(p)
+        centres.append(pt_b[valid] * t + centre_t[valid])
+    return torch.cat(copies), torch.cat(centres)

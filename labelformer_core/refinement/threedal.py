@@ -20,7 +20,7 @@ import torch
 from torch import nn
 
 from labelformer_core.refinement.auto4d import SWEEP_PERIOD_S, _init_boxes
-from labelformer_core.refinement.batch import TrackBatch, centred_windows
+from labelformer_core.refinement.batch import TrackBatch, centred_windows, window_point_copies
 from labelformer_core.refinement.labelformer import Refinement, _mlp, to_object_frame
 from labelformer_core.refinement.point_encoder import PointEncoder, PointEncoderConfig
 
@@ -139,20 +139,9 @@ class DynamicBranch(nn.Module):
         """-> per-frame box deltas (dx, dy, dyaw, dl, dw) (B, T, 5)."""
         b, t = batch.mask.shape
         keep = sample_per_frame(batch.point_frame, self.cfg.max_points_per_frame, generator)
-        pts, slot = batch.points[keep], batch.point_frame[keep]
-        pt_b, pt_t = slot // t, slot % t
-        pt_mid = (batch.lengths // 2)[pt_b]
-        _, _, centre = centred_windows(t, self.cfg.point_window, init.device)
-        copies_pts, copies_win = [], []
-        for k in range(self.cfg.point_window):
-            centre_t = pt_t - (k - centre)
-            valid = (centre_t >= 0) & (centre_t < t)
-            valid &= batch.mask.reshape(-1)[pt_b * t + centre_t.clamp(0, t - 1)]
-            p = pts[valid].clone()
-            p[:, 3] -= (centre_t[valid] - pt_mid[valid]).to(p.dtype) * SWEEP_PERIOD_S
-            copies_pts.append(p)
-            copies_win.append(pt_b[valid] * t + centre_t[valid])
-        win_pts, win_slot = torch.cat(copies_pts), torch.cat(copies_win)
+        win_pts, win_slot = window_point_copies(
+            batch.points[keep], batch.point_frame[keep], batch.mask, self.cfg.point_window, SWEEP_PERIOD_S
+        )
         feat = self.encoder(to_object_frame(win_pts, win_slot, init), win_slot, b * t).view(
             b, t, -1
         )  # (B, T, D')
