@@ -1,7 +1,7 @@
 """Can the refiner fit a few real first-stage tracks? A learning-capacity probe (no augmentation).
 
     python benchmarks/refiner_overfit.py out/fs/urban-train-weak [--tracks 32] [--steps 120] [--lr 1e-3]
-        [--variant full|points|boxes]
+        [--variant full|points|boxes] [--residual identity|normed]
 
 Prints the mean rotated BEV IoU of the initial boxes and of the refined boxes on those tracks.
 """
@@ -28,6 +28,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=120)
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--variant", choices=["full", "points", "boxes"], default="full")
+    ap.add_argument("--residual", choices=["identity", "normed"], default="identity")
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -44,7 +45,7 @@ def main() -> None:
     rows = rows[: args.tracks]
     batches = [collate_rows(rows[i : i + 8], with_gt=True) for i in range(0, len(rows), 8)]
     variant = {"points": {"use_boxes": False}, "boxes": {"use_points": False}, "full": {}}[args.variant]
-    model = LabelFormer(dataclasses.replace(CPU, dropout=0.0, **variant))
+    model = LabelFormer(dataclasses.replace(CPU, dropout=0.0, residual=args.residual, **variant))
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr)
     init = np.mean([_batch_iou(b.boxes, b.gt_boxes, b.mask) for b in batches])
     t0 = time.perf_counter()
@@ -59,7 +60,7 @@ def main() -> None:
     with torch.no_grad():
         final = np.mean([_batch_iou(model(b).boxes, b.gt_boxes, b.mask) for b in batches])
     print(
-        f"{args.variant}: {len(rows)} tracks, {args.steps} steps at lr {args.lr:g}: "
+        f"{args.variant} ({args.residual} residual): {len(rows)} tracks, {args.steps} steps at lr {args.lr:g}: "
         f"IoU init {init:.4f} -> refined {final:.4f} ({time.perf_counter() - t0:.0f} s)"
     )
 

@@ -1,5 +1,9 @@
-# labelformer refine input=<first-stage dir with track rows> output=<dir> [checkpoint=models/labelformer_highway.pt]
-checkpoint: models/labelformer_urban.pt
+# labelformer refine input=<first-stage dir with track rows> output=<dir>
+#   [refiner.method=none|labelformer|auto4d|3dal] [refiner.domain=urban|highway] [refiner.checkpoint=<file.pt>]
+refiner:
+  method: labelformer
+  domain: urban
+  checkpoint: ""
 batch_size: 16
 max_frames_per_batch: 1200
 threads_per_actor: 1

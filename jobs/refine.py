@@ -1,4 +1,4 @@
-"""``labelformer refine input=<first-stage dir> output=<dir> checkpoint=models/labelformer_urban.pt``"""
+"""``labelformer refine input=<first-stage dir> output=<dir> refiner.method=labelformer refiner.domain=urban``"""
 
 from __future__ import annotations
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,7 +60,8 @@ class TrainingRun:
 
     ``report(metrics, state_or_None)`` gets the mean loss (and any extra metrics) every
     ``report_every_steps``, with a checkpoint every ``checkpoint_every_steps`` and at the end.
-    ``model`` may be DDP-wrapped: the optimizer sees its parameters, state goes through the module.
+    ``model`` may be DDP-wrapped: the optimizer sees its parameters (or ``params``, a stage's subset),
+    state goes through the module.
     """
 
     def __init__(
@@ -71,6 +72,7 @@ class TrainingRun:
         report: Callable[[dict, dict | None], None],
         model_config: dict,
         state: dict | None = None,
+        params: Iterable[torch.nn.Parameter] | None = None,
     ) -> None:
         self.model, self.core = model, getattr(model, "module", model)
         self.settings, self.total, self.report, self.model_config = (
@@ -79,9 +81,15 @@ class TrainingRun:
             report,
             model_config,
         )
-        self.opt = torch.optim.AdamW(model.parameters(), lr=settings.lr, weight_decay=settings.weight_decay)
+        self.params = list(model.parameters() if params is None else params)  # what this run trains
+        self.opt = torch.optim.AdamW(self.params, lr=settings.lr, weight_decay=settings.weight_decay)
         self.step, self.epoch, self.done = 0, 0, False
         if state is not None:
+            if state.get("config") != model_config:
+                raise ValueError(
+                    "the checkpoint to resume was trained with another model config "
+                    f"({state.get('config')} vs {model_config}); start a new run (another name) instead"
+                )
             self.core.load_state_dict(state["model"])
             self.opt.load_state_dict(state["optimizer"])
             self.step, self.epoch = int(state["step"]), int(state["epoch"])
@@ -111,7 +119,7 @@ class TrainingRun:
             g["lr"] = self.lr
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(self.model.parameters(), s.grad_clip)
+        torch.nn.utils.clip_grad_norm_(self.params, s.grad_clip)
         self.opt.step()
         self.step += 1
         for k, v in {"loss": float(loss.detach()), **(metrics or {})}.items():

@@ -55,10 +55,13 @@ def worker_report(metrics: dict, state: dict | None) -> None:
         ray.train.report(metrics, checkpoint=Checkpoint.from_directory(d))
 
 
-def prepare(model: torch.nn.Module) -> torch.nn.Module:
-    """Inside a worker: the model to train, DDP-wrapped when there are several workers."""
+def prepare(model: torch.nn.Module, staged: bool = False) -> torch.nn.Module:
+    """Inside a worker: the model to train, DDP-wrapped when there are several workers (``staged``:
+    some parameters get no gradient in a stage, which DDP must be told)."""
     if ray.train.get_context().get_world_size() > 1:
-        return ray.train.torch.prepare_model(model)
+        return ray.train.torch.prepare_model(
+            model, parallel_strategy_kwargs={"find_unused_parameters": True} if staged else None
+        )
     return model
 
 

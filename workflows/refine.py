@@ -14,7 +14,7 @@ import torch
 
 from labelformer_core.first_stage import track_rows_to_cuboids, write_auto_labels
 from labelformer_core.io.av2 import AV2Log
-from labelformer_core.refinement.refine import load_refiner, refine
+from labelformer_core.refinement.refine import RefinerChoice, refine_or_keep
 from labelformer_core.tracks import list_track_logs, read_track_rows
 from workflows.ray_env import RayConfig, map_rows_with_actors
 
@@ -27,7 +27,7 @@ class RefineConfig:
 
     input: str = ""  # a folder written by `labelformer first-stage track_rows=true`
     output: str = ""
-    checkpoint: str = "models/labelformer_urban.pt"
+    refiner: RefinerChoice = field(default_factory=RefinerChoice)
     batch_size: int = 16
     max_frames_per_batch: int = 1200
     threads_per_actor: int = 1
@@ -40,16 +40,24 @@ class RefineLogs:
     def __init__(self, cfg: RefineConfig) -> None:
         torch.set_num_threads(cfg.threads_per_actor)
         self.cfg = cfg
-        self.model = load_refiner(cfg.checkpoint)
+        self.model = cfg.refiner.load()
 
     def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         n_tracks = []
         for log_id in batch["log_id"]:
             rows = read_track_rows(self.cfg.input, str(log_id))
-            refined = refine(self.model, rows, self.cfg.batch_size, self.cfg.max_frames_per_batch)
+            refined = refine_or_keep(
+                self.model,
+                rows,
+                batch_size=self.cfg.batch_size,
+                max_frames_per_batch=self.cfg.max_frames_per_batch,
+            )
             poses = AV2Log.open(self.cfg.input, str(log_id)).poses
             write_auto_labels(
-                self.cfg.output, str(log_id), poses, track_rows_to_cuboids(refined, poses, "labelformer")
+                self.cfg.output,
+                str(log_id),
+                poses,
+                track_rows_to_cuboids(refined, poses, self.cfg.refiner.method),
             )
             n_tracks.append(len(rows))
         return {"log_id": batch["log_id"], "n_tracks": np.asarray(n_tracks)}
@@ -61,7 +69,7 @@ def run_refine(cfg: RefineConfig) -> list[dict]:
         raise ValueError(
             f"no track_rows.feather under {cfg.input} (run `labelformer first-stage track_rows=true`)"
         )
-    load_refiner(cfg.checkpoint)  # fail here, clearly, rather than in every actor
+    cfg.refiner.load()  # fail here, clearly, rather than in every actor
     rows = map_rows_with_actors([{"log_id": lid} for lid in logs], RefineLogs, {"cfg": cfg}, cfg.ray)
     logger.info("refine: %d logs, %d tracks", len(rows), sum(int(r["n_tracks"]) for r in rows))
     return rows

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
+from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.refinement.train import RefinerTrainConfig
 from workflows.ray_env import RayConfig
 from workflows.ray_train import TrainerResources
@@ -97,7 +98,12 @@ def run_study_ablations(cfg: StudyAblationsConfig) -> Path:
         )
         labels = out / name / "labels"
         run_refine(
-            RefineConfig(input=cfg.val_tracks, output=str(labels), checkpoint=str(checkpoint), ray=cfg.ray)
+            RefineConfig(
+                input=cfg.val_tracks,
+                output=str(labels),
+                refiner=RefinerChoice(checkpoint=str(checkpoint)),
+                ray=cfg.ray,
+            )
         )
         report = evaluate(str(labels), cfg.truth, EvalConfig())
         blocks = f"{ablation.n_blocks or 'base'}" + (" (MLP)" if ablation.mixer == "mlp" else "")

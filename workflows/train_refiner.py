@@ -1,4 +1,5 @@
-"""``labelformer train-refiner``: LabelFormer's training loop under Ray Train's TorchTrainer.
+"""``labelformer train-refiner method=labelformer|auto4d|3dal``: a refiner's training stages under Ray
+Train's TorchTrainer (``labelformer_core/refinement/train.py``).
 
 The training set is the track rows that ``labelformer first-stage track_rows=true`` wrote for
 labelled logs. Each worker reads its shard of the logs' track-row files (``logs[rank::world_size]``),
@@ -16,8 +17,8 @@ import ray.train
 import torch
 
 from labelformer_core.config import to_dict
-from labelformer_core.refinement.labelformer import LabelFormerConfig, labelformer_config
-from labelformer_core.refinement.methods import build_refiner
+from labelformer_core.refinement.labelformer import LabelFormerConfig
+from labelformer_core.refinement.methods import build_refiner, check_method, refiner_config
 from labelformer_core.refinement.train import RefinerTrainConfig, train_refiner
 from labelformer_core.tracks import list_track_logs, read_track_rows
 from workflows.ray_env import RayConfig, absolute_url, init_ray
@@ -54,9 +55,10 @@ class TrainRefinerConfig:
     """Train a trajectory refiner on first-stage track rows of labelled logs."""
 
     data: tuple[str, ...] = ()  # folders written by `labelformer first-stage track_rows=true`
-    method: str = "labelformer"
+    method: str = "labelformer"  # labelformer | auto4d | 3dal
     model: str = "cpu"  # cpu | paper
-    ablation: Ablation = field(default_factory=Ablation)
+    ablation: Ablation = field(default_factory=Ablation)  # labelformer only
+    dynamic_only: bool = False  # 3dal: the dynamic branch alone, on every track (the paper's highway setting)
     out: str = "models/labelformer.pt"
     name: str = "train-refiner"
     storage: str = "out/ray_train"
@@ -75,13 +77,28 @@ def _train_loop(config: dict) -> None:
         for row in read_track_rows(root, log_id)
     ]
     state = resume_state()
-    model = prepare(build_refiner(config["model"]))
+    model = prepare(build_refiner(config["model"]), staged=config["model"]["method"] != "labelformer")
     train_refiner(model, rows, config["train"], worker_report, state)
 
 
+def model_config(cfg: TrainRefinerConfig) -> dict:
+    """The refiner to build, as a checkpoint names it."""
+    if check_method(cfg.method) == "none":
+        raise ValueError("refiner method 'none' has nothing to train (labelformer, auto4d, 3dal)")
+    if cfg.method != "labelformer" and cfg.ablation != Ablation():
+        raise ValueError(f"ablation settings apply to labelformer only, not {cfg.method}")
+    if cfg.dynamic_only and cfg.method != "3dal":
+        raise ValueError(f"dynamic_only applies to 3dal only, not {cfg.method}")
+    base = refiner_config(cfg.method, cfg.model)
+    if cfg.method == "labelformer":
+        base = cfg.ablation.apply(base)
+    elif cfg.method == "3dal":
+        base = dataclasses.replace(base, dynamic_only=cfg.dynamic_only)
+    return {"method": cfg.method, **to_dict(base)}
+
+
 def run_train_refiner(cfg: TrainRefinerConfig) -> Path:
-    if cfg.method != "labelformer":
-        raise ValueError(f"unknown refiner method '{cfg.method}' (labelformer)")
+    model = model_config(cfg)
     if not cfg.data:
         raise ValueError("train-refiner needs data=[<folder of first-stage track rows>, ...]")
     logs = [(root, log_id) for root in map(absolute_url, cfg.data) for log_id in list_track_logs(root)]
@@ -92,7 +109,7 @@ def run_train_refiner(cfg: TrainRefinerConfig) -> Path:
     init_ray(cfg.ray)
     loop_config = {
         "logs": logs,
-        "model": {"method": "labelformer", **to_dict(cfg.ablation.apply(labelformer_config(cfg.model)))},
+        "model": model,
         "train": cfg.train,
     }
     return fit_and_export(_train_loop, loop_config, cfg.resources, cfg.name, cfg.storage, cfg.out)

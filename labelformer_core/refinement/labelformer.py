@@ -4,8 +4,10 @@
     box encoder      a_i = Linear(x, y, l, w, yaw)                                 (D,)
     point encoder    object-frame points of frame i -> p_i (point_encoder.py)       (D',)
     fusion           f_i = a_i + MLP(p_i)                                           (D,)
-    L blocks         h' = LN(g) + MHA(LN(g)) with ALiBi bias -m|i - j|, key padding mask
-                     g  = LN(h') + FFN(LN(h')), FFN 256 -> 512 -> 256, dropout 0.1 (the paper's equations)
+    L blocks         pre-norm: h' = g + MHA(LN(g)) with ALiBi bias -m|i - j|, key padding mask
+                     g  = h' + FFN(LN(h')), FFN 256 -> 512 -> 256, dropout 0.1
+                     (``residual="normed"``: the paper's equations as printed, h' = LN(g) + MHA(LN(g)),
+                     which put a LayerNorm on the residual stream itself; see ``Block``)
     decoders         per frame (dx, dy, dyaw) = MLP(g_i); (dl, dw) = MLP(mean_i g_i)
     output           x + dx, y + dy, yaw + dyaw; one size mean(l) + dl, mean(w) + dw for all frames;
                      z per frame and h = mean(h) are kept from the initialisation
@@ -42,6 +44,7 @@ class LabelFormerConfig:
     mixer: str = "attention"  # "attention" | "mlp" (supp. Table 6: f_i + MLP(mean_j f_j), n_blocks layers)
     positions: str = "alibi"  # "alibi" | "absolute" (sinusoidal frame-index embedding)
     window: int = 0  # > 0: the windowed ablation, each frame refined from the `window` frames around it
+    residual: str = "identity"  # "identity" (pre-norm, g + f(LN g)) | "normed" (LN(g) + f(LN g), as printed)
 
     def __post_init__(self) -> None:
         if self.d_model % self.n_heads:
@@ -50,6 +53,8 @@ class LabelFormerConfig:
             raise ValueError(
                 f"mixer must be attention|mlp and positions alibi|absolute, got {self.mixer}, {self.positions}"
             )
+        if self.residual not in ("identity", "normed"):
+            raise ValueError(f"residual must be identity|normed, got {self.residual}")
         if not (self.use_boxes or self.use_points):
             raise ValueError("LabelFormer needs box or point features (or both)")
 
@@ -110,7 +115,16 @@ def to_object_frame(points: torch.Tensor, slot: torch.Tensor, boxes: torch.Tenso
 
 
 class Block(nn.Module):
-    """One attention block as the paper writes it (LN'd residuals)."""
+    """One pre-norm attention block.
+
+    The paper calls its blocks pre-norm but prints h' = LN(g) + MHA(LN(g)): the residual stream is
+    itself normalised, so no identity path runs from the fused box + point features to the heads.
+    With that form LabelFormer learns slowly (``python benchmarks/refiner_overfit.py
+    out/fs/urban-train-weak --residual normed|identity``, 32 real tracks at lr 1e-3: IoU 0.590 ->
+    0.622 after 120 steps printed-form, 0.590 -> 0.705 after 100 with the identity path), so the
+    default is the usual pre-norm block
+    (Xiong et al. 2020), h' = g + MHA(LN(g)); ``residual="normed"`` keeps the printed form.
+    """
 
     def __init__(self, cfg: LabelFormerConfig) -> None:
         super().__init__()
@@ -126,15 +140,16 @@ class Block(nn.Module):
     def forward(self, g: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
         """g (B, T, D), bias (B, H, T, T) additive (ALiBi + key padding) -> (B, T, D)."""
         x = self.norm1(g)
+        stream = x if self.cfg.residual == "normed" else g
         b, t, d = x.shape
         q, k, v = (
             self.qkv(x).view(b, t, 3, self.cfg.n_heads, d // self.cfg.n_heads).permute(2, 0, 3, 1, 4)
         )  # 3 x (B, H, T, d/H)
         drop = self.cfg.dropout if self.training else 0.0
         h = F.scaled_dot_product_attention(q, k, v, attn_mask=bias, dropout_p=drop)  # (B, H, T, d/H)
-        x = x + self.proj(h.transpose(1, 2).reshape(b, t, d))  # (B, T, D)
-        x = self.norm2(x)
-        return x + self.ffn(x)
+        h = stream + self.proj(h.transpose(1, 2).reshape(b, t, d))  # (B, T, D)
+        x = self.norm2(h)
+        return (x if self.cfg.residual == "normed" else h) + self.ffn(x)
 
 
 class PooledMLP(nn.Module):

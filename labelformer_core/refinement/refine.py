@@ -3,19 +3,24 @@
 Tracks are sorted by length and cut into batches of at most ``batch_size`` tracks and
 ``max_frames_per_batch`` padded frames, so padding stays small and memory bounded; the output
 is in the input order. A refined row is the input row with its ``traj_boxes`` replaced.
+
+``RefinerChoice`` is how every job picks a refiner: ``refiner.method=none|labelformer|auto4d|3dal``
+(``none`` keeps the first stage's boxes), from ``refiner.checkpoint`` or, by default, the shipped
+``models/<method>_<domain>.pt``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from labelformer_core.refinement.batch import collate_rows
-from labelformer_core.refinement.methods import build_refiner
+from labelformer_core.refinement.methods import build_refiner, check_method, method_of
 from labelformer_core.tracks import TrackRow
 
 
@@ -65,3 +70,32 @@ def load_refiner(path: str | Path, device: str = "cpu") -> torch.nn.Module:
     except (KeyError, TypeError, ValueError, RuntimeError) as err:
         raise ValueError(f"{path}: not a refiner checkpoint of this code version: {err}") from err
     return model.to(device).eval()
+
+
+@dataclass(frozen=True)
+class RefinerChoice:
+    method: str = "labelformer"  # none | labelformer | auto4d | 3dal
+    domain: str = "urban"  # urban | highway: picks the shipped checkpoint
+    checkpoint: str = ""  # "": models/<method>_<domain>.pt
+    models_dir: str = "models"
+
+    def __post_init__(self) -> None:
+        check_method(self.method)
+
+    @property
+    def path(self) -> str:
+        return self.checkpoint or str(Path(self.models_dir) / f"{self.method}_{self.domain}.pt")
+
+    def load(self, device: str = "cpu") -> torch.nn.Module | None:
+        """The refiner (None for ``none``); its checkpoint must hold the chosen method."""
+        if self.method == "none":
+            return None
+        model = load_refiner(self.path, device)
+        if method_of(model) != self.method:
+            raise ValueError(f"{self.path} holds method {method_of(model)}, not the chosen {self.method}")
+        return model
+
+
+def refine_or_keep(model: torch.nn.Module | None, rows: Sequence[TrackRow], **batching) -> list[TrackRow]:
+    """``refine`` with a model; the first stage's rows unchanged with ``None`` (method ``none``)."""
+    return list(rows) if model is None else refine(model, rows, **batching)

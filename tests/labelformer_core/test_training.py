@@ -38,3 +38,5 @@ def test_reports_checkpoints_and_resume():
     )  # a budget ended it
     again = TrainingRun(torch.nn.Linear(2, 1), settings, 7, lambda m, s: None, {"kind": "test"}, state)
     assert again.step == 5 and torch.equal(again.core.weight, model.weight)
+    with pytest.raises(ValueError, match="another model config"):
+        TrainingRun(torch.nn.Linear(2, 1), settings, 7, lambda m, s: None, {"kind": "other"}, state)

@@ -7,7 +7,7 @@ from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
 from labelformer_core.first_stage import sweep_poses, tracks_to_cuboids, write_auto_labels
 from labelformer_core.io import AV2Log
 from labelformer_core.io.schemas import VEHICLE_CATEGORIES
-from labelformer_core.refinement.refine import load_refiner
+from labelformer_core.refinement.refine import RefinerChoice, load_refiner
 from labelformer_core.refinement.train import RefinerTrainConfig
 from labelformer_core.sim import simulate_snippet
 from labelformer_core.tracking.tracker import Track
@@ -61,7 +61,10 @@ def test_train_refine_evaluate(local_ray, tmp_path, monkeypatch):
     labels = tmp_path / "refined"
     (row,) = run_refine(
         RefineConfig(
-            input=str(rows_dir), output=str(labels), checkpoint=str(out), ray=RayConfig(num_actors=1)
+            input=str(rows_dir),
+            output=str(labels),
+            refiner=RefinerChoice(checkpoint=str(out)),
+            ray=RayConfig(num_actors=1),
         )
     )
     assert row["n_tracks"] == len(tracks)
