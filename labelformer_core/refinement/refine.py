@@ -12,6 +12,7 @@ is in the input order. A refined row is the input row with its ``traj_boxes`` re
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -99,3 +100,22 @@ class RefinerChoice:
 def refine_or_keep(model: torch.nn.Module | None, rows: Sequence[TrackRow], **batching) -> list[TrackRow]:
     """``refine`` with a model; the first stage's rows unchanged with ``None`` (method ``none``)."""
     return list(rows) if model is None else refine(model, rows, **batching)
+
+
+@torch.inference_mode()
+def time_per_track_ms(model: torch.nn.Module, rows: Sequence[TrackRow], warmup: int = 2) -> float:
+    """Mean wall time (ms) to refine one track alone (batch of one), over ``rows``, after ``warmup``
+    untimed tracks: the per-track refinement time of the paper's Fig. 3."""
+    if not rows:
+        raise ValueError("time_per_track_ms needs at least one track")
+    model.eval()
+    device = next(model.parameters()).device
+    for row in list(rows)[:warmup]:
+        model(collate_rows([row]).to(device))
+    times = []
+    for row in rows:
+        batch = collate_rows([row]).to(device)
+        t0 = time.perf_counter()
+        model(batch).boxes.cpu()
+        times.append(time.perf_counter() - t0)
+    return 1000.0 * float(np.mean(times))

@@ -55,6 +55,7 @@ def test_every_shipped_config_loads():
     from workflows.refine import RefineConfig
     from workflows.simulate import SimulateConfig
     from workflows.study_ablations import StudyAblationsConfig
+    from workflows.study_refiners import StudyRefinersConfig
     from workflows.train_detector import TrainDetectorConfig
     from workflows.train_refiner import TrainRefinerConfig
 
@@ -66,6 +67,7 @@ def test_every_shipped_config_loads():
         "train_refiner": TrainRefinerConfig,
         "refine": RefineConfig,
         "study_ablations": StudyAblationsConfig,
+        "study_refiners": StudyRefinersConfig,
     }
     assert {p.stem for p in CONFIG_DIR.glob("*.yaml")} == set(pairs)
     for name, cls in pairs.items():

@@ -93,3 +93,37 @@ def test_study_ablations_writes_the_table(local_ray, tmp_path):
         "| MLP1",
     ]
     assert "1 (MLP)" in table[-1]
+
+
+def test_study_refiners_tables_and_timing(local_ray, tmp_path):
+    from labelformer_core.refinement.auto4d import Auto4D
+    from labelformer_core.refinement.labelformer import LabelFormer
+    from labelformer_core.refinement.methods import model_config_dict
+    from labelformer_core.refinement.threedal import ThreeDAL
+    from tests.labelformer_core.refinement.test_train import TINY, TINY_3DAL, TINY_AUTO4D
+    from workflows.study_refiners import Setting, StudyRefinersConfig, run_study_refiners
+
+    logs, rows_dir, tracks = stand_in_first_stage(tmp_path)
+    models = tmp_path / "models"
+    models.mkdir()
+    for name, model in (
+        ("labelformer", LabelFormer(TINY)),
+        ("auto4d", Auto4D(TINY_AUTO4D)),
+        ("3dal", ThreeDAL(TINY_3DAL)),
+    ):
+        torch.save(
+            {"model": model.state_dict(), "config": model_config_dict(model)}, models / f"{name}_urban.pt"
+        )
+    cfg = StudyRefinersConfig(
+        settings=(Setting("urban", "weak", str(rows_dir), str(logs)),),
+        models_dir=str(models),
+        out=str(tmp_path / "study"),
+        report=str(tmp_path / "refiners.md"),
+        timing_tracks=3,
+        ray=RayConfig(num_actors=1),
+    )
+    text = run_study_refiners(cfg).read_text()
+    for method in ("none", "auto4d", "3dal", "labelformer"):
+        assert f"| {method} | {len(tracks)} |" in text
+    assert "| urban | labelformer |" in text and "1.00x" in text and "| urban | 3dal |" in text
+    assert "LabelFormer" in text and (tmp_path / "refiners.json").is_file()

@@ -1,0 +1,12 @@
+# labelformer study-refiners: init / Auto4D / 3DAL / LabelFormer on each domain x first stage
+# (the shipped checkpoints models/<method>_<domain>.pt). The validation first stages come from
+#   labelformer first-stage input=data/<domain>-val output=out/fs/<domain>-val-<detector> detector=... track_rows=true
+settings:
+  - {domain: urban, detector: weak, val_tracks: out/fs/urban-val-weak, truth: data/urban-val}
+  - {domain: highway, detector: weak, val_tracks: out/fs/highway-val-weak, truth: data/highway-val}
+methods: [none, auto4d, 3dal, labelformer]
+models_dir: models
+out: out/study_refiners
+report: reports/refiners.md
+timing_tracks: 40
+timing_threads: 2

@@ -1,0 +1,133 @@
+"""``labelformer study-refiners``: the paper's comparison (Table 1, supp. Table 2, Fig. 3) on fresh
+validation logs: for each domain x first-stage detector, the initialisation and every refiner
+(refined with ``labelformer refine``, scored with ``labelformer evaluate``), and each refiner's
+time per track measured in this process, one track at a time, on the same tracks for every method.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
+from labelformer_core.refinement.refine import RefinerChoice, time_per_track_ms
+from labelformer_core.tracks import list_track_logs, read_track_rows
+from workflows.ray_env import RayConfig
+from workflows.refine import RefineConfig, run_refine
+
+logger = logging.getLogger(__name__)
+
+THRESHOLDS = (0.5, 0.6, 0.7, 0.8)
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One validation setting: a domain's validation logs refined from one first stage."""
+
+    domain: str = "urban"  # picks the shipped checkpoints models/<method>_<domain>.pt
+    detector: str = "weak"
+    val_tracks: str = ""  # `labelformer first-stage track_rows=true` output of the validation logs
+    truth: str = ""  # the validation logs
+
+
+@dataclass(frozen=True)
+class StudyRefinersConfig:
+    """Compare init / Auto4D / 3DAL / LabelFormer on each setting; write the tables to ``report``."""
+
+    settings: tuple[Setting, ...] = ()
+    methods: tuple[str, ...] = ("none", "auto4d", "3dal", "labelformer")
+    models_dir: str = "models"
+    out: str = "out/study_refiners"
+    report: str = "reports/refiners.md"
+    timing_tracks: int = 40  # the first tracks of the first setting of each domain, for every method
+    timing_threads: int = 2
+    ray: RayConfig = field(default_factory=RayConfig)
+
+
+def _row(name: str, s: dict, init: dict | None) -> str:
+    cells = [f"{100 * s['mean_iou']:.2f}"] + [f"{100 * s[f'rc@{t}']:.2f}" for t in THRESHOLDS]
+    gain = "" if init is None else f"{100 * (s['mean_iou'] - init['mean_iou']):+.2f}"
+    return f"| {name} | {s['n_tracks']} | " + " | ".join(cells) + f" | {gain} |"
+
+
+def _timing(cfg: StudyRefinersConfig, setting: Setting) -> dict[str, float]:
+    rows = []
+    for log_id in list_track_logs(setting.val_tracks):
+        rows += read_track_rows(setting.val_tracks, log_id)
+        if len(rows) >= cfg.timing_tracks:
+            break
+    rows = rows[: cfg.timing_tracks]
+    torch.set_num_threads(cfg.timing_threads)
+    out = {}
+    for method in cfg.methods:
+        model = RefinerChoice(method, setting.domain, models_dir=cfg.models_dir).load()
+        if model is not None:
+            out[method] = time_per_track_ms(model, rows)
+            logger.info("%s %s: %.1f ms per track", setting.domain, method, out[method])
+    return out
+
+
+def run_study_refiners(cfg: StudyRefinersConfig) -> Path:
+    if not cfg.settings:
+        raise ValueError("study-refiners needs settings=[{domain, detector, val_tracks, truth}, ...]")
+    for method in cfg.methods:
+        RefinerChoice(method)  # an unknown method fails before any work
+    results: dict[str, dict[str, dict]] = {}
+    for s in cfg.settings:
+        key = f"{s.domain} / {s.detector}"
+        results[key] = {}
+        for method in cfg.methods:
+            labels = Path(cfg.out) / f"{s.domain}-{s.detector}" / method
+            refiner = RefinerChoice(method, s.domain, models_dir=cfg.models_dir)
+            run_refine(RefineConfig(input=s.val_tracks, output=str(labels), refiner=refiner, ray=cfg.ray))
+            results[key][method] = evaluate(str(labels), s.truth, EvalConfig())
+            logger.info("%s %s: mean IoU %.4f", key, method, results[key][method]["overall"]["mean_iou"])
+    timing = {}
+    for s in cfg.settings:
+        if s.domain not in timing:
+            timing[s.domain] = _timing(cfg, s)
+    path = Path(cfg.report)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(_tables(cfg, results, timing))
+    path.with_suffix(".json").write_text(json.dumps({"results": results, "ms_per_track": timing}, indent=1))
+    return path
+
+
+def _tables(cfg: StudyRefinersConfig, results: dict, timing: dict) -> str:
+    head = "| method | tracks | mean IoU | " + " | ".join(f"RC@{t}" for t in THRESHOLDS) + " | gain |"
+    rule = "|---" * 8 + "|"
+    lines = [
+        "# Refiners compared (paper Table 1, supp. Table 2, Fig. 3)",
+        "",
+        f"Reproduce: `labelformer study-refiners` with `configs/study_refiners.yaml` (checkpoints from `{cfg.models_dir}/`).",
+        "Gain: mean IoU minus the initialisation's (points). Percentages.",
+    ]
+    for part in ("overall", "static", "dynamic"):
+        lines += ["", f"## {part}" + (" (Table 1)" if part == "overall" else " (supp. Table 2)")]
+        for key, by_method in results.items():
+            init = by_method.get("none", {}).get(part)
+            lines += ["", f"### {key}", "", head, rule]
+            lines += [_row(m, r[part], None if m == "none" else init) for m, r in by_method.items()]
+    lines += ["", "## gain ratio: LabelFormer's mean-IoU gain over the best baseline's", ""]
+    for key, by_method in results.items():
+        if "none" in by_method and "labelformer" in by_method:
+            init = by_method["none"]["overall"]["mean_iou"]
+            gains = {m: r["overall"]["mean_iou"] - init for m, r in by_method.items() if m != "none"}
+            base = max((g for m, g in gains.items() if m != "labelformer"), default=float("nan"))
+            ratio = gains["labelformer"] / base if base > 0 else float("nan")
+            lines.append(
+                f"- {key}: LabelFormer {100 * gains['labelformer']:+.2f}, best baseline {100 * base:+.2f}, ratio {ratio:.2f}x"
+            )
+    lines += ["", f"## time per track (Fig. 3; one track at a time, {cfg.timing_threads} threads)", ""]
+    lines += ["| domain | method | ms per track | LabelFormer speed-up | mean IoU |", "|---|---|---|---|---|"]
+    for domain, ms in timing.items():
+        key = next(k for k in results if k.startswith(f"{domain} /"))
+        for method, t in ms.items():
+            speed = f"{t / ms['labelformer']:.2f}x" if "labelformer" in ms else ""
+            miou = 100 * results[key][method]["overall"]["mean_iou"]
+            lines.append(f"| {domain} | {method} | {t:.1f} | {speed} | {miou:.2f} |")
+    return "\n".join(lines) + "\n"
