@@ -1,7 +1,9 @@
-"""Refinement speed: ms per track (150 frames) for the LabelFormer `cpu` and `paper` configs, GFLOP per
-track, and the GFLOP/s achieved against this machine's measured matmul and conv throughput.
+"""Refinement speed: ms per track (150 frames) for the LabelFormer `cpu` and `paper` configs (and the
+baselines' `cpu` configs), GFLOP per track, and the GFLOP/s achieved against this machine's measured
+matmul and conv throughput.
 
     python benchmarks/refiner_speed.py [--threads 2] [--frames 150] [--points 300] [--repeats 3]
+        [--models labelformer:cpu labelformer:paper auto4d:cpu 3dal:cpu]
 
 The track is a car driving past with points on its two visible sides (``--points`` per frame).
 """
@@ -15,8 +17,9 @@ import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+from labelformer_core.config import to_dict
 from labelformer_core.refinement.batch import collate
-from labelformer_core.refinement.labelformer import LabelFormer, labelformer_config
+from labelformer_core.refinement.methods import build_refiner, refiner_config
 
 
 def synthetic_track(m: int, n_points: int, rng: np.random.Generator) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -56,15 +59,16 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=150)
     ap.add_argument("--points", type=int, default=300)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--configs", nargs="+", default=["cpu", "paper"])
+    ap.add_argument("--models", nargs="+", default=["labelformer:cpu", "labelformer:paper"])
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     mm, cv = peak_gflops()
     print(f"machine ({args.threads} threads): matmul {mm:.1f} GFLOP/s, 3x3 conv {cv:.1f} GFLOP/s")
     boxes, pts = synthetic_track(args.frames, args.points, np.random.default_rng(0))
     batch = collate([boxes], [pts])
-    for name in args.configs:
-        model = LabelFormer(labelformer_config(name)).eval()
+    for name in args.models:
+        method, size = name.split(":")
+        model = build_refiner({"method": method, **to_dict(refiner_config(method, size))}).eval()
         with torch.inference_mode(), FlopCounterMode(display=False) as fc:
             model(batch)
         gflop = fc.get_total_flops() / 1e9
@@ -77,7 +81,7 @@ def main() -> None:
         t = float(np.median(times))
         params = sum(p.numel() for p in model.parameters()) / 1e6
         print(
-            f"{name:6s}: {1e3 * t:8.1f} ms per {args.frames}-frame track, {gflop:7.1f} GFLOP per track, "
+            f"{name:18s}: {1e3 * t:8.1f} ms per {args.frames}-frame track, {gflop:7.1f} GFLOP per track, "
             f"{gflop / t:6.1f} GFLOP/s achieved ({100 * gflop / t / cv:.0f} % of conv peak), {params:.2f} M params"
         )
 
