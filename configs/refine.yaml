@@ -1,8 +1,8 @@
 # labelformer refine input=<first-stage dir with track rows> output=<dir>
-#   [refiner.method=none|labelformer|auto4d|3dal] [refiner.domain=urban|highway] [refiner.checkpoint=<file.pt>]
+#   [domain=urban|highway] [refiner.method=none|labelformer|auto4d|3dal] [refiner.checkpoint=<file.pt>]
+domain: urban
 refiner:
   method: labelformer
-  domain: urban
   checkpoint: ""
 batch_size: 16
 max_frames_per_batch: 1200

@@ -1,4 +1,4 @@
-"""``labelformer refine input=<first-stage dir> output=<dir> refiner.method=labelformer refiner.domain=urban``"""
+"""``labelformer refine input=<first-stage dir> output=<dir> domain=urban refiner.method=labelformer``"""
 
 from __future__ import annotations
 

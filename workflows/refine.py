@@ -27,6 +27,7 @@ class RefineConfig:
 
     input: str = ""  # a folder written by `labelformer first-stage track_rows=true`
     output: str = ""
+    domain: str = "urban"  # urban | highway: the shipped checkpoint when refiner.checkpoint is empty
     refiner: RefinerChoice = field(default_factory=RefinerChoice)
     batch_size: int = 16
     max_frames_per_batch: int = 1200
@@ -40,7 +41,7 @@ class RefineLogs:
     def __init__(self, cfg: RefineConfig) -> None:
         torch.set_num_threads(cfg.threads_per_actor)
         self.cfg = cfg
-        self.model = cfg.refiner.load()
+        self.model = cfg.refiner.load(cfg.domain)
 
     def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         n_tracks = []
@@ -69,7 +70,7 @@ def run_refine(cfg: RefineConfig) -> list[dict]:
         raise ValueError(
             f"no track_rows.feather under {cfg.input} (run `labelformer first-stage track_rows=true`)"
         )
-    cfg.refiner.load()  # fail here, clearly, rather than in every actor
+    cfg.refiner.load(cfg.domain)  # fail here, clearly, rather than in every actor
     rows = map_rows_with_actors([{"log_id": lid} for lid in logs], RefineLogs, {"cfg": cfg}, cfg.ray)
     logger.info("refine: %d logs, %d tracks", len(rows), sum(int(r["n_tracks"]) for r in rows))
     return rows

@@ -64,7 +64,7 @@ def _timing(cfg: StudyRefinersConfig, setting: Setting) -> dict[str, float]:
     torch.set_num_threads(cfg.timing_threads)
     out = {}
     for method in cfg.methods:
-        model = RefinerChoice(method, setting.domain, models_dir=cfg.models_dir).load()
+        model = RefinerChoice(method, models_dir=cfg.models_dir).load(setting.domain)
         if model is not None:
             out[method] = time_per_track_ms(model, rows)
             logger.info("%s %s: %.1f ms per track", setting.domain, method, out[method])
@@ -82,8 +82,12 @@ def run_study_refiners(cfg: StudyRefinersConfig) -> Path:
         results[key] = {}
         for method in cfg.methods:
             labels = Path(cfg.out) / f"{s.domain}-{s.detector}" / method
-            refiner = RefinerChoice(method, s.domain, models_dir=cfg.models_dir)
-            run_refine(RefineConfig(input=s.val_tracks, output=str(labels), refiner=refiner, ray=cfg.ray))
+            refiner = RefinerChoice(method, models_dir=cfg.models_dir)
+            run_refine(
+                RefineConfig(
+                    input=s.val_tracks, output=str(labels), domain=s.domain, refiner=refiner, ray=cfg.ray
+                )
+            )
             results[key][method] = evaluate(str(labels), s.truth, EvalConfig())
             logger.info("%s %s: mean IoU %.4f", key, method, results[key][method]["overall"]["mean_iou"])
     timing = {}

@@ -6,7 +6,7 @@ is in the input order. A refined row is the input row with its ``traj_boxes`` re
 
 ``RefinerChoice`` is how every job picks a refiner: ``refiner.method=none|labelformer|auto4d|3dal``
 (``none`` keeps the first stage's boxes), from ``refiner.checkpoint`` or, by default, the shipped
-``models/<method>_<domain>.pt``.
+``models/<method>_<domain>.pt`` of the job's ``domain``.
 """
 
 from __future__ import annotations
@@ -76,24 +76,24 @@ def load_refiner(path: str | Path, device: str = "cpu") -> torch.nn.Module:
 @dataclass(frozen=True)
 class RefinerChoice:
     method: str = "labelformer"  # none | labelformer | auto4d | 3dal
-    domain: str = "urban"  # urban | highway: picks the shipped checkpoint
-    checkpoint: str = ""  # "": models/<method>_<domain>.pt
+    checkpoint: str = ""  # "": the shipped <models_dir>/<method>_<domain>.pt of the job's domain
     models_dir: str = "models"
 
     def __post_init__(self) -> None:
         check_method(self.method)
 
-    @property
-    def path(self) -> str:
-        return self.checkpoint or str(Path(self.models_dir) / f"{self.method}_{self.domain}.pt")
+    def path(self, domain: str) -> str:
+        return self.checkpoint or str(Path(self.models_dir) / f"{self.method}_{domain}.pt")
 
-    def load(self, device: str = "cpu") -> torch.nn.Module | None:
+    def load(self, domain: str, device: str = "cpu") -> torch.nn.Module | None:
         """The refiner (None for ``none``); its checkpoint must hold the chosen method."""
         if self.method == "none":
             return None
-        model = load_refiner(self.path, device)
+        model = load_refiner(self.path(domain), device)
         if method_of(model) != self.method:
-            raise ValueError(f"{self.path} holds method {method_of(model)}, not the chosen {self.method}")
+            raise ValueError(
+                f"{self.path(domain)} holds method {method_of(model)}, not the chosen {self.method}"
+            )
         return model
 
 

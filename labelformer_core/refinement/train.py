@@ -202,7 +202,11 @@ def _train_stage(
             )
             out = stage.run(model, batch)
             loss = refinement_loss(out, batch.gt_boxes, batch.mask, cfg.reg_weight)
-            if run.optimize(loss, {"train_iou": _batch_iou(out.boxes.detach(), batch.gt_boxes, batch.mask)}):
+            ious = {  # the refined and the (augmented) initial boxes of this batch: the gain so far
+                "train_iou": _batch_iou(out.boxes.detach(), batch.gt_boxes, batch.mask),
+                "init_iou": _batch_iou(batch.boxes, batch.gt_boxes, batch.mask),
+            }
+            if run.optimize(loss, ious):
                 break
         run.end_epoch()
     for p in core.parameters():

@@ -112,12 +112,12 @@ def test_refiner_choice_none_keeps_the_first_stage_and_a_wrong_method_is_an_erro
 
     data = rows(np.random.default_rng(0))
     choice = RefinerChoice(method="none")
-    assert choice.load() is None and refine_or_keep(None, data) == data
+    assert choice.load("urban") is None and refine_or_keep(None, data) == data
     model = Auto4D(TINY_AUTO4D)
     torch.save({"model": model.state_dict(), "config": model_config_dict(model)}, tmp_path / "a.pt")
-    assert isinstance(RefinerChoice(method="auto4d", checkpoint=str(tmp_path / "a.pt")).load(), Auto4D)
+    assert isinstance(RefinerChoice(method="auto4d", checkpoint=str(tmp_path / "a.pt")).load("urban"), Auto4D)
     with pytest.raises(ValueError, match="holds method auto4d, not the chosen 3dal"):
-        RefinerChoice(method="3dal", checkpoint=str(tmp_path / "a.pt")).load()
-    assert RefinerChoice(method="3dal", domain="highway").path == "models/3dal_highway.pt"
+        RefinerChoice(method="3dal", checkpoint=str(tmp_path / "a.pt")).load("urban")
+    assert RefinerChoice(method="3dal").path("highway") == "models/3dal_highway.pt"
     with pytest.raises(ValueError, match="unknown refiner method"):
         RefinerChoice(method="auto5d")
