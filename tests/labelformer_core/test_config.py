@@ -52,6 +52,7 @@ def test_every_shipped_config_loads():
     from jobs._entry import CONFIG_DIR
     from jobs.evaluate import EvaluateJobConfig
     from workflows.first_stage import FirstStageConfig
+    from workflows.autolabel import AutolabelConfig
     from workflows.refine import RefineConfig
     from workflows.simulate import SimulateConfig
     from workflows.study_ablations import StudyAblationsConfig
@@ -68,6 +69,7 @@ def test_every_shipped_config_loads():
         "refine": RefineConfig,
         "study_ablations": StudyAblationsConfig,
         "study_refiners": StudyRefinersConfig,
+        "autolabel": AutolabelConfig,
     }
     assert {p.stem for p in CONFIG_DIR.glob("*.yaml")} == set(pairs)
     for name, cls in pairs.items():

@@ -1,0 +1,107 @@
+"""The auto-labelling stages of one snippet as core functions (no Ray): detect + track + group,
+refine, commit. ``workflows/autolabel.py`` runs them in Ray Data actor pools; ``autolabel_in_process``
+there calls the same functions one after the other (the equivalence test compares the two).
+
+A snippet's auto-labels are committed all or nothing: written into a hidden sibling folder, then
+moved into place; a reader never sees a half-written log.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.metadata
+import io
+import json
+import posixpath
+from collections.abc import Sequence
+from pathlib import Path
+
+import pyarrow as pa
+import torch
+
+from labelformer_core.detection.inputs import SweepCache
+from labelformer_core.detection.pointpillars import PointPillars
+from labelformer_core.first_stage import (
+    first_stage_tracks,
+    sweep_poses,
+    track_rows_to_cuboids,
+    write_auto_labels,
+)
+from labelformer_core.io.av2 import AV2Log, Cuboids
+from labelformer_core.io.fs import commit_dir, join, resolve, temp_sibling
+from labelformer_core.refinement.refine import refine_or_keep
+from labelformer_core.tracking.tracker import TrackerConfig
+from labelformer_core.tracks import TrackRow, build_track_rows, rows_to_table, table_to_rows
+
+
+def detect_and_group(detector: PointPillars, log: AV2Log, tracker: TrackerConfig) -> list[TrackRow]:
+    """Detect every sweep, track, and group the tracks into per-object rows with their cropped
+    points. Annotations, if the log has them, are ignored."""
+    tracks = first_stage_tracks(detector, log, tracker, SweepCache(log))
+    return build_track_rows(log, tracks, SweepCache(log))
+
+
+def refined_cuboids(
+    refiner: torch.nn.Module | None,
+    rows: Sequence[TrackRow],
+    log: AV2Log,
+    method: str,
+    batch_size: int = 16,
+    max_frames_per_batch: int = 1200,
+) -> Cuboids:
+    """Refine the rows (``None``: keep the first stage's boxes) -> AV2 cuboids in the ego frame."""
+    refined = refine_or_keep(refiner, rows, batch_size=batch_size, max_frames_per_batch=max_frames_per_batch)
+    return track_rows_to_cuboids(refined, log.poses, method)
+
+
+def commit_auto_labels(out_url: str, log: AV2Log, cuboids: Cuboids) -> None:
+    """``<out_url>/<log_id>/`` (annotations + sweep poses), replacing an older one, all or nothing."""
+    fs, root = resolve(out_url)
+    final = join(root, log.log_id)
+    tmp = temp_sibling(final)
+    try:
+        write_auto_labels(out_url, posixpath.basename(tmp), sweep_poses(log), cuboids)
+        commit_dir(fs, tmp, final)
+    finally:
+        if fs.exists(tmp):
+            fs.rm(tmp, recursive=True)
+
+
+def rows_to_ipc(rows: Sequence[TrackRow]) -> bytes:
+    """Track rows as Arrow IPC stream bytes (how they travel between the pipeline's stages)."""
+    table = rows_to_table(list(rows))
+    sink = io.BytesIO()
+    with pa.ipc.new_stream(sink, table.schema) as writer:
+        writer.write_table(table)
+    return sink.getvalue()
+
+
+def rows_from_ipc(data: bytes) -> list[TrackRow]:
+    return table_to_rows(pa.ipc.open_stream(data).read_all())
+
+
+def input_fingerprint(log: AV2Log) -> str:
+    """A digest of the log's file names and sizes (cheap, content-free; changes when files do)."""
+    entries = sorted(
+        (posixpath.relpath(path, log.path), int(info.get("size") or 0))
+        for path, info in log.fs.find(log.path, detail=True).items()
+    )
+    return hashlib.sha256(json.dumps(entries).encode()).hexdigest()[:16]
+
+
+def config_hash(config: dict) -> str:
+    return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def code_version() -> str:
+    """``<package version>+<digest of the library's source>``: the same on every worker of a run."""
+    try:
+        version = importlib.metadata.version("labelformer-on-ray")
+    except importlib.metadata.PackageNotFoundError:
+        version = "unknown"
+    root = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        digest.update(path.relative_to(root).as_posix().encode())
+        digest.update(path.read_bytes())
+    return f"{version}+{digest.hexdigest()[:12]}"

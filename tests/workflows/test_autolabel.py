@@ -1,0 +1,104 @@
+"""labelformer autolabel: the Ray pipeline equals the same stages in one process; manifest, _SUCCESS,
+a broken snippet recorded as failed while the others are written."""
+
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import torch
+
+from labelformer_core.io import AV2Log
+from labelformer_core.refinement.labelformer import LabelFormer
+from labelformer_core.refinement.methods import model_config_dict
+from labelformer_core.refinement.refine import RefinerChoice
+from labelformer_core.sim import simulate_snippet
+from tests.labelformer_core.refinement.test_labelformer import TINY
+from workflows.autolabel import (
+    MANIFEST_SCHEMA,
+    AutolabelConfig,
+    DetectorChoice,
+    autolabel_in_process,
+    run_autolabel,
+)
+from workflows.ray_env import RayConfig
+
+DETECTOR = Path(__file__).resolve().parents[2] / "models" / "detector_urban.pt"
+
+
+@pytest.fixture(scope="module")
+def snippets(tmp_path_factory):
+    root = tmp_path_factory.mktemp("raw")
+    for k, log_id in enumerate(("s0", "s1")):
+        simulate_snippet(str(root), log_id, 10 + k, duration_s=1.0)
+    torch.manual_seed(0)
+    model = LabelFormer(TINY)
+    refiner = root.parent / "tiny_lf.pt"
+    torch.save({"model": model.state_dict(), "config": model_config_dict(model)}, refiner)
+    return root, refiner
+
+
+def config(root, refiner, out) -> AutolabelConfig:
+    return AutolabelConfig(
+        input=str(root),
+        output=str(out),
+        detector=DetectorChoice(checkpoint=str(DETECTOR)),
+        refiner=RefinerChoice(checkpoint=str(refiner)),
+        ray=RayConfig(num_actors=1),
+    )
+
+
+def test_ray_pipeline_equals_the_in_process_run(local_ray, snippets, tmp_path):
+    root, refiner = snippets
+    ray_manifest = run_autolabel(config(root, refiner, tmp_path / "ray"))
+    ref_manifest = autolabel_in_process(config(root, refiner, tmp_path / "ref"))
+    assert [r["log_id"] for r in ray_manifest] == ["s0", "s1"] == [r["log_id"] for r in ref_manifest]
+    assert all(r["status"] == "ok" for r in ray_manifest + ref_manifest)
+    for log_id in ("s0", "s1"):
+        a = AV2Log.open(str(tmp_path / "ray"), log_id).annotations()
+        b = AV2Log.open(str(tmp_path / "ref"), log_id).annotations()
+        assert len(a) > 0 and np.array_equal(a.timestamp_ns, b.timestamp_ns)
+        assert list(a.track_uuid) == list(b.track_uuid) and set(a.refiner) == {"labelformer"}
+        np.testing.assert_allclose(a.ego_boxes, b.ego_boxes, atol=1e-6)
+    table = pq.read_table(tmp_path / "ray" / "manifest.parquet")
+    assert table.schema.equals(MANIFEST_SCHEMA) and (tmp_path / "ray" / "_SUCCESS").is_file()
+    row = table.to_pylist()[0]
+    assert row["n_boxes"] == len(AV2Log.open(str(tmp_path / "ray"), "s0").annotations())
+    assert row["seconds_detect"] > 0 and len(row["input_fingerprint"]) == 16 and "+" in row["code_version"]
+
+
+def test_a_broken_snippet_is_recorded_and_the_others_written(local_ray, snippets, tmp_path):
+    root, refiner = snippets
+    broken = tmp_path / "raw"
+    broken.mkdir()
+    for log_id in ("s0", "s1"):
+        (broken / log_id).symlink_to(root / log_id, target_is_directory=True)
+    bad = tmp_path / "raw" / "s2"
+    simulate_snippet(str(broken), "s2", 3, duration_s=1.0)
+    sweep = sorted((bad / "sensors" / "lidar").iterdir())[2]
+    sweep.write_bytes(sweep.read_bytes()[:100])  # truncated mid-file
+    manifest = run_autolabel(config(broken, refiner, tmp_path / "out"))
+    status = {r["log_id"]: (r["status"], r["error"]) for r in manifest}
+    assert status["s0"][0] == status["s1"][0] == "ok"
+    assert status["s2"][0] == "failed" and sweep.name in status["s2"][1]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["_SUCCESS", "manifest.parquet", "s0", "s1"]
+
+
+def test_no_refiner_keeps_the_first_stage(local_ray, snippets, tmp_path):
+    root, _ = snippets
+    cfg = AutolabelConfig(
+        input=str(root),
+        output=str(tmp_path / "none"),
+        detector=DetectorChoice(checkpoint=str(DETECTOR)),
+        refiner=RefinerChoice(method="none"),
+        ray=RayConfig(num_actors=1),
+    )
+    (row, _) = run_autolabel(cfg)
+    assert set(AV2Log.open(str(tmp_path / "none"), "s0").annotations().refiner) == {"none"}
+
+
+def test_bad_input_is_a_clear_error(tmp_path):
+    with pytest.raises(ValueError, match="no AV2 logs"):
+        run_autolabel(AutolabelConfig(input=str(tmp_path), output=str(tmp_path / "o")))
+    with pytest.raises(ValueError, match="domain must be one of"):
+        AutolabelConfig(domain="rural")

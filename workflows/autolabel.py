@@ -1,0 +1,279 @@
+"""``labelformer autolabel``: raw snippets -> an auto-labelled dataset, as a Ray Data pipeline.
+
+    one row per snippet
+      -> DetectAndGroup actors  (detector loaded once per actor; sweeps streamed per snippet):
+                                 detect, track, per-object track rows with their cropped points
+      -> RefineAndCommit actors (refiner loaded once per actor; tracks batched by length):
+                                 refine, commit <output>/<log_id>/ all or nothing
+      -> the driver writes <output>/manifest.parquet (one row per input snippet), then _SUCCESS
+
+A snippet that fails (a broken file, a crash in a stage) is recorded in the manifest as ``failed``
+with its error and nothing of it is written; the other snippets go on. The core stages are
+``labelformer_core/autolabel.py``; ``autolabel_in_process`` runs them without Ray.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import ray
+import torch
+
+from labelformer_core.autolabel import (
+    code_version,
+    commit_auto_labels,
+    config_hash,
+    detect_and_group,
+    input_fingerprint,
+    refined_cuboids,
+    rows_from_ipc,
+    rows_to_ipc,
+)
+from labelformer_core.config import to_dict
+from labelformer_core.io.av2 import AV2Log, list_logs
+from labelformer_core.io.fs import join, resolve, temp_sibling
+from labelformer_core.refinement.refine import RefinerChoice
+from labelformer_core.tracking.tracker import TrackerConfig
+from workflows.ray_env import RayConfig, absolute_url, init_ray
+from workflows.train_detector import load_detector
+
+logger = logging.getLogger(__name__)
+
+MANIFEST_FILE = "manifest.parquet"
+SUCCESS_FILE = "_SUCCESS"
+DOMAINS = ("urban", "highway")
+MANIFEST_SCHEMA = pa.schema(
+    [
+        ("log_id", pa.string()),
+        ("status", pa.string()),  # ok | failed
+        ("error", pa.string()),
+        ("n_tracks", pa.int64()),
+        ("n_boxes", pa.int64()),
+        ("input_fingerprint", pa.string()),
+        ("config_hash", pa.string()),
+        ("code_version", pa.string()),
+        ("seconds_detect", pa.float64()),
+        ("seconds_refine", pa.float64()),
+        ("seconds_write", pa.float64()),
+    ]
+)
+
+
+@dataclass(frozen=True)
+class DetectorChoice:
+    checkpoint: str = ""  # "": the shipped <models_dir>/detector_<domain>.pt
+    models_dir: str = "models"
+
+    def path(self, domain: str) -> str:
+        return self.checkpoint or join(self.models_dir, f"detector_{domain}.pt")
+
+
+@dataclass(frozen=True)
+class StageResources:
+    """One actor pool: its size and each actor's share of a node."""
+
+    num_actors: int = 1
+    cpus_per_actor: float = 0.5  # fractional: two pools and Ray Data's own tasks fit on 2 cores
+    gpus_per_actor: float = 0.0  # > 0 on a GPU cluster (the refiner)
+    threads_per_actor: int = 1
+
+
+@dataclass(frozen=True)
+class AutolabelConfig:
+    """Auto-label AV2-layout snippets (labelled or not): detect, track, refine, write."""
+
+    input: str = ""
+    output: str = ""
+    domain: str = "urban"  # urban | highway: picks the shipped checkpoints
+    detector: DetectorChoice = field(default_factory=DetectorChoice)
+    refiner: RefinerChoice = field(default_factory=RefinerChoice)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    detect: StageResources = field(default_factory=StageResources)
+    refine: StageResources = field(default_factory=StageResources)
+    batch_size: int = 16  # tracks per refiner batch
+    max_frames_per_batch: int = 1200  # padded frames per refiner batch
+    ray: RayConfig = field(default_factory=RayConfig)
+
+    def __post_init__(self) -> None:
+        if self.domain not in DOMAINS:
+            raise ValueError(f"domain must be one of {DOMAINS}, got '{self.domain}'")
+
+
+def _device(stage: StageResources) -> str:
+    return "cuda" if stage.gpus_per_actor > 0 and torch.cuda.is_available() else "cpu"
+
+
+def _failure(err: BaseException) -> str:
+    return f"{type(err).__name__}: {err}"
+
+
+class DetectAndGroup:
+    """Ray Data UDF: the detector is loaded once; one snippet per call -> its track rows (IPC bytes)."""
+
+    def __init__(self, cfg: AutolabelConfig) -> None:
+        torch.set_num_threads(cfg.detect.threads_per_actor)
+        self.cfg = cfg
+        self.detector = load_detector(cfg.detector.path(cfg.domain))
+
+    def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        out: dict[str, list] = {
+            k: [] for k in ("log_id", "status", "error", "fingerprint", "rows", "n_tracks", "seconds_detect")
+        }
+        for log_id in batch["log_id"]:
+            t0 = time.perf_counter()
+            status, error, fingerprint, data, n = "ok", "", "", b"", 0
+            try:
+                log = AV2Log.open(self.cfg.input, str(log_id))
+                fingerprint = input_fingerprint(log)
+                rows = detect_and_group(self.detector, log, self.cfg.tracker)
+                data, n = rows_to_ipc(rows), len(rows)
+            except Exception as err:  # recorded in the manifest; the other snippets go on
+                status, error = "failed", f"detect: {_failure(err)}"
+                logger.warning("snippet %s failed in detect + track: %s", log_id, error)
+            for k, v in zip(
+                out, (str(log_id), status, error, fingerprint, data, n, time.perf_counter() - t0)
+            ):
+                out[k].append(v)
+        return {k: np.asarray(v, dtype=object if k in ("rows",) else None) for k, v in out.items()}
+
+
+class RefineAndCommit:
+    """Ray Data UDF: the refiner is loaded once; one snippet per call -> refined, committed, a manifest row."""
+
+    def __init__(self, cfg: AutolabelConfig) -> None:
+        torch.set_num_threads(cfg.refine.threads_per_actor)
+        self.cfg = cfg
+        self.device = _device(cfg.refine)
+        self.refiner = cfg.refiner.load(cfg.domain, self.device)
+        self.config_hash, self.code_version = config_hash(to_dict(cfg)), code_version()
+
+    def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        rows_out = []
+        for i, log_id in enumerate(batch["log_id"]):
+            status, error = str(batch["status"][i]), str(batch["error"][i])
+            n_boxes, t_refine, t_write = 0, 0.0, 0.0
+            if status == "ok":
+                try:
+                    log = AV2Log.open(self.cfg.input, str(log_id))
+                    t0 = time.perf_counter()
+                    cuboids = refined_cuboids(
+                        self.refiner, rows_from_ipc(batch["rows"][i]), log, self.cfg.refiner.method,
+                        self.cfg.batch_size, self.cfg.max_frames_per_batch,
+                    )  # fmt: skip
+                    t1 = time.perf_counter()
+                    commit_auto_labels(self.cfg.output, log, cuboids)
+                    n_boxes, t_refine, t_write = len(cuboids), t1 - t0, time.perf_counter() - t1
+                except Exception as err:
+                    status, error = "failed", f"refine: {_failure(err)}"
+                    logger.warning("snippet %s failed in refine + write: %s", log_id, error)
+            rows_out.append(
+                (str(log_id), status, error, int(batch["n_tracks"][i]), n_boxes, str(batch["fingerprint"][i]),
+                 self.config_hash, self.code_version, float(batch["seconds_detect"][i]), t_refine, t_write)
+            )  # fmt: skip
+        return {name: np.asarray([r[k] for r in rows_out]) for k, name in enumerate(MANIFEST_SCHEMA.names)}
+
+
+def _check(cfg: AutolabelConfig) -> list[str]:
+    if not cfg.input or not cfg.output:
+        raise ValueError("autolabel needs input=<folder or URL of AV2 logs> and output=<folder or URL>")
+    logs = list_logs(cfg.input)
+    if not logs:
+        raise ValueError(f"no AV2 logs in {cfg.input}")
+    load_detector(cfg.detector.path(cfg.domain))  # fail here, clearly, rather than in every actor
+    cfg.refiner.load(cfg.domain)
+    return logs
+
+
+def _absolute(cfg: AutolabelConfig) -> AutolabelConfig:
+    """Local paths made absolute: Ray workers (and `ray job submit`) run in another directory."""
+    return dataclasses.replace(
+        cfg,
+        input=absolute_url(cfg.input),
+        output=absolute_url(cfg.output),
+        detector=dataclasses.replace(cfg.detector, checkpoint=absolute_url(cfg.detector.path(cfg.domain))),
+        refiner=dataclasses.replace(cfg.refiner, checkpoint=absolute_url(cfg.refiner.path(cfg.domain)))
+        if cfg.refiner.method != "none"
+        else cfg.refiner,
+    )
+
+
+def run_autolabel(cfg: AutolabelConfig) -> list[dict]:
+    """The Ray Data pipeline; returns the manifest rows (sorted by log id)."""
+    cfg = _absolute(cfg)
+    logs = _check(cfg)
+    _start_output(cfg.output)
+    init_ray(cfg.ray)
+    t0 = time.perf_counter()
+    ds = ray.data.from_items([{"log_id": lid} for lid in logs], override_num_blocks=len(logs))
+    ds = ds.map_batches(
+        DetectAndGroup,
+        fn_constructor_kwargs={"cfg": cfg},
+        batch_size=1,
+        compute=ray.data.ActorPoolStrategy(size=max(1, min(cfg.detect.num_actors, len(logs)))),
+        num_cpus=cfg.detect.cpus_per_actor,
+        num_gpus=cfg.detect.gpus_per_actor,
+    )
+    ds = ds.map_batches(
+        RefineAndCommit,
+        fn_constructor_kwargs={"cfg": cfg},
+        batch_size=1,
+        compute=ray.data.ActorPoolStrategy(size=max(1, min(cfg.refine.num_actors, len(logs)))),
+        num_cpus=cfg.refine.cpus_per_actor,
+        num_gpus=cfg.refine.gpus_per_actor,
+    )
+    manifest = sorted(ds.take_all(), key=lambda r: r["log_id"])
+    _finish_output(cfg.output, manifest, time.perf_counter() - t0)
+    return manifest
+
+
+def autolabel_in_process(cfg: AutolabelConfig) -> list[dict]:
+    """The same stages in this process, one snippet after the other, no Ray (the reference run)."""
+    cfg = _absolute(cfg)
+    logs = _check(cfg)
+    _start_output(cfg.output)
+    t0 = time.perf_counter()
+    detect, refine = DetectAndGroup(cfg), RefineAndCommit(cfg)
+    manifest = []
+    for log_id in logs:
+        out = refine(detect({"log_id": np.asarray([log_id])}))
+        manifest.append({k: v[0].item() if hasattr(v[0], "item") else v[0] for k, v in out.items()})
+    _finish_output(cfg.output, manifest, time.perf_counter() - t0)
+    return manifest
+
+
+def _start_output(out_url: str) -> None:
+    """A run in progress has no _SUCCESS (an older run's is removed first)."""
+    fs, root = resolve(out_url)
+    fs.makedirs(root, exist_ok=True)
+    if fs.exists(join(root, SUCCESS_FILE)):
+        fs.rm(join(root, SUCCESS_FILE))
+
+
+def _finish_output(out_url: str, manifest: list[dict], seconds: float) -> None:
+    fs, root = resolve(out_url)
+    table = pa.Table.from_pylist(
+        [{k: r[k] for k in MANIFEST_SCHEMA.names} for r in manifest], schema=MANIFEST_SCHEMA
+    )
+    path = join(root, MANIFEST_FILE)
+    tmp = temp_sibling(path)
+    with fs.open(tmp, "wb") as f:
+        pq.write_table(table, f)
+    fs.mv(tmp, path)
+    with fs.open(join(root, SUCCESS_FILE), "wb") as f:
+        f.write(b"")
+    ok = [r for r in manifest if r["status"] == "ok"]
+    logger.info(
+        "autolabel: %d snippets (%d failed), %d tracks, %d boxes in %.1f s; per snippet: detect %.1f s, "
+        "refine %.1f s, write %.2f s",
+        len(manifest), len(manifest) - len(ok), sum(r["n_tracks"] for r in ok), sum(r["n_boxes"] for r in ok), seconds,
+        *(float(np.mean([r[k] for r in ok])) if ok else float("nan") for k in ("seconds_detect", "seconds_refine", "seconds_write")),
+    )  # fmt: skip
+    for r in manifest:
+        if r["status"] != "ok":
+            logger.warning("failed snippet %s: %s", r["log_id"], r["error"])
