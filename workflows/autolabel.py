@@ -96,6 +96,7 @@ class AutolabelConfig:
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     detect: StageResources = field(default_factory=StageResources)
     refine: StageResources = field(default_factory=StageResources)
+    initial_output: str = ""  # also commit the unrefined first-stage labels here (for comparison)
     batch_size: int = 16  # tracks per refiner batch
     max_frames_per_batch: int = 1200  # padded frames per refiner batch
     ray: RayConfig = field(default_factory=RayConfig)
@@ -162,12 +163,17 @@ class RefineAndCommit:
                 try:
                     log = AV2Log.open(self.cfg.input, str(log_id))
                     t0 = time.perf_counter()
+                    rows = rows_from_ipc(batch["rows"][i])
                     cuboids = refined_cuboids(
-                        self.refiner, rows_from_ipc(batch["rows"][i]), log, self.cfg.refiner.method,
+                        self.refiner, rows, log, self.cfg.refiner.method,
                         self.cfg.batch_size, self.cfg.max_frames_per_batch,
                     )  # fmt: skip
                     t1 = time.perf_counter()
                     commit_auto_labels(self.cfg.output, log, cuboids)
+                    if self.cfg.initial_output:
+                        commit_auto_labels(
+                            self.cfg.initial_output, log, refined_cuboids(None, rows, log, "none")
+                        )
                     n_boxes, t_refine, t_write = len(cuboids), t1 - t0, time.perf_counter() - t1
                 except Exception as err:
                     status, error = "failed", f"refine: {_failure(err)}"
@@ -196,6 +202,7 @@ def _absolute(cfg: AutolabelConfig) -> AutolabelConfig:
         cfg,
         input=absolute_url(cfg.input),
         output=absolute_url(cfg.output),
+        initial_output=absolute_url(cfg.initial_output) if cfg.initial_output else "",
         detector=dataclasses.replace(cfg.detector, checkpoint=absolute_url(cfg.detector.path(cfg.domain))),
         refiner=dataclasses.replace(cfg.refiner, checkpoint=absolute_url(cfg.refiner.path(cfg.domain)))
         if cfg.refiner.method != "none"

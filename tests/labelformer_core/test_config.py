@@ -51,8 +51,8 @@ def test_wrong_types_are_rejected():
 def test_every_shipped_config_loads():
     from jobs._entry import CONFIG_DIR
     from jobs.evaluate import EvaluateJobConfig
-    from workflows.first_stage import FirstStageConfig
     from workflows.autolabel import AutolabelConfig
+    from workflows.first_stage import FirstStageConfig
     from workflows.refine import RefineConfig
     from workflows.simulate import SimulateConfig
     from workflows.study_ablations import StudyAblationsConfig

@@ -1,6 +1,7 @@
 """labelformer autolabel: the Ray pipeline equals the same stages in one process; manifest, _SUCCESS,
 a broken snippet recorded as failed while the others are written."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -81,11 +82,16 @@ def test_a_broken_snippet_is_recorded_and_the_others_written(local_ray, snippets
     status = {r["log_id"]: (r["status"], r["error"]) for r in manifest}
     assert status["s0"][0] == status["s1"][0] == "ok"
     assert status["s2"][0] == "failed" and sweep.name in status["s2"][1]
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["_SUCCESS", "manifest.parquet", "s0", "s1"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
+        "_SUCCESS",
+        "manifest.parquet",
+        "s0",
+        "s1",
+    ]
 
 
-def test_no_refiner_keeps_the_first_stage(local_ray, snippets, tmp_path):
-    root, _ = snippets
+def test_no_refiner_keeps_the_first_stage_and_initial_output_writes_it_beside(local_ray, snippets, tmp_path):
+    root, refiner = snippets
     cfg = AutolabelConfig(
         input=str(root),
         output=str(tmp_path / "none"),
@@ -93,8 +99,16 @@ def test_no_refiner_keeps_the_first_stage(local_ray, snippets, tmp_path):
         refiner=RefinerChoice(method="none"),
         ray=RayConfig(num_actors=1),
     )
-    (row, _) = run_autolabel(cfg)
-    assert set(AV2Log.open(str(tmp_path / "none"), "s0").annotations().refiner) == {"none"}
+    run_autolabel(cfg)
+    none = AV2Log.open(str(tmp_path / "none"), "s0").annotations()
+    assert set(none.refiner) == {"none"}
+    autolabel_in_process(
+        dataclasses.replace(
+            config(root, refiner, tmp_path / "refined"), initial_output=str(tmp_path / "initial")
+        )
+    )
+    initial = AV2Log.open(str(tmp_path / "initial"), "s0").annotations()
+    np.testing.assert_allclose(initial.ego_boxes, none.ego_boxes, atol=1e-9)
 
 
 def test_bad_input_is_a_clear_error(tmp_path):
@@ -102,3 +116,24 @@ def test_bad_input_is_a_clear_error(tmp_path):
         run_autolabel(AutolabelConfig(input=str(tmp_path), output=str(tmp_path / "o")))
     with pytest.raises(ValueError, match="domain must be one of"):
         AutolabelConfig(domain="rural")
+
+
+def test_demo_end_to_end_small(local_ray, snippets, tmp_path):
+    from workflows.autolabel import StageResources
+    from workflows.demo import DemoConfig, run_demo
+
+    _, refiner = snippets
+    text = run_demo(
+        DemoConfig(
+            out=str(tmp_path / "demo"),
+            num_snippets=1,
+            duration_s=1.0,
+            refiner=RefinerChoice(checkpoint=str(refiner)),
+            detect=StageResources(num_actors=1),
+            plots=1,
+            ray=RayConfig(num_actors=1),
+        )
+    )
+    assert "| initial (first stage) | overall |" in text and "| refined (labelformer) | overall |" in text
+    (png,) = (tmp_path / "demo" / "plots").iterdir()
+    assert png.suffix == ".png" and png.stat().st_size > 10_000

@@ -1,0 +1,72 @@
+"""``labelformer demo`` (``make demo``): the product end to end on the embedded default.
+
+simulate   a few fresh labelled snippets (seeds never used in training)
+autolabel  the shipped CPU checkpoints of the domain on local Ray (the labels ignored),
+           the first stage's boxes committed beside the refined ones
+evaluate   both against the simulator's ground truth -> the table init vs refined
+plots      BEV views of a few tracks: initial / refined / ground truth over the points
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from labelformer_core.evaluation.evaluate import EvalConfig, evaluate, format_report
+from labelformer_core.evaluation.plots import plot_tracks_bev
+from labelformer_core.io import list_logs
+from labelformer_core.refinement.refine import RefinerChoice
+from workflows.autolabel import AutolabelConfig, StageResources, run_autolabel
+from workflows.ray_env import RayConfig
+from workflows.simulate import SimulateConfig, run_simulate
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """Simulate fresh snippets, auto-label them with the shipped checkpoints, evaluate, plot."""
+
+    out: str = "demo_out"
+    domain: str = "urban"  # urban | highway
+    num_snippets: int = 4
+    duration_s: float = 15.0
+    seed: int = 7000  # training used 100-119, validation 900-905
+    refiner: RefinerChoice = field(default_factory=RefinerChoice)
+    detect: StageResources = field(default_factory=lambda: StageResources(num_actors=2))
+    plots: int = 2  # snippets to plot
+    ray: RayConfig = field(default_factory=RayConfig)
+
+
+def run_demo(cfg: DemoConfig) -> str:
+    out = Path(cfg.out).resolve()
+    raw, labels, initial = str(out / "snippets"), str(out / "labels"), str(out / "initial")
+    run_simulate(
+        SimulateConfig(
+            out=raw, preset=cfg.domain, num_snippets=cfg.num_snippets, seed=cfg.seed, duration_s=cfg.duration_s, ray=cfg.ray
+        )
+    )  # fmt: skip
+    manifest = run_autolabel(
+        AutolabelConfig(
+            input=raw, output=labels, initial_output=initial, domain=cfg.domain, refiner=cfg.refiner, detect=cfg.detect, ray=cfg.ray
+        )
+    )  # fmt: skip
+    failed = [r["log_id"] for r in manifest if r["status"] != "ok"]
+    if failed:
+        raise RuntimeError(f"autolabel failed on {failed}: see {labels}/manifest.parquet")
+    report = [
+        f"# Demo: {cfg.num_snippets} fresh simulated {cfg.domain} snippets, auto-labelled with "
+        f"`{cfg.refiner.path(cfg.domain) if cfg.refiner.method != 'none' else 'no refiner'}`",
+        "",
+        format_report(evaluate(initial, raw, EvalConfig()), "initial (first stage)"),
+        format_report(evaluate(labels, raw, EvalConfig()), f"refined ({cfg.refiner.method})"),
+    ]
+    for log_id in list_logs(labels)[: cfg.plots]:
+        png = plot_tracks_bev(
+            raw, {"initial": initial, "refined": labels}, log_id, out / "plots" / f"{log_id}.png"
+        )
+        report.append(f"plot: {png}")
+    text = "\n".join(report) + "\n"
+    (out / "report.md").write_text(text)
+    return text
