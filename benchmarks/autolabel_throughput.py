@@ -1,0 +1,79 @@
+"""Auto-labelling throughput: N simulated snippets end to end, the Ray pipeline against the same
+stages in one process (no Ray), on the same input and checkpoints.
+
+    python benchmarks/autolabel_throughput.py [--snippets 20] [--duration-s 15] [--data out/bench/snippets]
+        [--detect-actors 1] [--refine-actors 1] [--threads 1]
+
+Prints seconds per snippet per stage (from the manifests), the wall time of each run and the ratio
+Ray / in-process. Both runs give each stage ``--threads`` torch threads; the Ray run overlaps the
+stages across its actor pools, the in-process run does one snippet after the other.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+
+from labelformer_core.io import list_logs
+from workflows.autolabel import AutolabelConfig, StageResources, autolabel_in_process, run_autolabel
+from workflows.ray_env import RayConfig, init_ray
+from workflows.simulate import SimulateConfig, run_simulate
+
+
+def per_stage(manifest: list[dict]) -> str:
+    ok = [r for r in manifest if r["status"] == "ok"]
+    return (
+        ", ".join(
+            f"{k.removeprefix('seconds_')} {np.mean([r[k] for r in ok]):.2f} s"
+            for k in ("seconds_detect", "seconds_refine", "seconds_write")
+        )
+        + f" per snippet ({len(ok)}/{len(manifest)} ok, {sum(r['n_tracks'] for r in ok)} tracks)"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--snippets", type=int, default=20)
+    ap.add_argument("--duration-s", type=float, default=15.0)
+    ap.add_argument("--data", default="out/bench/snippets")
+    ap.add_argument("--out", default="out/bench")
+    ap.add_argument("--seed", type=int, default=8000)
+    ap.add_argument("--detect-actors", type=int, default=1)
+    ap.add_argument("--refine-actors", type=int, default=1)
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args()
+    logging.basicConfig(level=logging.WARNING)
+    ray_cfg = RayConfig()
+    if not Path(args.data).is_dir() or len(list_logs(args.data)) < args.snippets:
+        run_simulate(SimulateConfig(out=args.data, num_snippets=args.snippets, seed=args.seed, duration_s=args.duration_s, ray=ray_cfg))  # fmt: skip
+    base = AutolabelConfig(
+        input=args.data,
+        detect=StageResources(num_actors=args.detect_actors, threads_per_actor=args.threads),
+        refine=StageResources(num_actors=args.refine_actors, threads_per_actor=args.threads),
+        ray=ray_cfg,
+    )
+    t0 = time.perf_counter()
+    ref = autolabel_in_process(dataclasses.replace(base, output=f"{args.out}/in_process"))
+    t_ref = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    init_ray(ray_cfg)  # started before the timed run; its start-up is reported on its own
+    t_start = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    got = run_autolabel(dataclasses.replace(base, output=f"{args.out}/ray"))
+    t_ray = time.perf_counter() - t0
+    print(f"{len(ref)} snippets of {args.duration_s:g} s")
+    print(f"in-process: {t_ref:.1f} s wall ({t_ref / len(ref):.2f} s per snippet); {per_stage(ref)}")
+    print(
+        f"ray ({args.detect_actors} detect + {args.refine_actors} refine actors): {t_ray:.1f} s wall "
+        f"({t_ray / len(got):.2f} s per snippet; Ray start-up {t_start:.1f} s more); {per_stage(got)}"
+    )
+    print(f"ratio ray / in-process wall: {t_ray / t_ref:.3f}")
+
+
+if __name__ == "__main__":
+    main()
