@@ -3,7 +3,9 @@ refine, commit. ``workflows/autolabel.py`` runs them in Ray Data actor pools; ``
 there calls the same functions one after the other (the equivalence test compares the two).
 
 A snippet's auto-labels are committed all or nothing: written into a hidden sibling folder, then
-moved into place; a reader never sees a half-written log.
+moved into place; a reader never sees a half-written log. The commit carries its record
+(``autolabel_commit.json``: input fingerprint, config hash, counts, timings), so a rerun can tell a
+snippet that is done from one that must be redone.
 """
 
 from __future__ import annotations
@@ -54,17 +56,45 @@ def refined_cuboids(
     return track_rows_to_cuboids(refined, log.poses, method)
 
 
-def commit_auto_labels(out_url: str, log: AV2Log, cuboids: Cuboids) -> None:
-    """``<out_url>/<log_id>/`` (annotations + sweep poses), replacing an older one, all or nothing."""
+COMMIT_RECORD_FILE = "autolabel_commit.json"
+
+
+def commit_auto_labels(out_url: str, log: AV2Log, cuboids: Cuboids, record: dict | None = None) -> None:
+    """``<out_url>/<log_id>/`` (annotations + sweep poses, and ``record`` as its commit record),
+    replacing an older one, all or nothing."""
     fs, root = resolve(out_url)
     final = join(root, log.log_id)
     tmp = temp_sibling(final)
     try:
         write_auto_labels(out_url, posixpath.basename(tmp), sweep_poses(log), cuboids)
+        if record is not None:
+            with fs.open(join(tmp, COMMIT_RECORD_FILE), "w") as f:
+                json.dump(record, f, sort_keys=True)
         commit_dir(fs, tmp, final)
     finally:
         if fs.exists(tmp):
             fs.rm(tmp, recursive=True)
+
+
+def read_commit_record(out_url: str, log_id: str) -> dict | None:
+    """The commit record of ``<out_url>/<log_id>``; None when the snippet has no (readable) commit."""
+    fs, root = resolve(out_url)
+    path = join(root, log_id, COMMIT_RECORD_FILE)
+    try:
+        with fs.open(path, "r") as f:
+            record = json.load(f)
+    except (FileNotFoundError, json.JSONDecodeError, OSError):
+        return None
+    return record if isinstance(record, dict) else None
+
+
+def file_digest(path: str | Path) -> str:
+    """SHA-256 (first 16 hex digits) of a file's bytes: what identifies a checkpoint in a config hash."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()[:16]
 
 
 def rows_to_ipc(rows: Sequence[TrackRow]) -> bytes:

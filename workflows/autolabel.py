@@ -8,7 +8,9 @@
       -> the driver writes <output>/manifest.parquet (one row per input snippet), then _SUCCESS
 
 A snippet that fails (a broken file, a crash in a stage) is recorded in the manifest as ``failed``
-with its error and nothing of it is written; the other snippets go on. The core stages are
+with its error and nothing of it is written; the other snippets go on. Rerunning on the same output
+skips every snippet whose commit record matches its input fingerprint and the labelling config
+(detector and refiner checkpoint digests, method, tracker, batching) and redoes the rest. The core stages are
 ``labelformer_core/autolabel.py``; ``autolabel_in_process`` runs them without Ray.
 """
 
@@ -30,7 +32,9 @@ from labelformer_core.autolabel import (
     commit_auto_labels,
     config_hash,
     detect_and_group,
+    file_digest,
     input_fingerprint,
+    read_commit_record,
     refined_cuboids,
     rows_from_ipc,
     rows_to_ipc,
@@ -147,12 +151,12 @@ class DetectAndGroup:
 class RefineAndCommit:
     """Ray Data UDF: the refiner is loaded once; one snippet per call -> refined, committed, a manifest row."""
 
-    def __init__(self, cfg: AutolabelConfig) -> None:
+    def __init__(self, cfg: AutolabelConfig, label_hash: str) -> None:
         torch.set_num_threads(cfg.refine.threads_per_actor)
         self.cfg = cfg
         self.device = _device(cfg.refine)
         self.refiner = cfg.refiner.load(cfg.domain, self.device)
-        self.config_hash, self.code_version = config_hash(to_dict(cfg)), code_version()
+        self.config_hash, self.code_version = label_hash, code_version()
 
     def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         rows_out = []
@@ -169,7 +173,13 @@ class RefineAndCommit:
                         self.cfg.batch_size, self.cfg.max_frames_per_batch,
                     )  # fmt: skip
                     t1 = time.perf_counter()
-                    commit_auto_labels(self.cfg.output, log, cuboids)
+                    record = dict(
+                        log_id=str(log_id), status="ok", error="", n_tracks=int(batch["n_tracks"][i]), n_boxes=len(cuboids),
+                        input_fingerprint=str(batch["fingerprint"][i]), config_hash=self.config_hash,
+                        code_version=self.code_version, seconds_detect=float(batch["seconds_detect"][i]),
+                        seconds_refine=t1 - t0, seconds_write=None,  # a resumed run reports the write as unknown
+                    )  # fmt: skip
+                    commit_auto_labels(self.cfg.output, log, cuboids, record)
                     if self.cfg.initial_output:
                         commit_auto_labels(
                             self.cfg.initial_output, log, refined_cuboids(None, rows, log, "none")
@@ -196,6 +206,37 @@ def _check(cfg: AutolabelConfig) -> list[str]:
     return logs
 
 
+def label_config_hash(cfg: AutolabelConfig) -> str:
+    """What defines the labels (not where or how fast they are made): checkpoint digests, method,
+    domain, tracker and refiner batching."""
+    refiner = None if cfg.refiner.method == "none" else file_digest(cfg.refiner.path(cfg.domain))
+    return config_hash(
+        {
+            "detector": file_digest(cfg.detector.path(cfg.domain)),
+            "refiner": [cfg.refiner.method, refiner],
+            "tracker": to_dict(cfg.tracker),
+            "batching": [cfg.batch_size, cfg.max_frames_per_batch],
+            "initial_output": bool(cfg.initial_output),
+        }
+    )
+
+
+def done_snippets(cfg: AutolabelConfig, logs: list[str], label_hash: str) -> dict[str, dict]:
+    """log id -> its commit record, for the snippets already committed with this input and config."""
+    done = {}
+    for log_id in logs:
+        record = read_commit_record(cfg.output, log_id)
+        if record is None or record.get("config_hash") != label_hash:
+            continue
+        try:
+            fingerprint = input_fingerprint(AV2Log.open(cfg.input, log_id))
+        except Exception:  # a broken input is redone, and fails with its message
+            continue
+        if record.get("input_fingerprint") == fingerprint:
+            done[log_id] = {k: record.get(k) for k in MANIFEST_SCHEMA.names}
+    return done
+
+
 def _absolute(cfg: AutolabelConfig) -> AutolabelConfig:
     """Local paths made absolute: Ray workers (and `ray job submit`) run in another directory."""
     return dataclasses.replace(
@@ -214,10 +255,20 @@ def run_autolabel(cfg: AutolabelConfig) -> list[dict]:
     """The Ray Data pipeline; returns the manifest rows (sorted by log id)."""
     cfg = _absolute(cfg)
     logs = _check(cfg)
+    label_hash = label_config_hash(cfg)
     _start_output(cfg.output)
-    init_ray(cfg.ray)
+    done = done_snippets(cfg, logs, label_hash)
+    todo = [lid for lid in logs if lid not in done]
+    logger.info(
+        "autolabel: %d snippets, %d already committed (skipped), %d to do", len(logs), len(done), len(todo)
+    )
     t0 = time.perf_counter()
-    ds = ray.data.from_items([{"log_id": lid} for lid in logs], override_num_blocks=len(logs))
+    if not todo:
+        manifest = sorted(done.values(), key=lambda r: r["log_id"])
+        _finish_output(cfg.output, manifest, time.perf_counter() - t0)
+        return manifest
+    init_ray(cfg.ray)
+    ds = ray.data.from_items([{"log_id": lid} for lid in todo], override_num_blocks=len(todo))
     ds = ds.map_batches(
         DetectAndGroup,
         fn_constructor_kwargs={"cfg": cfg},
@@ -228,13 +279,13 @@ def run_autolabel(cfg: AutolabelConfig) -> list[dict]:
     )
     ds = ds.map_batches(
         RefineAndCommit,
-        fn_constructor_kwargs={"cfg": cfg},
+        fn_constructor_kwargs={"cfg": cfg, "label_hash": label_hash},
         batch_size=1,
         compute=ray.data.ActorPoolStrategy(size=max(1, min(cfg.refine.num_actors, len(logs)))),
         num_cpus=cfg.refine.cpus_per_actor,
         num_gpus=cfg.refine.gpus_per_actor,
     )
-    manifest = sorted(ds.take_all(), key=lambda r: r["log_id"])
+    manifest = sorted(ds.take_all() + list(done.values()), key=lambda r: r["log_id"])
     _finish_output(cfg.output, manifest, time.perf_counter() - t0)
     return manifest
 
@@ -243,15 +294,23 @@ def autolabel_in_process(cfg: AutolabelConfig) -> list[dict]:
     """The same stages in this process, one snippet after the other, no Ray (the reference run)."""
     cfg = _absolute(cfg)
     logs = _check(cfg)
+    label_hash = label_config_hash(cfg)
     _start_output(cfg.output)
+    done = done_snippets(cfg, logs, label_hash)
     t0 = time.perf_counter()
-    detect, refine = DetectAndGroup(cfg), RefineAndCommit(cfg)
-    manifest = []
-    for log_id in logs:
+    detect, refine = DetectAndGroup(cfg), RefineAndCommit(cfg, label_hash)
+    manifest = list(done.values())
+    for log_id in [lid for lid in logs if lid not in done]:
         out = refine(detect({"log_id": np.asarray([log_id])}))
         manifest.append({k: v[0].item() if hasattr(v[0], "item") else v[0] for k, v in out.items()})
+    manifest.sort(key=lambda r: r["log_id"])
     _finish_output(cfg.output, manifest, time.perf_counter() - t0)
     return manifest
+
+
+def _mean(values: list) -> float:
+    finite = [float(v) for v in values if v is not None and np.isfinite(v)]
+    return float(np.mean(finite)) if finite else float("nan")
 
 
 def _start_output(out_url: str) -> None:
@@ -279,7 +338,7 @@ def _finish_output(out_url: str, manifest: list[dict], seconds: float) -> None:
         "autolabel: %d snippets (%d failed), %d tracks, %d boxes in %.1f s; per snippet: detect %.1f s, "
         "refine %.1f s, write %.2f s",
         len(manifest), len(manifest) - len(ok), sum(r["n_tracks"] for r in ok), sum(r["n_boxes"] for r in ok), seconds,
-        *(float(np.mean([r[k] for r in ok])) if ok else float("nan") for k in ("seconds_detect", "seconds_refine", "seconds_write")),
+        *(_mean([r[k] for r in ok]) for k in ("seconds_detect", "seconds_refine", "seconds_write")),
     )  # fmt: skip
     for r in manifest:
         if r["status"] != "ok":

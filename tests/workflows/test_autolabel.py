@@ -2,6 +2,7 @@
 a broken snippet recorded as failed while the others are written."""
 
 import dataclasses
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -137,3 +138,22 @@ def test_demo_end_to_end_small(local_ray, snippets, tmp_path):
     assert "| initial (first stage) | overall |" in text and "| refined (labelformer) | overall |" in text
     (png,) = (tmp_path / "demo" / "plots").iterdir()
     assert png.suffix == ".png" and png.stat().st_size > 10_000
+
+
+def test_rerun_skips_committed_snippets_and_redoes_the_rest(local_ray, snippets, tmp_path):
+    root, refiner = snippets
+    out = tmp_path / "out"
+    first = run_autolabel(config(root, refiner, out))
+    kept = (out / "s0" / "annotations.feather").stat().st_mtime_ns
+    reference = AV2Log.open(str(out), "s1").annotations()
+    shutil.rmtree(out / "s1")  # as if the run had died before committing s1
+    again = run_autolabel(config(root, refiner, out))
+    assert (out / "s0" / "annotations.feather").stat().st_mtime_ns == kept  # skipped, not rewritten
+    redone = AV2Log.open(str(out), "s1").annotations()
+    np.testing.assert_allclose(redone.ego_boxes, reference.ego_boxes, atol=1e-9)
+    assert [r["log_id"] for r in again] == ["s0", "s1"] and again[0]["n_boxes"] == first[0]["n_boxes"]
+    assert again[0]["seconds_write"] is None or np.isnan(again[0]["seconds_write"])  # from the commit record
+    # another labelling config: nothing is skipped
+    run_autolabel(dataclasses.replace(config(root, refiner, out), refiner=RefinerChoice(method="none")))
+    assert (out / "s0" / "annotations.feather").stat().st_mtime_ns != kept
+    assert set(AV2Log.open(str(out), "s0").annotations().refiner) == {"none"}
