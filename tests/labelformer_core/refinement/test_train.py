@@ -121,3 +121,18 @@ def test_refiner_choice_none_keeps_the_first_stage_and_a_wrong_method_is_an_erro
     assert RefinerChoice(method="3dal").path("highway") == "models/3dal_highway.pt"
     with pytest.raises(ValueError, match="unknown refiner method"):
         RefinerChoice(method="auto5d")
+
+
+@pytest.mark.parametrize("method", ["labelformer", "auto4d", "3dal"])
+def test_every_refiner_handles_tracks_of_one_and_two_frames(method):
+    from labelformer_core.refinement.refine import refine
+    from tests.labelformer_core.refinement.test_augment_and_refine import make_row
+
+    torch.manual_seed(0)
+    model = {"labelformer": lambda: LabelFormer(TINY), "auto4d": lambda: Auto4D(TINY_AUTO4D), "3dal": lambda: ThreeDAL(TINY_3DAL)}[method]()  # fmt: skip
+    for p in model.parameters():
+        torch.nn.init.normal_(p, 0, 0.05)  # not the zero-initialised heads: the output must move
+    rows = [make_row(1, seed=0), make_row(2, seed=1), make_row(7, seed=2)]
+    out = refine(model, rows)
+    assert [len(r.traj_boxes) for r in out] == [1, 2, 7]
+    assert all(np.isfinite(r.traj_boxes).all() and (r.traj_boxes[:, 3:6] > 0).all() for r in out)
