@@ -251,8 +251,8 @@ def _absolute(cfg: AutolabelConfig) -> AutolabelConfig:
     )
 
 
-def run_autolabel(cfg: AutolabelConfig) -> list[dict]:
-    """The Ray Data pipeline; returns the manifest rows (sorted by log id)."""
+def _prepare(cfg: AutolabelConfig) -> tuple[AutolabelConfig, str, dict[str, dict], list[str]]:
+    """Checked config (absolute paths), its label hash, the snippets already done and those to do."""
     cfg = _absolute(cfg)
     logs = _check(cfg)
     label_hash = label_config_hash(cfg)
@@ -262,48 +262,49 @@ def run_autolabel(cfg: AutolabelConfig) -> list[dict]:
     logger.info(
         "autolabel: %d snippets, %d already committed (skipped), %d to do", len(logs), len(done), len(todo)
     )
+    return cfg, label_hash, done, todo
+
+
+def _actor_pool(
+    ds: ray.data.Dataset, udf: type, kwargs: dict, stage: StageResources, n: int
+) -> ray.data.Dataset:
+    return ds.map_batches(
+        udf,
+        fn_constructor_kwargs=kwargs,
+        batch_size=1,
+        compute=ray.data.ActorPoolStrategy(size=max(1, min(stage.num_actors, n))),
+        num_cpus=stage.cpus_per_actor,
+        num_gpus=stage.gpus_per_actor,
+    )
+
+
+def run_autolabel(cfg: AutolabelConfig) -> list[dict]:
+    """The Ray Data pipeline; returns the manifest rows (sorted by log id)."""
+    cfg, label_hash, done, todo = _prepare(cfg)
     t0 = time.perf_counter()
-    if not todo:
-        manifest = sorted(done.values(), key=lambda r: r["log_id"])
-        _finish_output(cfg.output, manifest, time.perf_counter() - t0)
-        return manifest
-    init_ray(cfg.ray)
-    ds = ray.data.from_items([{"log_id": lid} for lid in todo], override_num_blocks=len(todo))
-    ds = ds.map_batches(
-        DetectAndGroup,
-        fn_constructor_kwargs={"cfg": cfg},
-        batch_size=1,
-        compute=ray.data.ActorPoolStrategy(size=max(1, min(cfg.detect.num_actors, len(logs)))),
-        num_cpus=cfg.detect.cpus_per_actor,
-        num_gpus=cfg.detect.gpus_per_actor,
-    )
-    ds = ds.map_batches(
-        RefineAndCommit,
-        fn_constructor_kwargs={"cfg": cfg, "label_hash": label_hash},
-        batch_size=1,
-        compute=ray.data.ActorPoolStrategy(size=max(1, min(cfg.refine.num_actors, len(logs)))),
-        num_cpus=cfg.refine.cpus_per_actor,
-        num_gpus=cfg.refine.gpus_per_actor,
-    )
-    manifest = sorted(ds.take_all() + list(done.values()), key=lambda r: r["log_id"])
+    rows = []
+    if todo:
+        init_ray(cfg.ray)
+        ds = ray.data.from_items([{"log_id": lid} for lid in todo], override_num_blocks=len(todo))
+        ds = _actor_pool(ds, DetectAndGroup, {"cfg": cfg}, cfg.detect, len(todo))
+        ds = _actor_pool(ds, RefineAndCommit, {"cfg": cfg, "label_hash": label_hash}, cfg.refine, len(todo))
+        rows = ds.take_all()
+    manifest = sorted(rows + list(done.values()), key=lambda r: r["log_id"])
     _finish_output(cfg.output, manifest, time.perf_counter() - t0)
     return manifest
 
 
 def autolabel_in_process(cfg: AutolabelConfig) -> list[dict]:
     """The same stages in this process, one snippet after the other, no Ray (the reference run)."""
-    cfg = _absolute(cfg)
-    logs = _check(cfg)
-    label_hash = label_config_hash(cfg)
-    _start_output(cfg.output)
-    done = done_snippets(cfg, logs, label_hash)
+    cfg, label_hash, done, todo = _prepare(cfg)
     t0 = time.perf_counter()
-    detect, refine = DetectAndGroup(cfg), RefineAndCommit(cfg, label_hash)
-    manifest = list(done.values())
-    for log_id in [lid for lid in logs if lid not in done]:
-        out = refine(detect({"log_id": np.asarray([log_id])}))
-        manifest.append({k: v[0].item() if hasattr(v[0], "item") else v[0] for k, v in out.items()})
-    manifest.sort(key=lambda r: r["log_id"])
+    rows = []
+    if todo:
+        detect, refine = DetectAndGroup(cfg), RefineAndCommit(cfg, label_hash)
+        for log_id in todo:
+            out = refine(detect({"log_id": np.asarray([log_id])}))
+            rows.append({k: v[0].item() if hasattr(v[0], "item") else v[0] for k, v in out.items()})
+    manifest = sorted(rows + list(done.values()), key=lambda r: r["log_id"])
     _finish_output(cfg.output, manifest, time.perf_counter() - t0)
     return manifest
 
