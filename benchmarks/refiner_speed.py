@@ -11,6 +11,7 @@ The track is a car driving past with points on its two visible sides (``--points
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import numpy as np
@@ -68,7 +69,10 @@ def main() -> None:
     batch = collate([boxes], [pts])
     for name in args.models:
         method, size = name.split(":")
-        model = build_refiner({"method": method, **to_dict(refiner_config(method, size))}).eval()
+        cfg = refiner_config(method, size)
+        if method == "3dal":  # an untrained classifier routes at random: time the windowed dynamic branch
+            cfg = dataclasses.replace(cfg, dynamic_only=True)
+        model = build_refiner({"method": method, **to_dict(cfg)}).eval()
         with torch.inference_mode(), FlopCounterMode(display=False) as fc:
             model(batch)
         gflop = fc.get_total_flops() / 1e9
