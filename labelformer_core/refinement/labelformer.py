@@ -75,14 +75,6 @@ CPU = LabelFormerConfig(
 )
 
 
-def labelformer_config(name: str) -> LabelFormerConfig:
-    """``paper`` (exact sizes, for a GPU) or ``cpu`` (the same code, smaller grid and widths)."""
-    configs = {"paper": PAPER, "cpu": CPU}
-    if name not in configs:
-        raise ValueError(f"unknown LabelFormer config '{name}' (paper, cpu)")
-    return configs[name]
-
-
 def flip_vote(yaw: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """(B, T) headings -> the same with those against each track's majority direction turned by pi.
 
