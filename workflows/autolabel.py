@@ -161,38 +161,40 @@ class RefineAndCommit:
     def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         rows_out = []
         for i, log_id in enumerate(batch["log_id"]):
-            status, error = str(batch["status"][i]), str(batch["error"][i])
-            n_boxes, t_refine, t_write = 0, 0.0, 0.0
-            if status == "ok":
-                try:
-                    log = AV2Log.open(self.cfg.input, str(log_id))
-                    t0 = time.perf_counter()
-                    rows = rows_from_ipc(batch["rows"][i])
-                    cuboids = refined_cuboids(
-                        self.refiner, rows, log, self.cfg.refiner.method,
-                        self.cfg.batch_size, self.cfg.max_frames_per_batch,
-                    )  # fmt: skip
-                    t1 = time.perf_counter()
-                    record = dict(
-                        log_id=str(log_id), status="ok", error="", n_tracks=int(batch["n_tracks"][i]), n_boxes=len(cuboids),
-                        input_fingerprint=str(batch["fingerprint"][i]), config_hash=self.config_hash,
-                        code_version=self.code_version, seconds_detect=float(batch["seconds_detect"][i]),
-                        seconds_refine=t1 - t0, seconds_write=None,  # a resumed run reports the write as unknown
-                    )  # fmt: skip
-                    commit_auto_labels(self.cfg.output, log, cuboids, record)
-                    if self.cfg.initial_output:
-                        commit_auto_labels(
-                            self.cfg.initial_output, log, refined_cuboids(None, rows, log, "none")
-                        )
-                    n_boxes, t_refine, t_write = len(cuboids), t1 - t0, time.perf_counter() - t1
-                except Exception as err:
-                    status, error = "failed", f"refine: {_failure(err)}"
-                    logger.warning("snippet %s failed in refine + write: %s", log_id, error)
-            rows_out.append(
-                (str(log_id), status, error, int(batch["n_tracks"][i]), n_boxes, str(batch["fingerprint"][i]),
-                 self.config_hash, self.code_version, float(batch["seconds_detect"][i]), t_refine, t_write)
+            row = dict(
+                log_id=str(log_id), status=str(batch["status"][i]), error=str(batch["error"][i]),
+                n_tracks=int(batch["n_tracks"][i]), n_boxes=0, input_fingerprint=str(batch["fingerprint"][i]),
+                config_hash=self.config_hash, code_version=self.code_version,
+                seconds_detect=float(batch["seconds_detect"][i]), seconds_refine=0.0, seconds_write=0.0,
             )  # fmt: skip
-        return {name: np.asarray([r[k] for r in rows_out]) for k, name in enumerate(MANIFEST_SCHEMA.names)}
+            if row["status"] == "ok":
+                try:
+                    self._refine_and_commit(row, rows_from_ipc(batch["rows"][i]))
+                except Exception as err:
+                    row.update(status="failed", error=f"refine: {_failure(err)}", n_boxes=0)
+                    logger.warning("snippet %s failed in refine + write: %s", log_id, row["error"])
+            rows_out.append(row)
+        return {name: np.asarray([r[name] for r in rows_out]) for name in MANIFEST_SCHEMA.names}
+
+    def _refine_and_commit(self, row: dict, rows: list) -> None:
+        """Refine, commit (with ``row`` as the commit record), and fill in ``row``'s counts and times."""
+        log = AV2Log.open(self.cfg.input, row["log_id"])
+        t0 = time.perf_counter()
+        cuboids = refined_cuboids(
+            self.refiner,
+            rows,
+            log,
+            self.cfg.refiner.method,
+            self.cfg.batch_size,
+            self.cfg.max_frames_per_batch,
+        )
+        t1 = time.perf_counter()
+        row.update(n_boxes=len(cuboids), seconds_refine=t1 - t0)
+        # a resumed run reports the write as unknown: it is measured only after the record is written
+        commit_auto_labels(self.cfg.output, log, cuboids, {**row, "seconds_write": None})
+        if self.cfg.initial_output:
+            commit_auto_labels(self.cfg.initial_output, log, refined_cuboids(None, rows, log, "none"))
+        row["seconds_write"] = time.perf_counter() - t1
 
 
 def _check(cfg: AutolabelConfig) -> list[str]:
