@@ -1,0 +1,32 @@
+"""The checkpoints under ``models/``: small, loadable with ``weights_only=True``, each with a model card
+beside it that records the command which trained it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from labelformer_core.refinement.refine import load_refiner
+from workflows.train_detector import load_detector
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+CHECKPOINTS = sorted(MODELS.glob("*.pt"))
+
+
+def test_the_defaults_are_shipped():
+    names = {p.name for p in CHECKPOINTS}
+    for domain in ("urban", "highway"):
+        assert f"detector_{domain}.pt" in names
+        assert f"labelformer_{domain}.pt" in names
+
+
+@pytest.mark.parametrize("path", CHECKPOINTS, ids=lambda p: p.name)
+def test_checkpoint_is_small_loads_and_has_a_card(path: Path):
+    assert path.stat().st_size < 20 * 2**20, f"{path.name}: over 20 MB"
+    card = path.with_suffix(".md")
+    assert card.is_file(), f"{path.name}: no model card {card.name} beside it"
+    text = card.read_text()
+    assert "## Command" in text and "labelformer train-" in text, f"{card.name}: no training command"
+    model = load_detector(path) if path.name.startswith("detector_") else load_refiner(path)
+    assert sum(p.numel() for p in model.parameters()) > 0
