@@ -176,13 +176,14 @@ class RefineAndCommit:
             rows_out.append(row)
         return {name: np.asarray([r[name] for r in rows_out]) for name in MANIFEST_SCHEMA.names}
 
-    def _refine_and_commit(self, row: dict, rows: list) -> None:
-        """Refine, commit (with ``row`` as the commit record), and fill in ``row``'s counts and times."""
+    def _refine_and_commit(self, row: dict, track_rows: list) -> None:
+        """Refine ``track_rows``, commit (with the manifest ``row`` as the commit record), and fill in
+        ``row``'s counts and times."""
         log = AV2Log.open(self.cfg.input, row["log_id"])
         t0 = time.perf_counter()
         cuboids = refined_cuboids(
             self.refiner,
-            rows,
+            track_rows,
             log,
             self.cfg.refiner.method,
             self.cfg.batch_size,
@@ -193,7 +194,7 @@ class RefineAndCommit:
         # a resumed run reports the write as unknown: it is measured only after the record is written
         commit_auto_labels(self.cfg.output, log, cuboids, {**row, "seconds_write": None})
         if self.cfg.initial_output:
-            commit_auto_labels(self.cfg.initial_output, log, refined_cuboids(None, rows, log, "none"))
+            commit_auto_labels(self.cfg.initial_output, log, refined_cuboids(None, track_rows, log, "none"))
         row["seconds_write"] = time.perf_counter() - t1
 
 
