@@ -2,16 +2,22 @@
 each row trained with the same short schedule, refined on the validation tracks and evaluated;
 a markdown table in ``report``.
 
-Composes the train-refiner, refine and evaluate workflows; no algorithm here.
+Composes the train-refiner, refine and evaluate workflows; no algorithm here. Each finished row
+leaves ``<out>/<row>/result.json`` (its metrics and the exact settings it ran with); a rerun with
+the same settings reuses it, so a study cut short resumes at the first unfinished row. The table is
+rewritten after every row.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from labelformer_core.config import to_dict
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
 from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.refinement.train import RefinerTrainConfig
@@ -22,22 +28,33 @@ from workflows.train_refiner import Ablation, TrainRefinerConfig, run_train_refi
 
 logger = logging.getLogger(__name__)
 
-# name -> (box enc., point enc., perturb, window, blocks / MLP layers, what it tests)
-ROWS: dict[str, tuple[Ablation, bool, str]] = {
-    "M1": (Ablation(use_points=False), True, "box features only"),
-    "M2": (Ablation(use_boxes=False), True, "point features only"),
-    "M3": (Ablation(), False, "no per-frame perturbation"),
-    "M4": (Ablation(n_blocks=1), True, "1 attention block"),
-    "M5": (Ablation(n_blocks=3), True, "3 attention blocks"),
-    "M6": (Ablation(window=5), True, "window 5"),
-    "M7": (Ablation(window=10), True, "window 10"),
-    "M8": (Ablation(window=20), True, "window 20"),
-    "M9": (Ablation(), True, "the full model"),
-    "MLP1": (Ablation(mixer="mlp", n_blocks=1), True, "pooled MLP (1 layer) instead of attention"),
-    "MLP3": (Ablation(mixer="mlp", n_blocks=3), True, "pooled MLP (3 layers) instead of attention"),
-    "MLP6": (Ablation(mixer="mlp", n_blocks=6), True, "pooled MLP (6 layers) instead of attention"),
-    "ABS": (Ablation(positions="absolute"), True, "absolute positional encoding instead of ALiBi"),
+
+@dataclass(frozen=True)
+class AblationRow:
+    ablation: Ablation
+    perturb: bool  # the per-frame box perturbation augmentation
+    what: str
+    paper_mean_iou: float | None  # Highway, VoxelNeXt init (Table 3, supp. Tables 6-7); init 65.90
+    seed_offset: int = 0  # > 0: the same model retrained with another seed (the noise floor)
+
+
+ROWS: dict[str, AblationRow] = {
+    "M1": AblationRow(Ablation(use_points=False), True, "box features only", 69.20),
+    "M2": AblationRow(Ablation(use_boxes=False), True, "point features only", 70.17),
+    "M3": AblationRow(Ablation(), False, "no per-frame perturbation", 70.97),
+    "M4": AblationRow(Ablation(n_blocks=1), True, "1 attention block", 71.59),
+    "M5": AblationRow(Ablation(n_blocks=3), True, "3 attention blocks", 72.11),
+    "M6": AblationRow(Ablation(window=5), True, "window 5", 71.18),
+    "M7": AblationRow(Ablation(window=10), True, "window 10", 71.72),
+    "M8": AblationRow(Ablation(window=20), True, "window 20", 71.92),
+    "M9": AblationRow(Ablation(), True, "the full model", 72.38),
+    "M9-seed1": AblationRow(Ablation(), True, "the full model, another training seed", None, 1),
+    "MLP1": AblationRow(Ablation(mixer="mlp", n_blocks=1), True, "pooled MLP (1 layer) instead of attention", 70.14),
+    "MLP3": AblationRow(Ablation(mixer="mlp", n_blocks=3), True, "pooled MLP (3 layers) instead of attention", 70.50),
+    "MLP6": AblationRow(Ablation(mixer="mlp", n_blocks=6), True, "pooled MLP (6 layers) instead of attention", 70.50),
+    "ABS": AblationRow(Ablation(positions="absolute"), True, "absolute positional encoding instead of ALiBi", 71.71),
 }
+PAPER_INIT_MEAN_IOU = 65.90
 
 
 @dataclass(frozen=True)
@@ -63,56 +80,94 @@ def _cells(report: dict) -> str:
     )
 
 
+def _run_row(cfg: StudyAblationsConfig, name: str, row: AblationRow) -> dict:
+    """Train, refine and evaluate one row, or reuse its result when it ran with the same settings."""
+    train = dataclasses.replace(
+        cfg.train,
+        seed=cfg.train.seed + row.seed_offset,
+        augment=dataclasses.replace(cfg.train.augment, perturb=row.perturb),
+    )
+    settings = {
+        "train_data": list(cfg.train_data),
+        "val_tracks": cfg.val_tracks,
+        "truth": cfg.truth,
+        "model": cfg.model,
+        "ablation": to_dict(row.ablation),
+        "train": to_dict(train),
+    }
+    row_dir = Path(cfg.out) / name
+    result_path = row_dir / "result.json"
+    if result_path.exists():
+        done = json.loads(result_path.read_text())
+        if done.get("settings") == settings:
+            logger.info("ablation %s: reusing %s", name, result_path)
+            return done["report"]
+        logger.info("ablation %s: %s ran with other settings; retraining", name, result_path)
+    shutil.rmtree(row_dir, ignore_errors=True)
+    shutil.rmtree(Path(cfg.out) / "runs" / f"ablation-{name}", ignore_errors=True)
+    checkpoint = row_dir / "refiner.pt"
+    run_train_refiner(
+        TrainRefinerConfig(
+            data=cfg.train_data,
+            model=cfg.model,
+            ablation=row.ablation,
+            out=str(checkpoint),
+            name=f"ablation-{name}",
+            storage=str(Path(cfg.out) / "runs"),
+            resources=cfg.resources,
+            train=train,
+            ray=cfg.ray,
+        )
+    )
+    labels = row_dir / "labels"
+    run_refine(
+        RefineConfig(
+            input=cfg.val_tracks,
+            output=str(labels),
+            refiner=RefinerChoice(checkpoint=str(checkpoint)),
+            ray=cfg.ray,
+        )
+    )
+    report = evaluate(str(labels), cfg.truth, EvalConfig())
+    tmp = result_path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps({"settings": settings, "report": report}, indent=1))
+    tmp.replace(result_path)  # the result appears only once the row is complete
+    return report
+
+
+def _line(name: str, row: AblationRow, report: dict) -> str:
+    a = row.ablation
+    blocks = f"{a.n_blocks or 'base'}" + (" (MLP)" if a.mixer == "mlp" else "")
+    paper = "" if row.paper_mean_iou is None else f"{row.paper_mean_iou:.2f}"
+    return (
+        f"| {name} | {row.what} | {'x' if a.use_boxes else ''} | {'x' if a.use_points else ''} | "
+        f"{'x' if row.perturb else ''} | {a.window or 'all'} | {blocks} | {a.positions} | {_cells(report)} | {paper} |"
+    )
+
+
 def run_study_ablations(cfg: StudyAblationsConfig) -> Path:
     unknown = [r for r in cfg.rows if r not in ROWS]
     if unknown:
         raise ValueError(f"unknown ablation rows {unknown} (known: {', '.join(ROWS)})")
-    out = Path(cfg.out)
-    lines = [
-        f"# LabelFormer ablations ({cfg.model} config; every row {cfg.train.max_steps} steps, batch {cfg.train.batch_size}, lr {cfg.train.lr:g})",
+    header = [
+        f"# LabelFormer ablations ({cfg.model} config; every row {cfg.train.max_steps} steps, batch {cfg.train.batch_size}, lr {cfg.train.lr:g}, seed {cfg.train.seed} unless stated)",
         "",
-        f"Validation: `{cfg.truth}`; first stage: `{cfg.val_tracks}`. Reproduce: `labelformer study-ablations` with `configs/study_ablations.yaml`.",
+        f"Training tracks: {', '.join(f'`{d}`' for d in cfg.train_data)}; validation: `{cfg.truth}`, first stage "
+        f"`{cfg.val_tracks}`. Reproduce: `labelformer study-ablations` with `configs/study_ablations.yaml` and these paths. "
+        f"The last column is the paper's mean IoU for the same row (Highway, VoxelNeXt init {PAPER_INIT_MEAN_IOU:.2f}; "
+        "Table 3, supp. Tables 6-7).",
         "",
-        "| row | tested | box | points | perturb | window | blocks | mean IoU | RC@0.5 | RC@0.6 | RC@0.7 | RC@0.8 |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
-        f"| init | first stage | | | | | | {_cells(evaluate(cfg.val_tracks, cfg.truth, EvalConfig()))} |",
+        "| row | tested | box | points | perturb | window | blocks | positions | mean IoU | RC@0.5 | RC@0.6 | RC@0.7 | RC@0.8 | paper mean IoU |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        f"| init | first stage | | | | | | | {_cells(evaluate(cfg.val_tracks, cfg.truth, EvalConfig()))} | {PAPER_INIT_MEAN_IOU:.2f} |",
     ]
-    for name in cfg.rows:
-        ablation, perturb, what = ROWS[name]
-        train = dataclasses.replace(
-            cfg.train, augment=dataclasses.replace(cfg.train.augment, perturb=perturb)
-        )
-        checkpoint = out / name / "refiner.pt"
-        run_train_refiner(
-            TrainRefinerConfig(
-                data=cfg.train_data,
-                model=cfg.model,
-                ablation=ablation,
-                out=str(checkpoint),
-                name=f"ablation-{name}",
-                storage=str(out / "runs"),
-                resources=cfg.resources,
-                train=train,
-                ray=cfg.ray,
-            )
-        )
-        labels = out / name / "labels"
-        run_refine(
-            RefineConfig(
-                input=cfg.val_tracks,
-                output=str(labels),
-                refiner=RefinerChoice(checkpoint=str(checkpoint)),
-                ray=cfg.ray,
-            )
-        )
-        report = evaluate(str(labels), cfg.truth, EvalConfig())
-        blocks = f"{ablation.n_blocks or 'base'}" + (" (MLP)" if ablation.mixer == "mlp" else "")
-        lines.append(
-            f"| {name} | {what} | {'x' if ablation.use_boxes else ''} | {'x' if ablation.use_points else ''} | "
-            f"{'x' if perturb else ''} | {ablation.window or 'all'} | {blocks} | {_cells(report)} |"
-        )
-        logger.info("ablation %s: %s", name, lines[-1])
     path = Path(cfg.report)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(lines) + "\n")
+    lines = list(header)
+    for i, name in enumerate(cfg.rows):
+        lines.append(_line(name, ROWS[name], _run_row(cfg, name, ROWS[name])))
+        logger.info("ablation %d/%d %s: %s", i + 1, len(cfg.rows), name, lines[-1])
+        tmp = path.with_suffix(".md.tmp")
+        tmp.write_text("\n".join(lines) + "\n")
+        tmp.replace(path)
     return path

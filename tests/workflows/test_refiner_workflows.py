@@ -1,5 +1,7 @@
 """train-refiner and refine on a local Ray: track rows -> checkpoint -> refined auto-label logs -> evaluate."""
 
+import dataclasses
+
 import numpy as np
 import torch
 
@@ -92,7 +94,14 @@ def test_study_ablations_writes_the_table(local_ray, tmp_path):
         "| M3",
         "| MLP1",
     ]
-    assert "1 (MLP)" in table[-1]
+    assert "1 (MLP)" in table[-1] and table[-1].endswith("| 70.14 |")  # the paper's value beside it
+    # a rerun with the same settings reuses the finished rows; other settings retrain them
+    checkpoint = tmp_path / "abl" / "M3" / "refiner.pt"
+    before = checkpoint.stat().st_mtime_ns
+    assert run_study_ablations(cfg).read_text().splitlines() == table
+    assert checkpoint.stat().st_mtime_ns == before
+    run_study_ablations(dataclasses.replace(cfg, rows=("M3",), train=dataclasses.replace(cfg.train, seed=3)))
+    assert checkpoint.stat().st_mtime_ns != before
 
 
 def test_study_refiners_tables_and_timing(local_ray, tmp_path):
