@@ -49,10 +49,18 @@ ROWS: dict[str, AblationRow] = {
     "M8": AblationRow(Ablation(window=20), True, "window 20", 71.92),
     "M9": AblationRow(Ablation(), True, "the full model", 72.38),
     "M9-seed1": AblationRow(Ablation(), True, "the full model, another training seed", None, 1),
-    "MLP1": AblationRow(Ablation(mixer="mlp", n_blocks=1), True, "pooled MLP (1 layer) instead of attention", 70.14),
-    "MLP3": AblationRow(Ablation(mixer="mlp", n_blocks=3), True, "pooled MLP (3 layers) instead of attention", 70.50),
-    "MLP6": AblationRow(Ablation(mixer="mlp", n_blocks=6), True, "pooled MLP (6 layers) instead of attention", 70.50),
-    "ABS": AblationRow(Ablation(positions="absolute"), True, "absolute positional encoding instead of ALiBi", 71.71),
+    "MLP1": AblationRow(
+        Ablation(mixer="mlp", n_blocks=1), True, "pooled MLP (1 layer) instead of attention", 70.14
+    ),
+    "MLP3": AblationRow(
+        Ablation(mixer="mlp", n_blocks=3), True, "pooled MLP (3 layers) instead of attention", 70.50
+    ),
+    "MLP6": AblationRow(
+        Ablation(mixer="mlp", n_blocks=6), True, "pooled MLP (6 layers) instead of attention", 70.50
+    ),
+    "ABS": AblationRow(
+        Ablation(positions="absolute"), True, "absolute positional encoding instead of ALiBi", 71.71
+    ),
 }
 PAPER_INIT_MEAN_IOU = 65.90
 
