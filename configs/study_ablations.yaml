@@ -7,10 +7,10 @@ rows: [M1, M2, M3, M4, M5, M6, M7, M8, M9, M9-seed1, MLP1, MLP3, MLP6, ABS]
 out: out/ablations
 report: reports/ablations.md
 train:
-  max_steps: 300
+  max_steps: 200
   batch_size: 8
   lr: 5.0e-4
-  warmup_steps: 30
+  warmup_steps: 20
 resources:
   num_workers: 1
   cpus_per_worker: 1.0
