@@ -153,6 +153,44 @@ def _line(name: str, row: AblationRow, report: dict) -> str:
     )
 
 
+# The paper's conclusions (Table 3, supp. Tables 6-7): each a list of (worse, better) row pairs.
+CLAIMS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
+    ("box features help (box+points beats points only)", (("M2", "M9"),)),
+    ("point features help (box+points beats box only)", (("M1", "M9"),)),
+    ("the per-frame perturbation helps", (("M3", "M9"),)),
+    ("accuracy grows with more attention blocks (1 < 3 < 6)", (("M4", "M5"), ("M5", "M9"))),
+    (
+        "accuracy grows with more temporal context (5 < 10 < 20 < all)",
+        (("M6", "M7"), ("M7", "M8"), ("M8", "M9")),
+    ),
+    (
+        "attention beats a pooled MLP of 1, 3 and 6 layers",
+        (("MLP1", "M9"), ("MLP3", "M9"), ("MLP6", "M9")),
+    ),
+    ("ALiBi beats absolute positional encoding", (("ABS", "M9"),)),
+)
+
+
+def check_claims(mean_iou: dict[str, float], noise: float | None) -> list[str]:
+    """One markdown bullet per paper conclusion whose rows ran: each (worse, better) pair is an
+    increase in mean IoU beyond ``noise`` (holds), a decrease beyond it (fails), or within it."""
+    out = []
+    for claim, pairs in CLAIMS:
+        if not all(r in mean_iou for pair in pairs for r in pair):
+            continue
+        steps = []
+        for lo, hi in pairs:
+            d = mean_iou[hi] - mean_iou[lo]
+            verdict = (
+                "within the seed noise"
+                if noise is not None and abs(d) <= noise
+                else ("holds" if d > 0 else "fails")
+            )
+            steps.append(f"{hi} - {lo} = {d:+.2f}: {verdict}")
+        out.append(f"- {claim}: " + "; ".join(steps))
+    return out
+
+
 def run_study_ablations(cfg: StudyAblationsConfig) -> Path:
     unknown = [r for r in cfg.rows if r not in ROWS]
     if unknown:
@@ -171,11 +209,22 @@ def run_study_ablations(cfg: StudyAblationsConfig) -> Path:
     ]
     path = Path(cfg.report)
     path.parent.mkdir(parents=True, exist_ok=True)
-    lines = list(header)
+    table, mean_iou = list(header), {}
     for i, name in enumerate(cfg.rows):
-        lines.append(_line(name, ROWS[name], _run_row(cfg, name, ROWS[name])))
-        logger.info("ablation %d/%d %s: %s", i + 1, len(cfg.rows), name, lines[-1])
+        report = _run_row(cfg, name, ROWS[name])
+        mean_iou[name] = 100 * report["overall"]["mean_iou"]
+        table.append(_line(name, ROWS[name], report))
+        logger.info("ablation %d/%d %s: %s", i + 1, len(cfg.rows), name, table[-1])
+        noise = abs(mean_iou["M9"] - mean_iou["M9-seed1"]) if {"M9", "M9-seed1"} <= mean_iou.keys() else None
+        claims = check_claims(mean_iou, noise)
+        if claims:
+            noise_line = (
+                f"the seed noise is |M9 - M9-seed1| = {noise:.2f} mean IoU"
+                if noise is not None
+                else "no seed-noise estimate (M9-seed1 not run)"
+            )
+            claims = ["", f"## The paper's conclusions, checked ({noise_line})", "", *claims]
         tmp = path.with_suffix(".md.tmp")
-        tmp.write_text("\n".join(lines) + "\n")
+        tmp.write_text("\n".join(table + claims) + "\n")
         tmp.replace(path)
     return path

@@ -136,3 +136,17 @@ def test_study_refiners_tables_and_timing(local_ray, tmp_path):
         assert f"| {method} | {len(tracks)} |" in text
     assert "| urban | labelformer |" in text and "1.00x" in text and "| urban | 3dal |" in text
     assert "LabelFormer" in text and (tmp_path / "refiners.json").is_file()
+
+
+def test_check_claims_against_the_seed_noise():
+    from workflows.study_ablations import check_claims
+
+    mean_iou = {"M1": 60.0, "M2": 63.5, "M9": 63.0, "M4": 61.0, "M5": 62.0, "ABS": 55.0}
+    lines = check_claims(mean_iou, noise=0.6)
+    assert lines == [
+        "- box features help (box+points beats points only): M9 - M2 = -0.50: within the seed noise",
+        "- point features help (box+points beats box only): M9 - M1 = +3.00: holds",
+        "- accuracy grows with more attention blocks (1 < 3 < 6): M5 - M4 = +1.00: holds; M9 - M5 = +1.00: holds",
+        "- ALiBi beats absolute positional encoding: M9 - ABS = +8.00: holds",
+    ]  # claims whose rows did not run (M3, windows, MLP) are left out
+    assert check_claims({"M2": 63.5, "M9": 63.0}, noise=None)[0].endswith("-0.50: fails")
