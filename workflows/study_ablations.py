@@ -19,6 +19,7 @@ from pathlib import Path
 
 from labelformer_core.config import to_dict
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
+from labelformer_core.refinement.methods import refiner_config
 from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.refinement.train import RefinerTrainConfig
 from workflows.ray_env import RayConfig
@@ -143,9 +144,9 @@ def _run_row(cfg: StudyAblationsConfig, name: str, row: AblationRow) -> dict:
     return report
 
 
-def _line(name: str, row: AblationRow, report: dict) -> str:
+def _line(name: str, row: AblationRow, report: dict, base_blocks: int) -> str:
     a = row.ablation
-    blocks = f"{a.n_blocks or 'base'}" + (" (MLP)" if a.mixer == "mlp" else "")
+    blocks = f"{a.n_blocks or base_blocks}" + (" (MLP)" if a.mixer == "mlp" else "")
     paper = "" if row.paper_mean_iou is None else f"{row.paper_mean_iou:.2f}"
     return (
         f"| {name} | {row.what} | {'x' if a.use_boxes else ''} | {'x' if a.use_points else ''} | "
@@ -210,10 +211,11 @@ def run_study_ablations(cfg: StudyAblationsConfig) -> Path:
     path = Path(cfg.report)
     path.parent.mkdir(parents=True, exist_ok=True)
     table, mean_iou = list(header), {}
+    base_blocks = refiner_config("labelformer", cfg.model).n_blocks
     for i, name in enumerate(cfg.rows):
         report = _run_row(cfg, name, ROWS[name])
         mean_iou[name] = 100 * report["overall"]["mean_iou"]
-        table.append(_line(name, ROWS[name], report))
+        table.append(_line(name, ROWS[name], report, base_blocks))
         logger.info("ablation %d/%d %s: %s", i + 1, len(cfg.rows), name, table[-1])
         noise = abs(mean_iou["M9"] - mean_iou["M9-seed1"]) if {"M9", "M9-seed1"} <= mean_iou.keys() else None
         claims = check_claims(mean_iou, noise)
