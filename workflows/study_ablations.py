@@ -19,6 +19,7 @@ from pathlib import Path
 
 from labelformer_core.config import to_dict
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
+from labelformer_core.io.fs import write_text_atomic
 from labelformer_core.refinement.methods import refiner_config
 from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.refinement.train import RefinerTrainConfig
@@ -138,9 +139,8 @@ def _run_row(cfg: StudyAblationsConfig, name: str, row: AblationRow) -> dict:
         )
     )
     report = evaluate(str(labels), cfg.truth, EvalConfig())
-    tmp = result_path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps({"settings": settings, "report": report}, indent=1))
-    tmp.replace(result_path)  # the result appears only once the row is complete
+    # the result appears only once the row is complete
+    write_text_atomic(str(result_path), json.dumps({"settings": settings, "report": report}, indent=1))
     return report
 
 
@@ -226,7 +226,5 @@ def run_study_ablations(cfg: StudyAblationsConfig) -> Path:
                 else "no seed-noise estimate (M9-seed1 not run)"
             )
             claims = ["", f"## The paper's conclusions, checked ({noise_line})", "", *claims]
-        tmp = path.with_suffix(".md.tmp")
-        tmp.write_text("\n".join(table + claims) + "\n")
-        tmp.replace(path)
+        write_text_atomic(str(path), "\n".join(table + claims) + "\n")
     return path

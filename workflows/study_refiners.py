@@ -14,6 +14,7 @@ from pathlib import Path
 import torch
 
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
+from labelformer_core.io.fs import write_text_atomic
 from labelformer_core.refinement.refine import RefinerChoice, time_per_track_ms
 from labelformer_core.tracks import list_track_logs, read_track_rows
 from workflows.ray_env import RayConfig
@@ -96,8 +97,10 @@ def run_study_refiners(cfg: StudyRefinersConfig) -> Path:
             timing[s.domain] = _timing(cfg, s)
     path = Path(cfg.report)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(_tables(cfg, results, timing))
-    path.with_suffix(".json").write_text(json.dumps({"results": results, "ms_per_track": timing}, indent=1))
+    write_text_atomic(str(path), _tables(cfg, results, timing))
+    write_text_atomic(
+        str(path.with_suffix(".json")), json.dumps({"results": results, "ms_per_track": timing}, indent=1)
+    )
     return path
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import posixpath
 import uuid
 
@@ -51,6 +52,14 @@ def write_feather_atomic(fs: AbstractFileSystem, path: str, table: pa.Table) -> 
     finally:
         if fs.exists(tmp):
             fs.rm(tmp)
+
+
+def write_text_atomic(path: str, text: str) -> None:
+    """A local text file (a report, a result record) written whole or not at all."""
+    tmp = temp_sibling(path)
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
 
 
 def commit_dir(fs: AbstractFileSystem, tmp_path: str, final_path: str) -> None:
