@@ -57,9 +57,13 @@ def write_feather_atomic(fs: AbstractFileSystem, path: str, table: pa.Table) -> 
 def write_text_atomic(path: str, text: str) -> None:
     """A local text file (a report, a result record) written whole or not at all."""
     tmp = temp_sibling(path)
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
 
 
 def commit_dir(fs: AbstractFileSystem, tmp_path: str, final_path: str) -> None:
