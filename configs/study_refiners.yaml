@@ -3,7 +3,9 @@
 #   labelformer first-stage input=data/<domain>-val output=out/fs/<domain>-val-<detector> detector=... track_rows=true
 settings:
   - {domain: urban, detector: weak, val_tracks: out/fs/urban-val-weak, truth: data/urban-val}
+  - {domain: urban, detector: strong, val_tracks: out/fs/urban-val-strong, truth: data/urban-val}
   - {domain: highway, detector: weak, val_tracks: out/fs/highway-val-weak, truth: data/highway-val}
+  - {domain: highway, detector: strong, val_tracks: out/fs/highway-val-strong, truth: data/highway-val}
 methods: [none, auto4d, 3dal, labelformer]
 models_dir: models
 out: out/study_refiners

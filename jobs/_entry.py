@@ -1,4 +1,4 @@
-"""Shared argument handling for jobs: ``[--config FILE] [key.sub=value ...]``."""
+"""Shared argument handling for jobs: ``[--config FILE] [--show-config] [key.sub=value ...]``."""
 
 from __future__ import annotations
 
@@ -8,6 +8,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TypeVar
+
+import yaml
 
 from labelformer_core.config import ConfigError, load_config, to_dict
 
@@ -20,6 +22,9 @@ def parse_job_args(job: str, cls: type[T], argv: Sequence[str] | None) -> T:
     parser = argparse.ArgumentParser(prog=f"labelformer {job}", description=(cls.__doc__ or "").strip())
     parser.add_argument("--config", default=None, help=f"YAML config (default: configs/{job}.yaml)")
     parser.add_argument("--log-level", default="INFO")
+    parser.add_argument(
+        "--show-config", action="store_true", help="print every key with its value (YAML) and exit"
+    )
     parser.add_argument(
         "overrides", nargs="*", help="dotted overrides, e.g. num_snippets=8 sensor.dropout=0.1"
     )
@@ -34,5 +39,8 @@ def parse_job_args(job: str, cls: type[T], argv: Sequence[str] | None) -> T:
         cfg = load_config(cls, path, args.overrides)
     except ConfigError as err:
         parser.error(str(err))
+    if args.show_config:
+        sys.stdout.write(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+        sys.exit(0)
     logging.getLogger(f"jobs.{job}").info("config: %s", to_dict(cfg))
     return cfg

@@ -2,17 +2,24 @@
 validation logs: for each domain x first-stage detector, the initialisation and every refiner
 (refined with ``labelformer refine``, scored with ``labelformer evaluate``), and each refiner's
 time per track measured in this process, one track at a time, on the same tracks for every method.
+
+Each finished (setting, method) leaves ``<out>/<domain>-<detector>/<method>.result.json`` with its
+report and the settings it ran with (the checkpoint's digest among them); a rerun with the same
+settings reuses it, so adding a method or retraining one checkpoint redoes only what changed.
+The timing is always remeasured (it is meaningful only within one run).
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
 
+from labelformer_core.autolabel import file_digest
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
 from labelformer_core.io.fs import write_text_atomic
 from labelformer_core.refinement.refine import RefinerChoice, time_per_track_ms
@@ -72,6 +79,32 @@ def _timing(cfg: StudyRefinersConfig, setting: Setting) -> dict[str, float]:
     return out
 
 
+def _refine_and_evaluate(cfg: StudyRefinersConfig, s: Setting, method: str) -> dict:
+    """One method's evaluation report on one setting, or the stored one when nothing changed."""
+    refiner = RefinerChoice(method, models_dir=cfg.models_dir)
+    settings = {
+        "val_tracks": s.val_tracks,
+        "truth": s.truth,
+        "method": method,
+        "checkpoint": None if method == "none" else file_digest(refiner.path(s.domain)),
+    }
+    labels = Path(cfg.out) / f"{s.domain}-{s.detector}" / method
+    result_path = labels.parent / f"{method}.result.json"
+    if result_path.exists():
+        done = json.loads(result_path.read_text())
+        if done.get("settings") == settings:
+            logger.info("%s / %s %s: reusing %s", s.domain, s.detector, method, result_path)
+            return done["report"]
+    shutil.rmtree(labels, ignore_errors=True)
+    run_refine(
+        RefineConfig(input=s.val_tracks, output=str(labels), domain=s.domain, refiner=refiner, ray=cfg.ray)
+    )
+    report = evaluate(str(labels), s.truth, EvalConfig())
+    write_text_atomic(str(result_path), json.dumps({"settings": settings, "report": report}, indent=1))
+    logger.info("%s / %s %s: mean IoU %.4f", s.domain, s.detector, method, report["overall"]["mean_iou"])
+    return report
+
+
 def run_study_refiners(cfg: StudyRefinersConfig) -> Path:
     if not cfg.settings:
         raise ValueError("study-refiners needs settings=[{domain, detector, val_tracks, truth}, ...]")
@@ -80,17 +113,7 @@ def run_study_refiners(cfg: StudyRefinersConfig) -> Path:
     results: dict[str, dict[str, dict]] = {}
     for s in cfg.settings:
         key = f"{s.domain} / {s.detector}"
-        results[key] = {}
-        for method in cfg.methods:
-            labels = Path(cfg.out) / f"{s.domain}-{s.detector}" / method
-            refiner = RefinerChoice(method, models_dir=cfg.models_dir)
-            run_refine(
-                RefineConfig(
-                    input=s.val_tracks, output=str(labels), domain=s.domain, refiner=refiner, ray=cfg.ray
-                )
-            )
-            results[key][method] = evaluate(str(labels), s.truth, EvalConfig())
-            logger.info("%s %s: mean IoU %.4f", key, method, results[key][method]["overall"]["mean_iou"])
+        results[key] = {m: _refine_and_evaluate(cfg, s, m) for m in cfg.methods}
     timing = {}
     for s in cfg.settings:
         if s.domain not in timing:

@@ -104,7 +104,7 @@ def test_study_ablations_writes_the_table(local_ray, tmp_path):
     assert checkpoint.stat().st_mtime_ns != before
 
 
-def test_study_refiners_tables_and_timing(local_ray, tmp_path):
+def test_study_refiners_tables_timing_and_reuse(local_ray, tmp_path, monkeypatch):
     from labelformer_core.refinement.auto4d import Auto4D
     from labelformer_core.refinement.labelformer import LabelFormer
     from labelformer_core.refinement.methods import model_config_dict
@@ -136,6 +136,25 @@ def test_study_refiners_tables_and_timing(local_ray, tmp_path):
         assert f"| {method} | {len(tracks)} |" in text
     assert "| urban | labelformer |" in text and "1.00x" in text and "| urban | 3dal |" in text
     assert "LabelFormer" in text and (tmp_path / "refiners.json").is_file()
+
+    # a rerun reuses every stored result; a retrained checkpoint redoes only its method
+    import workflows.study_refiners as study
+
+    redone = []
+    real = study.run_refine
+    monkeypatch.setattr(study, "run_refine", lambda c: redone.append(c.refiner.method) or real(c))
+    assert (
+        run_study_refiners(cfg).read_text().split("## time per track")[0]
+        == text.split("## time per track")[0]
+    )
+    assert redone == []
+    model = LabelFormer(TINY)
+    torch.save(
+        {"model": model.state_dict(), "config": model_config_dict(model)},
+        models / "labelformer_urban.pt",
+    )
+    run_study_refiners(cfg)
+    assert redone == ["labelformer"]
 
 
 def test_check_claims_against_the_seed_noise():
