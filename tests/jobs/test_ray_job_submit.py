@@ -41,7 +41,13 @@ def ray_head(tmp_path):
         pytest.skip(f"no ray CLI beside {sys.executable}")
     pytest.importorskip("aiohttp", reason="the Ray job server needs ray[default]")
     temp_dir = Path("/tmp") / f"lf-ray-{uuid.uuid4().hex[:8]}"  # Ray's socket paths must stay short
-    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+    # token authentication, as the README sets it up, with a token of this test's own
+    env = {
+        **os.environ,
+        "RAY_USAGE_STATS_ENABLED": "0",
+        "RAY_AUTH_MODE": "token",
+        "RAY_AUTH_TOKEN": uuid.uuid4().hex * 2,
+    }
     port, dashboard = _free_port(), _free_port()
     started = _ray(
         "start", "--head", f"--port={port}", "--num-cpus=2", "--object-store-memory=300000000",
