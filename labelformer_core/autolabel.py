@@ -15,7 +15,7 @@ import importlib.metadata
 import io
 import json
 import posixpath
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import pyarrow as pa
@@ -59,9 +59,16 @@ def refined_cuboids(
 COMMIT_RECORD_FILE = "autolabel_commit.json"
 
 
-def commit_auto_labels(out_url: str, log: AV2Log, cuboids: Cuboids, record: dict | None = None) -> None:
+def commit_auto_labels(
+    out_url: str,
+    log: AV2Log,
+    cuboids: Cuboids,
+    record: dict | None = None,
+    on_written: Callable[[], None] | None = None,
+) -> None:
     """``<out_url>/<log_id>/`` (annotations + sweep poses, and ``record`` as its commit record),
-    replacing an older one, all or nothing."""
+    replacing an older one, all or nothing. ``on_written`` runs when the hidden temporary folder is
+    complete, just before it is moved into place (the fault-injection tests crash there)."""
     fs, root = resolve(out_url)
     final = join(root, log.log_id)
     tmp = temp_sibling(final)
@@ -70,6 +77,8 @@ def commit_auto_labels(out_url: str, log: AV2Log, cuboids: Cuboids, record: dict
         if record is not None:
             with fs.open(join(tmp, COMMIT_RECORD_FILE), "w") as f:
                 json.dump(record, f, sort_keys=True)
+        if on_written is not None:
+            on_written()
         commit_dir(fs, tmp, final)
     finally:
         if fs.exists(tmp):

@@ -113,13 +113,21 @@ class TrainingRun:
         }
 
     def optimize(self, loss: torch.Tensor, metrics: dict[str, float] | None = None) -> bool:
-        """One optimizer step on ``loss``; returns True when a budget is spent (stop training)."""
+        """One optimizer step on ``loss``; returns True when a budget is spent (stop training).
+        A non-finite loss or gradient stops the run (FloatingPointError) before it poisons the weights;
+        the last checkpoint stays the one to resume from."""
         s = self.settings
         for g in self.opt.param_groups:
             g["lr"] = self.lr
         self.opt.zero_grad(set_to_none=True)
+        if not bool(torch.isfinite(loss.detach())):
+            raise FloatingPointError(f"non-finite loss {float(loss.detach())} at step {self.step + 1}")
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(self.params, s.grad_clip)
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.params, s.grad_clip)
+        if not bool(torch.isfinite(grad_norm)):  # the step would turn the weights into NaN
+            raise FloatingPointError(
+                f"non-finite gradient norm at step {self.step + 1} (loss {float(loss):.4f})"
+            )
         self.opt.step()
         self.step += 1
         for k, v in {"loss": float(loss.detach()), **(metrics or {})}.items():

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import os
 import time
 from dataclasses import dataclass, field
 
@@ -41,9 +42,11 @@ from labelformer_core.autolabel import (
 )
 from labelformer_core.config import to_dict
 from labelformer_core.io.av2 import AV2Log, list_logs
-from labelformer_core.io.fs import join, resolve, temp_sibling
+from labelformer_core.io.fs import join, remove_stale_temps, resolve, temp_sibling
 from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.tracking.tracker import TrackerConfig
+from workflows import faults
+from workflows.faults import FaultPlan
 from workflows.ray_env import RayConfig, absolute_url, init_ray
 from workflows.train_detector import load_detector
 
@@ -121,7 +124,8 @@ def _failure(err: BaseException) -> str:
 class DetectAndGroup:
     """Ray Data UDF: the detector is loaded once; one snippet per call -> its track rows (IPC bytes)."""
 
-    def __init__(self, cfg: AutolabelConfig) -> None:
+    def __init__(self, cfg: AutolabelConfig, fault_plan: FaultPlan | None = None) -> None:
+        faults.on_detect_init(fault_plan)
         torch.set_num_threads(cfg.detect.threads_per_actor)
         self.cfg = cfg
         self.detector = load_detector(cfg.detector.path(cfg.domain))
@@ -151,9 +155,9 @@ class DetectAndGroup:
 class RefineAndCommit:
     """Ray Data UDF: the refiner is loaded once; one snippet per call -> refined, committed, a manifest row."""
 
-    def __init__(self, cfg: AutolabelConfig, label_hash: str) -> None:
+    def __init__(self, cfg: AutolabelConfig, label_hash: str, fault_plan: FaultPlan | None = None) -> None:
         torch.set_num_threads(cfg.refine.threads_per_actor)
-        self.cfg = cfg
+        self.cfg, self.fault_plan = cfg, fault_plan
         self.device = _device(cfg.refine)
         self.refiner = cfg.refiner.load(cfg.domain, self.device)
         self.config_hash, self.code_version = label_hash, code_version()
@@ -192,9 +196,16 @@ class RefineAndCommit:
         t1 = time.perf_counter()
         row.update(n_boxes=len(cuboids), seconds_refine=t1 - t0)
         # a resumed run reports the write as unknown: it is measured only after the record is written
-        commit_auto_labels(self.cfg.output, log, cuboids, {**row, "seconds_write": None})
-        if self.cfg.initial_output:
+        if self.cfg.initial_output:  # before the labels: a committed snippet has both
             commit_auto_labels(self.cfg.initial_output, log, refined_cuboids(None, track_rows, log, "none"))
+        commit_auto_labels(
+            self.cfg.output,
+            log,
+            cuboids,
+            {**row, "seconds_write": None},
+            on_written=lambda: faults.on_written(self.fault_plan, row["log_id"]),
+        )
+        faults.on_committed(self.fault_plan, row["log_id"])
         row["seconds_write"] = time.perf_counter() - t1
 
 
@@ -284,13 +295,16 @@ def _actor_pool(
 def run_autolabel(cfg: AutolabelConfig) -> list[dict]:
     """The Ray Data pipeline; returns the manifest rows (sorted by log id)."""
     cfg, label_hash, done, todo = _prepare(cfg)
+    plan = FaultPlan.from_env()  # None unless a fault-injection test set it
+    plan = dataclasses.replace(plan, driver_pid=os.getpid()) if plan is not None else None
     t0 = time.perf_counter()
     rows = []
     if todo:
         init_ray(cfg.ray)
         ds = ray.data.from_items([{"log_id": lid} for lid in todo], override_num_blocks=len(todo))
-        ds = _actor_pool(ds, DetectAndGroup, {"cfg": cfg}, cfg.detect, len(todo))
-        ds = _actor_pool(ds, RefineAndCommit, {"cfg": cfg, "label_hash": label_hash}, cfg.refine, len(todo))
+        ds = _actor_pool(ds, DetectAndGroup, {"cfg": cfg, "fault_plan": plan}, cfg.detect, len(todo))
+        refine_kwargs = {"cfg": cfg, "label_hash": label_hash, "fault_plan": plan}
+        ds = _actor_pool(ds, RefineAndCommit, refine_kwargs, cfg.refine, len(todo))
         rows = ds.take_all()
     manifest = sorted(rows + list(done.values()), key=lambda r: r["log_id"])
     _finish_output(cfg.output, manifest, time.perf_counter() - t0)
@@ -318,15 +332,23 @@ def _mean(values: list) -> float:
 
 
 def _start_output(out_url: str) -> None:
-    """A run in progress has no _SUCCESS (an older run's is removed first)."""
+    """A run in progress has no _SUCCESS (an older run's is removed first), nor the uncommitted
+    leftovers of a run that crashed."""
     fs, root = resolve(out_url)
     fs.makedirs(root, exist_ok=True)
     if fs.exists(join(root, SUCCESS_FILE)):
         fs.rm(join(root, SUCCESS_FILE))
+    _remove_stale_temps(fs, root)
+
+
+def _remove_stale_temps(fs, root: str) -> None:
+    for name in remove_stale_temps(fs, root):
+        logger.info("removed %s: the uncommitted output of a writer that crashed", name)
 
 
 def _finish_output(out_url: str, manifest: list[dict], seconds: float) -> None:
     fs, root = resolve(out_url)
+    _remove_stale_temps(fs, root)  # an actor killed mid-commit in this run (its snippet was redone)
     table = pa.Table.from_pylist(
         [{k: r[k] for k in MANIFEST_SCHEMA.names} for r in manifest], schema=MANIFEST_SCHEMA
     )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import posixpath
+import re
 import uuid
 
 import fsspec
@@ -76,3 +77,17 @@ def commit_dir(fs: AbstractFileSystem, tmp_path: str, final_path: str) -> None:
 def temp_sibling(path: str) -> str:
     """A hidden, unique sibling name for writing ``path`` before committing it."""
     return join(posixpath.dirname(path), f".{posixpath.basename(path)}.tmp-{uuid.uuid4().hex}")
+
+
+_TEMP_NAME = re.compile(r"^\..+\.tmp-[0-9a-f]{32}$")
+
+
+def remove_stale_temps(fs: AbstractFileSystem, root: str) -> list[str]:
+    """Remove the ``temp_sibling`` leftovers of writers that died before committing (call it only
+    when no writer is active on ``root``); returns their names."""
+    if not fs.isdir(root):
+        return []
+    stale = [e for e in fs.ls(root, detail=False) if _TEMP_NAME.match(posixpath.basename(e.rstrip("/")))]
+    for path in stale:
+        fs.rm(path, recursive=True)
+    return [posixpath.basename(p.rstrip("/")) for p in stale]

@@ -131,7 +131,10 @@ class DynamicBranch(nn.Module):
         )
         f = self.box_pointnet(feats)  # (B, T, W, D)
         ok = inside[None] & mask[:, idx]  # (B, T, W)
-        return f.masked_fill(~ok[..., None], float("-inf")).amax(dim=2)  # (B, T, D); the centre is always ok
+        pooled = f.masked_fill(~ok[..., None], float("-inf")).amax(dim=2)  # (B, T, D)
+        # a padded frame more than half a window past its track's end sees no box: zeros, not -inf
+        # (an -inf there, though never selected, turns the weight gradients into NaN)
+        return torch.where(ok.any(dim=2)[..., None], pooled, torch.zeros_like(pooled))
 
     def forward(
         self, batch: TrackBatch, init: torch.Tensor, generator: torch.Generator | None = None

@@ -40,3 +40,16 @@ def test_reports_checkpoints_and_resume():
     assert again.step == 5 and torch.equal(again.core.weight, model.weight)
     with pytest.raises(ValueError, match="another model config"):
         TrainingRun(torch.nn.Linear(2, 1), settings, 7, lambda m, s: None, {"kind": "other"}, state)
+
+
+def test_a_non_finite_loss_or_gradient_stops_the_run_with_the_weights_untouched():
+    model = torch.nn.Linear(2, 1)
+    settings = OptimSettings(lr=0.1, weight_decay=0.0, warmup_steps=1, grad_clip=1.0)
+    run = TrainingRun(model, settings, 5, lambda m, s: None, {"kind": "test"})
+    before = model.weight.detach().clone()
+    with pytest.raises(FloatingPointError, match="non-finite loss nan at step 1"):
+        run.optimize(model(torch.ones(1, 2)).sum() * float("nan"))
+    x = torch.tensor([[float("inf"), 1.0]])  # finite loss (0 * inf is not taken), inf gradient
+    with pytest.raises(FloatingPointError, match="non-finite gradient norm at step 1"):
+        run.optimize(torch.where(torch.tensor(True), model(torch.ones(1, 2)), model(x)).sum())
+    assert torch.equal(model.weight, before) and run.step == 0

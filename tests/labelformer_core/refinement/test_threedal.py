@@ -6,6 +6,7 @@ import numpy as np
 import torch
 
 from labelformer_core.refinement.batch import collate
+from labelformer_core.refinement.labelformer import refinement_loss
 from labelformer_core.refinement.threedal import (
     MotionClassifier,
     ThreeDAL,
@@ -105,3 +106,17 @@ def test_routing_and_batching():
             )
         highway = ThreeDAL(dataclasses.replace(CFG, dynamic_only=True))
         assert bool(highway.is_dynamic(batch, batch.boxes).all())
+
+
+def test_dynamic_branch_gradients_stay_finite_when_a_short_track_shares_a_long_batch():
+    """Padded frames more than half a box window past a short track's end see no box at all: the
+    branch must give them a finite feature, or the weight gradients turn NaN (seen in training)."""
+    torch.manual_seed(0)
+    model = ThreeDAL(dataclasses.replace(CFG, dynamic_only=True))
+    rng = np.random.default_rng(2)
+    tracks = [synthetic_track(m, rng) for m in (1, 12)]  # 12 > 1 + box_window // 2
+    batch = collate([t[0] for t in tracks], [t[1] for t in tracks], [t[2] for t in tracks])
+    loss = refinement_loss(model(batch, branch="dynamic"), batch.gt_boxes, batch.mask, 0.1)
+    loss.backward()
+    assert torch.isfinite(loss)
+    assert all(torch.isfinite(p.grad).all() for p in model.dynamic.parameters() if p.grad is not None)
