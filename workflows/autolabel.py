@@ -47,7 +47,7 @@ from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.tracking.tracker import TrackerConfig
 from workflows import faults
 from workflows.faults import FaultPlan
-from workflows.ray_env import RayConfig, absolute_url, init_ray
+from workflows.ray_env import RayConfig, absolute_url, init_ray, tolerate_actor_init_failures
 from workflows.train_detector import load_detector
 
 logger = logging.getLogger(__name__)
@@ -301,6 +301,7 @@ def run_autolabel(cfg: AutolabelConfig) -> list[dict]:
     rows = []
     if todo:
         init_ray(cfg.ray)
+        tolerate_actor_init_failures()
         ds = ray.data.from_items([{"log_id": lid} for lid in todo], override_num_blocks=len(todo))
         ds = _actor_pool(ds, DetectAndGroup, {"cfg": cfg, "fault_plan": plan}, cfg.detect, len(todo))
         refine_kwargs = {"cfg": cfg, "label_hash": label_hash, "fault_plan": plan}

@@ -42,6 +42,17 @@ def init_ray(cfg: RayConfig) -> None:
         logger.info("joined Ray cluster at %s", cfg.address)
 
 
+def tolerate_actor_init_failures(retries: int = 2) -> None:
+    """Ray Data's defaults fail the whole job when one actor's constructor fails once; retry it in
+    the actor ``retries`` times, and replace up to ``retries`` actors in a row that die in ``__init__``
+    (a transient failure: a file system hiccup, an out-of-memory kill). A constructor that always fails
+    still fails the job, after the retries."""
+    ctx = ray.data.DataContext.get_current()
+    ctx.actor_init_retry_on_errors = True
+    ctx.actor_init_max_retries = retries
+    ctx.max_consecutive_actor_init_deaths = retries
+
+
 def map_rows_with_actors(
     rows: list[dict], udf: type, udf_kwargs: dict, cfg: RayConfig, key: str = "log_id"
 ) -> list[dict]:

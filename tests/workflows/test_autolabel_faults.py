@@ -14,6 +14,7 @@ import pyarrow.parquet as pq
 import pytest
 import torch
 
+from labelformer_core.autolabel import COMMIT_RECORD_FILE
 from labelformer_core.refinement.labelformer import LabelFormer
 from labelformer_core.refinement.methods import model_config_dict
 from labelformer_core.refinement.refine import RefinerChoice
@@ -99,11 +100,11 @@ def test_the_driver_killed_mid_run_then_rerun_ends_as_a_clean_run(inputs, clean,
     )
     assert killed.returncode == -signal.SIGKILL, killed.stderr[-3000:]
     assert not (out / "_SUCCESS").exists() and not (out / "manifest.parquet").exists()
-    record = (out / "s0" / "_commit.json").read_bytes()  # s0 was committed before the kill
+    record = (out / "s0" / COMMIT_RECORD_FILE).read_bytes()  # s0 was committed before the kill
 
     env = {k: v for k, v in os.environ.items() if k != ENV}
     rerun = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert rerun.returncode == 0, rerun.stderr[-3000:]
     assert "1 already committed (skipped)" in rerun.stderr
-    assert (out / "s0" / "_commit.json").read_bytes() == record  # not redone
+    assert (out / "s0" / COMMIT_RECORD_FILE).read_bytes() == record  # not redone
     _assert_same_as_clean(out, clean)
