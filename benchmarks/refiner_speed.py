@@ -3,7 +3,11 @@ baselines' `cpu` configs), GFLOP per track, and the GFLOP/s achieved against thi
 matmul and conv throughput.
 
     python benchmarks/refiner_speed.py [--threads 2] [--frames 150] [--points 300] [--repeats 3]
-        [--models labelformer:cpu labelformer:paper auto4d:cpu 3dal:cpu]
+        [--models labelformer:cpu labelformer:paper auto4d:cpu 3dal:cpu] [--breakdown]
+
+``--breakdown`` splits each model's time into its point encoders' point-to-BEV part (per point and
+voxel: grows with the points each frame's window holds), their BEV CNN (per frame, fixed), and the
+rest (box encoders, attention, heads): where a windowed refiner's extra cost goes.
 
 The track is a car driving past with points on its two visible sides (``--points`` per frame).
 """
@@ -21,6 +25,7 @@ from torch.utils.flop_counter import FlopCounterMode
 from labelformer_core.config import to_dict
 from labelformer_core.refinement.batch import collate
 from labelformer_core.refinement.methods import build_refiner, refiner_config
+from labelformer_core.refinement.point_encoder import PointEncoder
 
 
 def synthetic_track(m: int, n_points: int, rng: np.random.Generator) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -54,6 +59,39 @@ def peak_gflops(repeats: int = 5) -> tuple[float, float]:
     return mm, cv
 
 
+class EncoderTimer:
+    """Wall time spent in every PointEncoder of ``model``: in total, and in its ``bev`` step."""
+
+    def __init__(self, model: torch.nn.Module) -> None:
+        self.encoder_s = self.bev_s = 0.0
+        for enc in (m for m in model.modules() if isinstance(m, PointEncoder)):
+            enc.forward = self._timed(enc.forward, "encoder_s")
+            enc.bev = self._timed(enc.bev, "bev_s")
+
+    def _timed(self, fn, attr: str):
+        def wrapper(*args, **kwargs):
+            t0 = time.perf_counter()
+            out = fn(*args, **kwargs)
+            setattr(self, attr, getattr(self, attr) + time.perf_counter() - t0)
+            return out
+
+        return wrapper
+
+
+def breakdown(model: torch.nn.Module, batch, repeats: int) -> str:
+    timer = EncoderTimer(model)
+    with torch.inference_mode():
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            model(batch)
+        total = (time.perf_counter() - t0) / repeats
+    bev, enc = timer.bev_s / repeats, timer.encoder_s / repeats
+    return (
+        f"    points -> BEV {1e3 * bev:7.1f} ms ({100 * bev / total:.0f} %), BEV CNN {1e3 * (enc - bev):7.1f} ms "
+        f"({100 * (enc - bev) / total:.0f} %), rest {1e3 * (total - enc):7.1f} ms ({100 * (total - enc) / total:.0f} %)"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--threads", type=int, default=2)
@@ -61,6 +99,7 @@ def main() -> None:
     ap.add_argument("--points", type=int, default=300)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--models", nargs="+", default=["labelformer:cpu", "labelformer:paper"])
+    ap.add_argument("--breakdown", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     mm, cv = peak_gflops()
@@ -88,6 +127,8 @@ def main() -> None:
             f"{name:18s}: {1e3 * t:8.1f} ms per {args.frames}-frame track, {gflop:7.1f} GFLOP per track, "
             f"{gflop / t:6.1f} GFLOP/s achieved ({100 * gflop / t / cv:.0f} % of conv peak), {params:.2f} M params"
         )
+        if args.breakdown:
+            print(breakdown(model, batch, args.repeats))
 
 
 if __name__ == "__main__":
