@@ -3,19 +3,15 @@ a broken snippet recorded as failed while the others are written."""
 
 import dataclasses
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-import torch
 
 from labelformer_core.io import AV2Log
-from labelformer_core.refinement.labelformer import LabelFormer
-from labelformer_core.refinement.methods import model_config_dict
 from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.sim import simulate_snippet
-from tests.labelformer_core.refinement.test_labelformer import TINY
+from tests.workflows.autolabel_inputs import DETECTOR, simulated_inputs, tiny_config
 from workflows.autolabel import (
     MANIFEST_SCHEMA,
     AutolabelConfig,
@@ -25,35 +21,16 @@ from workflows.autolabel import (
 )
 from workflows.ray_env import RayConfig
 
-DETECTOR = Path(__file__).resolve().parents[2] / "models" / "detector_urban.pt"
-
 
 @pytest.fixture(scope="module")
 def snippets(tmp_path_factory):
-    root = tmp_path_factory.mktemp("raw")
-    for k, log_id in enumerate(("s0", "s1")):
-        simulate_snippet(str(root), log_id, 10 + k, duration_s=1.0)
-    torch.manual_seed(0)
-    model = LabelFormer(TINY)
-    refiner = root.parent / "tiny_lf.pt"
-    torch.save({"model": model.state_dict(), "config": model_config_dict(model)}, refiner)
-    return root, refiner
-
-
-def config(root, refiner, out) -> AutolabelConfig:
-    return AutolabelConfig(
-        input=str(root),
-        output=str(out),
-        detector=DetectorChoice(checkpoint=str(DETECTOR)),
-        refiner=RefinerChoice(checkpoint=str(refiner)),
-        ray=RayConfig(num_actors=1),
-    )
+    return simulated_inputs(tmp_path_factory.mktemp("raw"), ("s0", "s1"), 10)
 
 
 def test_ray_pipeline_equals_the_in_process_run(local_ray, snippets, tmp_path):
     root, refiner = snippets
-    ray_manifest = run_autolabel(config(root, refiner, tmp_path / "ray"))
-    ref_manifest = autolabel_in_process(config(root, refiner, tmp_path / "ref"))
+    ray_manifest = run_autolabel(tiny_config(root, refiner, tmp_path / "ray"))
+    ref_manifest = autolabel_in_process(tiny_config(root, refiner, tmp_path / "ref"))
     assert [r["log_id"] for r in ray_manifest] == ["s0", "s1"] == [r["log_id"] for r in ref_manifest]
     assert all(r["status"] == "ok" for r in ray_manifest + ref_manifest)
     for log_id in ("s0", "s1"):
@@ -79,7 +56,7 @@ def test_a_broken_snippet_is_recorded_and_the_others_written(local_ray, snippets
     simulate_snippet(str(broken), "s2", 3, duration_s=1.0)
     sweep = sorted((bad / "sensors" / "lidar").iterdir())[2]
     sweep.write_bytes(sweep.read_bytes()[:100])  # truncated mid-file
-    manifest = run_autolabel(config(broken, refiner, tmp_path / "out"))
+    manifest = run_autolabel(tiny_config(broken, refiner, tmp_path / "out"))
     status = {r["log_id"]: (r["status"], r["error"]) for r in manifest}
     assert status["s0"][0] == status["s1"][0] == "ok"
     assert status["s2"][0] == "failed" and sweep.name in status["s2"][1]
@@ -105,7 +82,7 @@ def test_no_refiner_keeps_the_first_stage_and_initial_output_writes_it_beside(lo
     assert set(none.refiner) == {"none"}
     autolabel_in_process(
         dataclasses.replace(
-            config(root, refiner, tmp_path / "refined"), initial_output=str(tmp_path / "initial")
+            tiny_config(root, refiner, tmp_path / "refined"), initial_output=str(tmp_path / "initial")
         )
     )
     initial = AV2Log.open(str(tmp_path / "initial"), "s0").annotations()
@@ -143,17 +120,17 @@ def test_demo_end_to_end_small(local_ray, snippets, tmp_path):
 def test_rerun_skips_committed_snippets_and_redoes_the_rest(local_ray, snippets, tmp_path):
     root, refiner = snippets
     out = tmp_path / "out"
-    first = run_autolabel(config(root, refiner, out))
+    first = run_autolabel(tiny_config(root, refiner, out))
     kept = (out / "s0" / "annotations.feather").stat().st_mtime_ns
     reference = AV2Log.open(str(out), "s1").annotations()
     shutil.rmtree(out / "s1")  # as if the run had died before committing s1
-    again = run_autolabel(config(root, refiner, out))
+    again = run_autolabel(tiny_config(root, refiner, out))
     assert (out / "s0" / "annotations.feather").stat().st_mtime_ns == kept  # skipped, not rewritten
     redone = AV2Log.open(str(out), "s1").annotations()
     np.testing.assert_allclose(redone.ego_boxes, reference.ego_boxes, atol=1e-9)
     assert [r["log_id"] for r in again] == ["s0", "s1"] and again[0]["n_boxes"] == first[0]["n_boxes"]
     assert again[0]["seconds_write"] is None or np.isnan(again[0]["seconds_write"])  # from the commit record
     # another labelling config: nothing is skipped
-    run_autolabel(dataclasses.replace(config(root, refiner, out), refiner=RefinerChoice(method="none")))
+    run_autolabel(dataclasses.replace(tiny_config(root, refiner, out), refiner=RefinerChoice(method="none")))
     assert (out / "s0" / "annotations.feather").stat().st_mtime_ns != kept
     assert set(AV2Log.open(str(out), "s0").annotations().refiner) == {"none"}

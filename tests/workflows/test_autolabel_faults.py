@@ -12,51 +12,27 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
-import torch
 
 from labelformer_core.autolabel import COMMIT_RECORD_FILE
-from labelformer_core.refinement.labelformer import LabelFormer
-from labelformer_core.refinement.methods import model_config_dict
-from labelformer_core.refinement.refine import RefinerChoice
-from labelformer_core.sim import simulate_snippet
-from tests.labelformer_core.refinement.test_labelformer import TINY
-from workflows.autolabel import AutolabelConfig, DetectorChoice, run_autolabel
+from tests.workflows.autolabel_inputs import DETECTOR, simulated_inputs, tiny_config
+from workflows.autolabel import run_autolabel
 from workflows.faults import ENV
-from workflows.ray_env import RayConfig
 
 ROOT = Path(__file__).resolve().parents[2]
-DETECTOR = ROOT / "models" / "detector_urban.pt"
 LOGS = ("s0", "s1", "s2")
 LABEL_FILES = ("annotations.feather", "city_SE3_egovehicle.feather")
 
 
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory):
-    root = tmp_path_factory.mktemp("raw")
-    for k, log_id in enumerate(LOGS):
-        simulate_snippet(str(root), log_id, 20 + k, duration_s=1.0)
-    torch.manual_seed(0)
-    model = LabelFormer(TINY)
-    refiner = root.parent / "tiny_lf.pt"
-    torch.save({"model": model.state_dict(), "config": model_config_dict(model)}, refiner)
-    return root, refiner
-
-
-def _config(root, refiner, out) -> AutolabelConfig:
-    return AutolabelConfig(
-        input=str(root),
-        output=str(out),
-        detector=DetectorChoice(checkpoint=str(DETECTOR)),
-        refiner=RefinerChoice(checkpoint=str(refiner)),
-        ray=RayConfig(num_actors=1),
-    )
+    return simulated_inputs(tmp_path_factory.mktemp("raw"), LOGS, 20)
 
 
 @pytest.fixture(scope="module")
 def clean(local_ray, inputs, tmp_path_factory):
     root, refiner = inputs
     out = tmp_path_factory.mktemp("clean")
-    assert all(r["status"] == "ok" for r in run_autolabel(_config(root, refiner, out)))
+    assert all(r["status"] == "ok" for r in run_autolabel(tiny_config(root, refiner, out)))
     return out
 
 
@@ -74,7 +50,7 @@ def test_a_refine_actor_killed_before_its_commit_is_replaced_and_the_snippet_red
 ):
     root, refiner = inputs
     monkeypatch.setenv(ENV, json.dumps({"dir": str(tmp_path / "faults"), "refine_sigkill_on": "s1"}))
-    run_autolabel(_config(root, refiner, tmp_path / "out"))
+    run_autolabel(tiny_config(root, refiner, tmp_path / "out"))
     assert (tmp_path / "faults" / "refine_kill_s1").exists()  # the fault fired
     _assert_same_as_clean(tmp_path / "out", clean)  # its temporary folder is gone too
 
@@ -82,7 +58,7 @@ def test_a_refine_actor_killed_before_its_commit_is_replaced_and_the_snippet_red
 def test_a_detect_actor_failing_in_init_once_is_replaced(inputs, clean, tmp_path, monkeypatch):
     root, refiner = inputs
     monkeypatch.setenv(ENV, json.dumps({"dir": str(tmp_path / "faults"), "detect_init_fail_once": True}))
-    run_autolabel(_config(root, refiner, tmp_path / "out"))
+    run_autolabel(tiny_config(root, refiner, tmp_path / "out"))
     assert (tmp_path / "faults" / "detect_init").exists()
     _assert_same_as_clean(tmp_path / "out", clean)
 
