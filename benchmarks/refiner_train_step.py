@@ -72,8 +72,9 @@ def main() -> None:
     print("| method | stage | s per step | x LabelFormer |")
     print("|---|---|---|---|")
     for name in args.methods:
-        per_stage = stage_step_seconds(model_for(name), rows, args.steps, args.warmup)
-        stages = [s.name for s in training_stages(model_for(name))]
+        model = model_for(name)
+        stages = [s.name for s in training_stages(model)]
+        per_stage = stage_step_seconds(model, rows, args.steps, args.warmup)
         for stage, sec in sorted(per_stage.items()):
             base = sec if name == "labelformer" and base is None else base
             ratio = f"{sec / base:.2f}" if base else ""

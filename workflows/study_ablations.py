@@ -11,7 +11,6 @@ rewritten after every row.
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import shutil
 from dataclasses import dataclass, field
@@ -26,6 +25,7 @@ from labelformer_core.refinement.train import RefinerTrainConfig
 from workflows.ray_env import RayConfig
 from workflows.ray_train import TrainerResources
 from workflows.refine import RefineConfig, run_refine
+from workflows.study_results import store_report, stored_report
 from workflows.train_refiner import Ablation, TrainRefinerConfig, run_train_refiner
 
 logger = logging.getLogger(__name__)
@@ -107,11 +107,11 @@ def _run_row(cfg: StudyAblationsConfig, name: str, row: AblationRow) -> dict:
     }
     row_dir = Path(cfg.out) / name
     result_path = row_dir / "result.json"
+    done = stored_report(result_path, settings)
+    if done is not None:
+        logger.info("ablation %s: reusing %s", name, result_path)
+        return done
     if result_path.exists():
-        done = json.loads(result_path.read_text())
-        if done.get("settings") == settings:
-            logger.info("ablation %s: reusing %s", name, result_path)
-            return done["report"]
         logger.info("ablation %s: %s ran with other settings; retraining", name, result_path)
     shutil.rmtree(row_dir, ignore_errors=True)
     shutil.rmtree(Path(cfg.out) / "runs" / f"ablation-{name}", ignore_errors=True)
@@ -139,8 +139,7 @@ def _run_row(cfg: StudyAblationsConfig, name: str, row: AblationRow) -> dict:
         )
     )
     report = evaluate(str(labels), cfg.truth, EvalConfig())
-    # the result appears only once the row is complete
-    write_text_atomic(str(result_path), json.dumps({"settings": settings, "report": report}, indent=1))
+    store_report(result_path, settings, report)
     return report
 
 

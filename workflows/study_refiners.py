@@ -26,6 +26,7 @@ from labelformer_core.refinement.refine import RefinerChoice, time_per_track_ms
 from labelformer_core.tracks import list_track_logs, read_track_rows
 from workflows.ray_env import RayConfig
 from workflows.refine import RefineConfig, run_refine
+from workflows.study_results import store_report, stored_report
 
 logger = logging.getLogger(__name__)
 
@@ -90,17 +91,16 @@ def _refine_and_evaluate(cfg: StudyRefinersConfig, s: Setting, method: str) -> d
     }
     labels = Path(cfg.out) / f"{s.domain}-{s.detector}" / method
     result_path = labels.parent / f"{method}.result.json"
-    if result_path.exists():
-        done = json.loads(result_path.read_text())
-        if done.get("settings") == settings:
-            logger.info("%s / %s %s: reusing %s", s.domain, s.detector, method, result_path)
-            return done["report"]
+    done = stored_report(result_path, settings)
+    if done is not None:
+        logger.info("%s / %s %s: reusing %s", s.domain, s.detector, method, result_path)
+        return done
     shutil.rmtree(labels, ignore_errors=True)
     run_refine(
         RefineConfig(input=s.val_tracks, output=str(labels), domain=s.domain, refiner=refiner, ray=cfg.ray)
     )
     report = evaluate(str(labels), s.truth, EvalConfig())
-    write_text_atomic(str(result_path), json.dumps({"settings": settings, "report": report}, indent=1))
+    store_report(result_path, settings, report)
     logger.info("%s / %s %s: mean IoU %.4f", s.domain, s.detector, method, report["overall"]["mean_iou"])
     return report
 
