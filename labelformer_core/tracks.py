@@ -175,17 +175,35 @@ def list_track_logs(root_url: str) -> list[str]:
     )
 
 
+class _SweepIndex:
+    """A sweep's points bucketed by 1 m of ego x, so a box's neighbourhood is found without
+    scanning the whole sweep (the same points, in the same order, as a full scan)."""
+
+    def __init__(self, sweep: np.ndarray) -> None:
+        self.sweep = sweep
+        bins = np.clip(np.floor(sweep[:, 0]), -30000, 30000).astype(np.int16)
+        self.order = np.argsort(bins, kind="stable")  # (N,) radix sort
+        self.sorted_bins = bins[self.order]
+
+    def near(self, x_m: float, y_m: float, radius_m: float) -> np.ndarray:
+        """Indices (ascending) of the points with |x - x_m| <= r and |y - y_m| <= r."""
+        lo = np.searchsorted(self.sorted_bins, np.floor(x_m - radius_m), side="left")
+        hi = np.searchsorted(self.sorted_bins, np.floor(x_m + radius_m), side="right")
+        cand = self.order[lo:hi]
+        pts = self.sweep[cand]
+        keep = (np.abs(pts[:, 0] - x_m) <= radius_m) & (np.abs(pts[:, 1] - y_m) <= radius_m)
+        return np.sort(cand[keep])
+
+
 def _crop(
-    cache: SweepCache, log: AV2Log, ts: int, traj_SE3_city: SE3, traj_box: np.ndarray, t_ref_ns: int
+    index: _SweepIndex, log: AV2Log, ts: int, traj_SE3_city: SE3, traj_box: np.ndarray, t_ref_ns: int
 ) -> np.ndarray:
     """Points of the sweep at ``ts`` inside the enlarged BEV box, as (n, 4) x, y, z, t in the trajectory frame."""
-    sweep = cache.get(ts)
+    sweep = index.sweep
     traj_SE3_ego = traj_SE3_city.compose(log.poses.city_SE3_ego(ts))
     ego_box = transform_boxes(traj_SE3_ego.inverse(), traj_box[None])[0]
     radius = BEV_ENLARGE_FACTOR * np.hypot(ego_box[3], ego_box[4]) / 2
-    near = np.flatnonzero(
-        (np.abs(sweep[:, 0] - ego_box[0]) <= radius) & (np.abs(sweep[:, 1] - ego_box[1]) <= radius)
-    )
+    near = index.near(ego_box[0], ego_box[1], radius)
     xyz = traj_SE3_ego.transform_points(sweep[near, :3])
     inside = points_in_bev_box(xyz, traj_box[[0, 1, 3, 4, 6]], BEV_ENLARGE_FACTOR)
     t = (ts - t_ref_ns) * 1e-9 + sweep[near[inside], 4].astype(np.float64)
@@ -200,19 +218,30 @@ def build_track_rows(
     sweep_period_ns: int = 100_000_000,
 ) -> list[TrackRow]:
     """One row per track. ``truth`` (city-frame ground truth) adds the association; false positives
-    get ``gt_uuid = ''`` and all-NaN ground truth."""
+    get ``gt_uuid = ''`` and all-NaN ground truth.
+
+    Sweeps are visited once each, in time order, and dropped after every track's points of that
+    sweep are cropped: memory holds one sweep and the cropped points, not the log."""
     cache = cache or SweepCache(log)
+    frames = [
+        (trk, city_SE3_traj_from_boxes(trk.city_boxes), int(trk.timestamps_ns[len(trk) // 2]) + sweep_period_ns)
+        for trk in tracks
+    ]  # fmt: skip
+    frames = [(trk, c, c.inverse(), transform_boxes(c.inverse(), trk.city_boxes), t_ref) for trk, c, t_ref in frames]
+    pts: list[list[np.ndarray | None]] = [[None] * len(trk) for trk in tracks]
+    by_time: dict[int, list[tuple[int, int]]] = {}
+    for k, trk in enumerate(tracks):
+        for i, ts in enumerate(trk.timestamps_ns):
+            by_time.setdefault(int(ts), []).append((k, i))
+    for ts in sorted(by_time):
+        index = _SweepIndex(cache.get(ts))
+        for k, i in by_time[ts]:
+            _, _, traj_SE3_city, traj_boxes, t_ref = frames[k]
+            pts[k][i] = _crop(index, log, ts, traj_SE3_city, traj_boxes[i], t_ref)
+        cache.drop_before(ts + 1)
     rows = []
-    for trk in tracks:
-        city_SE3_traj = city_SE3_traj_from_boxes(trk.city_boxes)
-        traj_SE3_city = city_SE3_traj.inverse()
-        traj_boxes = transform_boxes(traj_SE3_city, trk.city_boxes)
-        t_ref = int(trk.timestamps_ns[len(trk) // 2]) + sweep_period_ns
-        pts = [
-            _crop(cache, log, int(ts), traj_SE3_city, b, t_ref)
-            for ts, b in zip(trk.timestamps_ns, traj_boxes)
-        ]
-        offsets = np.r_[0, np.cumsum([len(p) for p in pts])].astype(np.int64)
+    for (trk, city_SE3_traj, traj_SE3_city, traj_boxes, _), track_pts in zip(frames, pts):
+        offsets = np.r_[0, np.cumsum([len(p) for p in track_pts])].astype(np.int64)
         gt_uuid, gt_boxes = "", np.full((len(trk), 7), np.nan)
         if truth is not None:
             assoc = associate(trk.timestamps_ns, trk.city_boxes, truth)
@@ -223,7 +252,7 @@ def build_track_rows(
                 gt_boxes[ok] = transform_boxes(traj_SE3_city, city_gt[ok])
         rows.append(
             TrackRow(log.log_id, trk.track_id, trk.timestamps_ns.copy(), traj_boxes, city_SE3_traj.as_matrix(), trk.track_scores.copy(),
-                     np.concatenate(pts) if pts else np.zeros((0, 4), np.float32), offsets, gt_uuid, gt_boxes)
+                     np.concatenate(track_pts) if track_pts else np.zeros((0, 4), np.float32), offsets, gt_uuid, gt_boxes)
         )  # fmt: skip
     return rows
 

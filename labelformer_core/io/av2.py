@@ -102,6 +102,7 @@ class EgoPoses:
     def __post_init__(self) -> None:
         if len(self.timestamp_ns) > 1 and (np.diff(self.timestamp_ns) <= 0).any():
             raise ValueError("EgoPoses timestamps must be strictly increasing")
+        object.__setattr__(self, "_se3", {})  # index -> SE3, built on first use (poses are read-only)
 
     def index(self, timestamp_ns: int) -> int | None:
         i = int(np.searchsorted(self.timestamp_ns, timestamp_ns))
@@ -111,7 +112,12 @@ class EgoPoses:
         i = self.index(timestamp_ns)
         if i is None:
             raise KeyError(f"no ego pose at timestamp_ns={timestamp_ns}")
-        return SE3.from_quat_translation(self.quat_wxyz[i], self.translation_m[i])
+        if i not in self._se3:
+            pose = SE3.from_quat_translation(self.quat_wxyz[i], self.translation_m[i])
+            pose.rotation.setflags(write=False)  # shared by every caller: read-only
+            pose.translation.setflags(write=False)
+            self._se3[i] = pose
+        return self._se3[i]
 
     def to_table(self) -> pa.Table:
         cols = {"timestamp_ns": pa.array(self.timestamp_ns.astype(np.int64), pa.int64())}
@@ -241,7 +247,7 @@ class AV2Log:
 
     def __init__(self, root_url: str, log_id: str) -> None:
         self.fs, root = resolve(root_url)
-        self.log_id = log_id
+        self.log_id = check_log_id(log_id)  # never a path out of the dataset root
         self.path = join(root, log_id)
         self.url = self.fs.unstrip_protocol(self.path)
         if not self.fs.isdir(self.path):

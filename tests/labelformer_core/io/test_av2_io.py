@@ -96,6 +96,10 @@ def test_unsafe_log_ids_are_rejected(tmp_path):
         with pytest.raises(ValueError):
             check_log_id(bad)
     assert check_log_id("log-0001") == "log-0001"
+    _write_log(str(tmp_path / "inner"), "log-0001")
+    for bad in ["..", "../inner/log-0001", str(tmp_path / "inner" / "log-0001")]:  # never out of the root
+        with pytest.raises(ValueError, match="invalid log id"):
+            AV2Log.open(str(tmp_path / "inner"), bad)
     _write_log(str(tmp_path), ".tmp-log")  # a hidden (uncommitted) folder is not a log
     assert list_logs(str(tmp_path)) == []
 
