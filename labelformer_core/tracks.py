@@ -223,11 +223,12 @@ def build_track_rows(
     Sweeps are visited once each, in time order, and dropped after every track's points of that
     sweep are cropped: memory holds one sweep and the cropped points, not the log."""
     cache = cache or SweepCache(log)
-    frames = [
-        (trk, city_SE3_traj_from_boxes(trk.city_boxes), int(trk.timestamps_ns[len(trk) // 2]) + sweep_period_ns)
-        for trk in tracks
-    ]  # fmt: skip
-    frames = [(trk, c, c.inverse(), transform_boxes(c.inverse(), trk.city_boxes), t_ref) for trk, c, t_ref in frames]
+    frames = []  # per track: city_SE3_traj, traj_SE3_city, trajectory-frame boxes, reference time
+    for trk in tracks:
+        city_SE3_traj = city_SE3_traj_from_boxes(trk.city_boxes)
+        traj_SE3_city = city_SE3_traj.inverse()
+        t_ref = int(trk.timestamps_ns[len(trk) // 2]) + sweep_period_ns
+        frames.append((city_SE3_traj, traj_SE3_city, transform_boxes(traj_SE3_city, trk.city_boxes), t_ref))
     pts: list[list[np.ndarray | None]] = [[None] * len(trk) for trk in tracks]
     by_time: dict[int, list[tuple[int, int]]] = {}
     for k, trk in enumerate(tracks):
@@ -236,11 +237,11 @@ def build_track_rows(
     for ts in sorted(by_time):
         index = _SweepIndex(cache.get(ts))
         for k, i in by_time[ts]:
-            _, _, traj_SE3_city, traj_boxes, t_ref = frames[k]
+            _, traj_SE3_city, traj_boxes, t_ref = frames[k]
             pts[k][i] = _crop(index, log, ts, traj_SE3_city, traj_boxes[i], t_ref)
         cache.drop_before(ts + 1)
     rows = []
-    for (trk, city_SE3_traj, traj_SE3_city, traj_boxes, _), track_pts in zip(frames, pts):
+    for trk, (city_SE3_traj, traj_SE3_city, traj_boxes, _), track_pts in zip(tracks, frames, pts):
         offsets = np.r_[0, np.cumsum([len(p) for p in track_pts])].astype(np.int64)
         gt_uuid, gt_boxes = "", np.full((len(trk), 7), np.nan)
         if truth is not None:

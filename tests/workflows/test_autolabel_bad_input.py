@@ -8,19 +8,12 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pyarrow.feather as feather
+import pyarrow.parquet as pq
 import pytest
-import torch
 
+from jobs import autolabel as autolabel_job
 from labelformer_core.io import AV2Log
-from labelformer_core.refinement.labelformer import LabelFormer
-from labelformer_core.refinement.methods import model_config_dict
-from labelformer_core.refinement.refine import RefinerChoice
-from labelformer_core.sim import simulate_snippet
-from tests.labelformer_core.refinement.test_labelformer import TINY
-from workflows.autolabel import AutolabelConfig, DetectorChoice, run_autolabel
-from workflows.ray_env import RayConfig
-
-DETECTOR = Path(__file__).resolve().parents[2] / "models" / "detector_urban.pt"
+from tests.workflows.autolabel_inputs import DETECTOR, simulated_inputs
 
 
 def _sweeps(log: Path) -> list[Path]:
@@ -95,35 +88,32 @@ CASES = {
 
 @pytest.fixture(scope="module")
 def broken_inputs(tmp_path_factory):
-    base = tmp_path_factory.mktemp("base")
-    simulate_snippet(str(base), "good", 5, duration_s=1.0)
+    base, refiner = simulated_inputs(tmp_path_factory.mktemp("inputs") / "base", ("good",), 5)
     raw = tmp_path_factory.mktemp("raw")
     shutil.copytree(base / "good", raw / "good")
     for name, (corrupt, _, _) in CASES.items():
         shutil.copytree(base / "good", raw / name)
         corrupt(raw / name)
-    torch.manual_seed(0)
-    model = LabelFormer(TINY)
-    refiner = base / "tiny_lf.pt"
-    torch.save({"model": model.state_dict(), "config": model_config_dict(model)}, refiner)
     return base, raw, refiner
 
 
 def test_every_broken_snippet_is_reported_and_the_good_one_is_identical(local_ray, broken_inputs, tmp_path):
     base, raw, refiner = broken_inputs
 
-    def run(root, out):
-        return run_autolabel(
-            AutolabelConfig(
-                input=str(root),
-                output=str(out),
-                detector=DetectorChoice(checkpoint=str(DETECTOR)),
-                refiner=RefinerChoice(checkpoint=str(refiner)),
-                ray=RayConfig(num_actors=1),
-            )
+    def run(root, out) -> tuple[int, list[dict]]:  # the job's exit status and its manifest
+        status = autolabel_job.main(
+            [
+                f"input={root}",
+                f"output={out}",
+                f"detector.checkpoint={DETECTOR}",
+                f"refiner.checkpoint={refiner}",
+            ]
         )
+        return status, pq.read_table(out / "manifest.parquet").to_pylist()
 
-    manifest = {r["log_id"]: r for r in run(raw, tmp_path / "out")}
+    status, rows = run(raw, tmp_path / "out")
+    assert status == 1  # the exit status says that something failed
+    manifest = {r["log_id"]: r for r in rows}
     assert set(manifest) == {"good", *CASES}
     for name, (_, status, text) in CASES.items():
         row = manifest[name]
@@ -133,6 +123,6 @@ def test_every_broken_snippet_is_reported_and_the_good_one_is_identical(local_ra
             assert not (tmp_path / "out" / name).exists()  # nothing of a failed snippet is written
     assert manifest["no_detections"]["n_tracks"] == 0
     assert len(AV2Log.open(str(tmp_path / "out"), "no_detections").annotations()) == 0
-    run(base, tmp_path / "clean")
+    assert run(base, tmp_path / "clean")[0] == 0
     for f in ("annotations.feather", "city_SE3_egovehicle.feather"):
         assert (tmp_path / "out" / "good" / f).read_bytes() == (tmp_path / "clean" / "good" / f).read_bytes()
