@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
+import shutil
 import time
 from pathlib import Path
 
@@ -57,6 +58,8 @@ def main() -> None:
         refine=StageResources(num_actors=args.refine_actors, threads_per_actor=args.threads),
         ray=ray_cfg,
     )
+    for run in ("in_process", "ray"):  # fresh outputs: a rerun must not skip committed snippets
+        shutil.rmtree(f"{args.out}/{run}", ignore_errors=True)
     t0 = time.perf_counter()
     ref = autolabel_in_process(dataclasses.replace(base, output=f"{args.out}/in_process"))
     t_ref = time.perf_counter() - t0

@@ -5,8 +5,8 @@ matmul and conv throughput.
     python benchmarks/refiner_speed.py [--threads 2] [--frames 150] [--points 300] [--repeats 3]
         [--models labelformer:cpu labelformer:paper auto4d:cpu 3dal:cpu] [--breakdown]
 
-``--breakdown`` splits each model's time into its point encoders' point-to-BEV part (per point and
-voxel: grows with the points each frame's window holds), their BEV CNN (per frame, fixed), and the
+``--breakdown`` splits each model's time into its point encoders' points-to-pillars part (per point and
+voxel: grows with the points each frame's window holds), their BEV CNN (per frame, nearly fixed), and the
 rest (box encoders, attention, heads): where a windowed refiner's extra cost goes.
 
 The track is a car driving past with points on its two visible sides (``--points`` per frame).
@@ -60,13 +60,13 @@ def peak_gflops(repeats: int = 5) -> tuple[float, float]:
 
 
 class EncoderTimer:
-    """Wall time spent in every PointEncoder of ``model``: in total, and in its ``bev`` step."""
+    """Wall time spent in every PointEncoder of ``model``: in total, and in its points -> pillars step."""
 
     def __init__(self, model: torch.nn.Module) -> None:
-        self.encoder_s = self.bev_s = 0.0
+        self.encoder_s = self.pillars_s = 0.0
         for enc in (m for m in model.modules() if isinstance(m, PointEncoder)):
             enc.forward = self._timed(enc.forward, "encoder_s")
-            enc.bev = self._timed(enc.bev, "bev_s")
+            enc.pillars = self._timed(enc.pillars, "pillars_s")
 
     def _timed(self, fn, attr: str):
         def wrapper(*args, **kwargs):
@@ -85,9 +85,9 @@ def breakdown(model: torch.nn.Module, batch, repeats: int) -> str:
         for _ in range(repeats):
             model(batch)
         total = (time.perf_counter() - t0) / repeats
-    bev, enc = timer.bev_s / repeats, timer.encoder_s / repeats
+    bev, enc = timer.pillars_s / repeats, timer.encoder_s / repeats
     return (
-        f"    points -> BEV {1e3 * bev:7.1f} ms ({100 * bev / total:.0f} %), BEV CNN {1e3 * (enc - bev):7.1f} ms "
+        f"    points -> pillars {1e3 * bev:7.1f} ms ({100 * bev / total:.0f} %), BEV CNN {1e3 * (enc - bev):7.1f} ms "
         f"({100 * (enc - bev) / total:.0f} %), rest {1e3 * (total - enc):7.1f} ms ({100 * (total - enc) / total:.0f} %)"
     )
 

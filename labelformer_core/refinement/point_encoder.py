@@ -12,6 +12,10 @@ box, z up from the initial box's bottom) go through
               back to 4x downsampling, a 3x3 conv to ``fpn_channels``
   readout     the feature at the map's spatial centre (the mean of the central cells)
 
+Two computations skip work whose result is known (the values are the dense ones, to float rounding):
+the first conv is computed from the non-empty pillars only (``first_conv``: an object's points fill
+a few percent of the map, the rest is zero), and the last conv only at the central cells it is read at.
+
 Frames are independent: a frame's feature depends on its points only, so batching never changes it.
 The BEV map is indexed (frame, channel, x, y); x (length direction) is the long axis.
 """
@@ -111,8 +115,11 @@ class PointEncoder(nn.Module):
         self.lateral8 = nn.Sequential(nn.Conv2d(c8, c4, 1, bias=False), _gn(cfg, c4))
         self.out_conv = nn.Conv2d(c4, cfg.fpn_channels, 3, 1, 1)
 
-    def bev(self, points: torch.Tensor, frame: torch.Tensor, n_frames: int) -> torch.Tensor:
-        """points (P, 4) object frame x, y, z, t; frame (P,) in [0, n_frames) -> BEV (F, C, N_x, N_y)."""
+    def pillars(
+        self, points: torch.Tensor, frame: torch.Tensor, n_frames: int
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """points (P, 4) object frame x, y, z, t; frame (P,) in [0, n_frames) -> the non-empty pillars:
+        their cells (V,) ``(frame * N_x + i) * N_y + j``, ascending, and features (V, C)."""
         cfg = self.cfg
         nx, ny, nz = cfg.grid_xyz
         lo = points.new_tensor([cfg.roi_x_m[0], cfg.roi_y_m[0], cfg.roi_z_m[0]])
@@ -127,12 +134,45 @@ class PointEncoder(nn.Module):
         v = self.voxel_norm(f.new_zeros(len(voxels), f.shape[1]).index_add_(0, point_voxel, f))  # (V, 16)
         v = torch.cat([v, self.z_embedding[voxels % nz]], dim=1)  # (V, 32)
         v = self.pillar_mlp(v)  # (V, C)
-        bev = v.new_zeros(n_frames * nx * ny, v.shape[1]).index_add_(0, voxels // nz, v)  # (F*N_x*N_y, C)
+        cells, voxel_cell = torch.unique_consecutive(voxels // nz, return_inverse=True)  # voxels are sorted
+        return cells, v.new_zeros(len(cells), v.shape[1]).index_add_(0, voxel_cell, v)  # (V',), (V', C)
+
+    def bev(self, points: torch.Tensor, frame: torch.Tensor, n_frames: int) -> torch.Tensor:
+        """The dense BEV map (F, C, N_x, N_y) of ``pillars`` (zero where no point falls)."""
+        nx, ny, _ = self.cfg.grid_xyz
+        cells, feats = self.pillars(points, frame, n_frames)
+        bev = feats.new_zeros(n_frames * nx * ny, feats.shape[1]).index_copy_(
+            0, cells, feats
+        )  # (F*N_x*N_y, C)
         return bev.view(n_frames, nx, ny, -1).permute(0, 3, 1, 2)  # (F, C, N_x, N_y)
+
+    def first_conv(self, cells: torch.Tensor, feats: torch.Tensor, n_frames: int) -> torch.Tensor:
+        """The stem's first conv (3x3, stride 2, padding 1, no bias) of the BEV map, computed from its
+        non-empty pillars only: pillar (i, j) adds ``W[:, :, a, b] @ f`` to output cell ((i + 1 - a) / 2,
+        (j + 1 - b) / 2) where both are whole. The same values as the dense conv (to float rounding)
+        at a fraction of its cost: an object's points fill a few percent of the map."""
+        conv = self.stem[0][0]
+        nx, ny, _ = self.cfg.grid_xyz
+        ox, oy = (nx + 1) // 2, (ny + 1) // 2
+        frame, i, j = cells // (nx * ny), (cells // ny) % nx, cells % ny
+        out = feats.new_zeros(n_frames * ox * oy, conv.out_channels)  # (F*O_x*O_y, C')
+        for a in range(3):
+            for b in range(3):
+                pi, pj = i + 1 - a, j + 1 - b
+                sel = (
+                    ((pi % 2 == 0) & (pj % 2 == 0) & (pi >= 0) & (pj >= 0) & (pi < 2 * ox) & (pj < 2 * oy))
+                    .nonzero()
+                    .squeeze(1)
+                )
+                o = (frame[sel] * ox + pi[sel] // 2) * oy + pj[sel] // 2
+                out.index_add_(0, o, feats[sel] @ conv.weight[:, :, a, b].t())  # (V_ab, C) @ (C, C')
+        return out.view(n_frames, ox, oy, -1).permute(0, 3, 1, 2)  # (F, C', O_x, O_y)
 
     def forward(self, points: torch.Tensor, frame: torch.Tensor, n_frames: int) -> torch.Tensor:
         """-> per-frame point feature (F, fpn_channels)."""
-        x = self.stem(self.bev(points, frame, n_frames))  # (F, s3, N_x/2, N_y/2)
+        x = self.first_conv(*self.pillars(points, frame, n_frames), n_frames)  # (F, s1, N_x/2, N_y/2)
+        _, norm, relu = self.stem[0]
+        x = self.stem[1:](relu(norm(x)))  # (F, s3, N_x/2, N_y/2)
         feats = []
         for stage in self.stages:
             x = stage(x)
@@ -140,13 +180,24 @@ class PointEncoder(nn.Module):
         f4, f8, f16 = feats
         f8 = f8 + F.interpolate(self.lateral16(f16), size=f8.shape[-2:], mode="bilinear", align_corners=False)
         f4 = f4 + F.interpolate(self.lateral8(f8), size=f4.shape[-2:], mode="bilinear", align_corners=False)
-        out = self.out_conv(f4)  # (F, D', N_x/4, N_y/4)
-        return centre_feature(out)
+        return centre_conv_feature(self.out_conv, f4)  # (F, D'): out_conv(f4) read at the centre
+
+
+def _centre_slices(h: int, w: int) -> tuple[slice, slice]:
+    """The 1 or 2 central rows and columns of an (h, w) map."""
+    return slice((h - 1) // 2, h // 2 + 1), slice((w - 1) // 2, w // 2 + 1)
 
 
 def centre_feature(fmap: torch.Tensor) -> torch.Tensor:
     """(F, C, H, W) -> (F, C): the value at the exact spatial centre (mean of the 1, 2 or 4 central cells)."""
-    h, w = fmap.shape[-2:]
-    rows = slice((h - 1) // 2, h // 2 + 1)
-    cols = slice((w - 1) // 2, w // 2 + 1)
+    rows, cols = _centre_slices(*fmap.shape[-2:])
     return fmap[:, :, rows, cols].mean(dim=(2, 3))
+
+
+def centre_conv_feature(conv: nn.Conv2d, fmap: torch.Tensor) -> torch.Tensor:
+    """``centre_feature(conv(fmap))`` for a stride-1 'same' conv, computed on the central cells only:
+    the conv runs on the (zero-padded) patch those cells see, not on the whole map."""
+    k, p = conv.kernel_size[0], conv.padding[0]
+    rows, cols = _centre_slices(*fmap.shape[-2:])
+    patch = F.pad(fmap, (p, p, p, p))[:, :, rows.start : rows.stop - 1 + k, cols.start : cols.stop - 1 + k]
+    return F.conv2d(patch, conv.weight, conv.bias).mean(dim=(2, 3))  # (F, C', 1|2, 1|2) -> (F, C')

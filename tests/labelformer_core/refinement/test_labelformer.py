@@ -16,7 +16,12 @@ from labelformer_core.refinement.labelformer import (
     refinement_loss,
 )
 from labelformer_core.refinement.methods import build_refiner, model_config_dict
-from labelformer_core.refinement.point_encoder import PointEncoderConfig, centre_feature
+from labelformer_core.refinement.point_encoder import (
+    PointEncoder,
+    PointEncoderConfig,
+    centre_conv_feature,
+    centre_feature,
+)
 
 TINY = dataclasses.replace(
     CPU,
@@ -105,6 +110,31 @@ def test_centre_feature_reads_the_exact_centre():
     fmap = torch.arange(4 * 6, dtype=torch.float32).view(1, 1, 4, 6)
     assert float(centre_feature(fmap)[0, 0]) == pytest.approx((8 + 9 + 14 + 15) / 4)
     assert float(centre_feature(torch.arange(9.0).view(1, 1, 3, 3))[0, 0]) == 4.0
+
+
+def test_sparse_first_conv_equals_the_dense_conv_of_the_bev_map():
+    torch.manual_seed(0)
+    enc = PointEncoder(CPU.points)
+    n_frames = 3  # frame 1 has no points at all
+    points = torch.rand(400, 4) * torch.tensor([24.0, 8.0, 3.2, 1.0]) - torch.tensor([12.0, 4.0, 0.2, 0.0])
+    frame = torch.randint(0, 2, (400,)) * 2
+    points[:5, :2] = torch.tensor(
+        [[-12.0, -4.0], [11.99, 3.99], [-11.9, 3.9], [11.9, -3.9], [0.0, 0.0]]
+    )  # edges
+    dense = enc.stem[0][0](enc.bev(points, frame, n_frames))
+    sparse = enc.first_conv(*enc.pillars(points, frame, n_frames), n_frames)
+    assert sparse.shape == dense.shape and float(dense[1].abs().max()) == 0.0
+    torch.testing.assert_close(sparse, dense, atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("hw", [(30, 10), (15, 5), (6, 4), (2, 1), (1, 1)])
+def test_centre_conv_equals_the_full_conv_read_at_the_centre(hw):
+    torch.manual_seed(0)
+    conv = torch.nn.Conv2d(5, 7, 3, 1, 1)
+    fmap = torch.randn(4, 5, *hw)
+    torch.testing.assert_close(
+        centre_conv_feature(conv, fmap), centre_feature(conv(fmap)), atol=1e-5, rtol=1e-5
+    )
 
 
 def test_tiny_overfit_loss_falls_iou_rises():

@@ -1,0 +1,153 @@
+"""Scale: N simulated snippets through ``labelformer autolabel`` on local Ray, memory and throughput.
+
+    python benchmarks/scale.py [--sizes 50 500] [--duration-s 2] [--workers 1 2] [--root out/bench/scale]
+
+Simulates max(sizes) snippets once (``--duration-s`` each; the 15 s default of the product makes
+500 snippets a ~4 h run on 2 cores, so the default here is 2 s snippets: the same pipeline, 20
+sweeps each), then runs the job as a subprocess on the first N of them for each N, sampling the
+memory of the whole process tree (driver, GCS, raylet, every worker) every 0.5 s. Memory is the
+sum of PSS (proportional set size: a page shared by k processes counts 1/k to each, so Ray's
+shared-memory object store is counted once), and RSS beside it. Prints snippets per minute, peak
+PSS / RSS, the ratio peak(largest) / peak(smallest) (target <= 1.2: nothing kept per snippet), and
+for ``--workers``: the job on w cores (CPU affinity {0..w-1}, ``ray.num_cpus=w``, w detect actors
+and one refine actor: detection is the larger stage) on the smallest N, 1 against 2 (target ratio
+>= 1.8).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from labelformer_core.io import list_logs
+from workflows.ray_env import RayConfig
+from workflows.simulate import SimulateConfig, run_simulate
+
+
+def _children() -> dict[int, list[int]]:
+    tree: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            ppid = int(stat.rsplit(")", 1)[1].split()[1])
+            tree.setdefault(ppid, []).append(int(entry))
+    return tree
+
+
+def tree_memory_mb(root_pid: int) -> tuple[float, float]:
+    """(PSS, RSS) in MB summed over ``root_pid`` and all its descendants."""
+    tree, todo, pss, rss = _children(), [root_pid], 0.0, 0.0
+    while todo:
+        pid = todo.pop()
+        todo.extend(tree.get(pid, []))
+        try:
+            for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
+                if line.startswith("Pss:"):
+                    pss += int(line.split()[1]) / 1024
+                elif line.startswith("Rss:"):
+                    rss += int(line.split()[1]) / 1024
+        except OSError:  # the process ended meanwhile
+            continue
+    return pss, rss
+
+
+def run_job(args: list[str], cores: set[int] | None) -> dict:
+    """Run ``labelformer autolabel args`` (optionally pinned to ``cores``), sampling its tree's memory."""
+    peak = [0.0, 0.0]
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "jobs.autolabel", "--log-level", "WARNING", *args],
+        preexec_fn=(lambda: os.sched_setaffinity(0, cores)) if cores else None,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+    def sample() -> None:
+        while proc.poll() is None:
+            pss, rss = tree_memory_mb(proc.pid)
+            peak[0], peak[1] = max(peak[0], pss), max(peak[1], rss)
+            time.sleep(0.5)
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    _, err = proc.communicate()
+    wall = time.perf_counter() - t0
+    sampler.join()
+    if proc.returncode != 0:
+        raise RuntimeError(f"autolabel {' '.join(args)} exited {proc.returncode}:\n{err[-3000:]}")
+    return {"wall_s": wall, "peak_pss_mb": peak[0], "peak_rss_mb": peak[1]}
+
+
+def subset(root: Path, logs: list[str], n: int) -> Path:
+    """A folder of symlinks to the first ``n`` logs (list_logs follows symlinked logs)."""
+    folder = root / f"first{n}"
+    folder.mkdir(parents=True, exist_ok=True)
+    for log_id in logs[:n]:
+        link = folder / log_id
+        if not link.exists():
+            link.symlink_to((root / "snippets" / log_id).resolve(), target_is_directory=True)
+    return folder
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sizes", type=int, nargs="+", default=[50, 500])
+    ap.add_argument("--duration-s", type=float, default=2.0)
+    ap.add_argument("--workers", type=int, nargs="*", default=[1, 2])
+    ap.add_argument("--root", default="out/bench/scale")
+    ap.add_argument("--seed", type=int, default=20000)
+    args = ap.parse_args()
+    root = Path(args.root)
+    data = root / "snippets"
+    need = max(args.sizes)
+    if not data.is_dir() or len(list_logs(str(data))) < need:
+        run_simulate(SimulateConfig(out=str(data), num_snippets=need, seed=args.seed, duration_s=args.duration_s, ray=RayConfig()))  # fmt: skip
+    logs = list_logs(str(data))
+    results = {}
+    for n in sorted(args.sizes):
+        out = root / f"out{n}"
+        subprocess.run(["rm", "-rf", str(out)], check=True)  # a fresh output: nothing skipped
+        results[n] = run_job([f"input={subset(root, logs, n)}", f"output={out}"], None)
+        r = results[n]
+        print(
+            f"{n} snippets of {args.duration_s:g} s: {r['wall_s']:.1f} s wall, "
+            f"{n / r['wall_s'] * 60:.1f} snippets/min, peak PSS {r['peak_pss_mb']:.0f} MB "
+            f"(RSS {r['peak_rss_mb']:.0f} MB)",
+            flush=True,
+        )
+    lo, hi = min(args.sizes), max(args.sizes)
+    if lo != hi:
+        print(
+            f"peak PSS ratio {hi}/{lo}: {results[hi]['peak_pss_mb'] / results[lo]['peak_pss_mb']:.3f} "
+            f"(RSS {results[hi]['peak_rss_mb'] / results[lo]['peak_rss_mb']:.3f})"
+        )
+    walls = {}
+    for w in args.workers:
+        out = root / f"workers{w}"
+        subprocess.run(["rm", "-rf", str(out)], check=True)
+        job = [
+            f"input={subset(root, logs, lo)}",
+            f"output={out}",
+            f"ray.num_cpus={w}",
+            f"detect.num_actors={w}",
+        ]
+        walls[w] = run_job(job, set(range(w)))["wall_s"]
+        print(
+            f"{w} core(s), {lo} snippets: {walls[w]:.1f} s wall, {lo / walls[w] * 60:.1f} snippets/min",
+            flush=True,
+        )
+    if 1 in walls and 2 in walls:
+        print(f"throughput ratio 2 cores / 1 core: {walls[1] / walls[2]:.3f}")
+
+
+if __name__ == "__main__":
+    main()
