@@ -7,12 +7,12 @@ import numpy as np
 from labelformer_core.detection.infer import detect_log
 from labelformer_core.detection.inputs import SweepCache
 from labelformer_core.detection.pointpillars import PointPillars
+from labelformer_core.geometry.boxes import points_in_box_3d
 from labelformer_core.geometry.transforms import SE3, transform_boxes
 from labelformer_core.io.av2 import AV2Log, Cuboids, EgoPoses, LogWriter
+from labelformer_core.io.schemas import AUTO_LABEL_CATEGORY
 from labelformer_core.tracking.tracker import Track, TrackerConfig, track_objects
 from labelformer_core.tracks import TrackRow
-
-AUTO_LABEL_CATEGORY = "VEHICLE"
 
 
 def first_stage_tracks(
@@ -33,26 +33,45 @@ def tracks_to_cuboids(
     )  # fmt: skip
 
 
+def interior_points(row: TrackRow) -> np.ndarray:
+    """(M,) the number of the row's points of each frame inside that frame's (refined) 3D box. The
+    row holds the points of the initial box enlarged by 10 % in BEV: a refined box reaching past it
+    counts only those."""
+    off = row.points_offsets
+    return np.array(
+        [points_in_box_3d(row.points[off[i] : off[i + 1], :3], row.traj_boxes[i]).sum() for i in range(len(row.traj_boxes))],
+        dtype=np.int64,
+    )  # fmt: skip
+
+
 def track_rows_to_cuboids(rows: list[TrackRow], poses: EgoPoses, refiner: str) -> Cuboids:
-    """(Refined) track rows of one log -> AV2 cuboids, as ``tracks_to_cuboids``."""
+    """(Refined) track rows of one log -> AV2 cuboids, as ``tracks_to_cuboids``, with
+    ``num_interior_pts`` from the rows' points (``interior_points``)."""
     return _cuboids(
         [(r.track_id, r.timestamps_ns, transform_boxes(SE3.from_matrix(r.city_SE3_traj), r.traj_boxes), r.scores) for r in rows],
         poses,
         refiner,
+        [interior_points(r) for r in rows],
     )  # fmt: skip
 
 
 def _cuboids(
-    tracks: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]], poses: EgoPoses, refiner: str
+    tracks: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]],
+    poses: EgoPoses,
+    refiner: str,
+    interior: list[np.ndarray] | None = None,
 ) -> Cuboids:
-    """(track id, timestamps (M,), city boxes (M, 7), scores (M,)) per track -> ego-frame cuboids by time."""
-    rows_t, rows_u, rows_b, rows_s = [], [], [], []
-    for track_id, stamps, boxes, scores in tracks:
-        for t, b, s in zip(stamps, boxes, scores):
+    """(track id, timestamps (M,), city boxes (M, 7), scores (M,)) per track (and its (M,) interior
+    point counts; 0 without) -> ego-frame cuboids by time."""
+    rows_t, rows_u, rows_b, rows_s, rows_n = [], [], [], [], []
+    for k, (track_id, stamps, boxes, scores) in enumerate(tracks):
+        counts = np.zeros(len(stamps), np.int64) if interior is None else interior[k]
+        for t, b, s, n in zip(stamps, boxes, scores, counts):
             rows_t.append(int(t))
             rows_u.append(f"track-{int(track_id):05d}")
             rows_b.append(transform_boxes(poses.city_SE3_ego(int(t)).inverse(), b[None])[0])
             rows_s.append(float(s))
+            rows_n.append(int(n))
     order = np.argsort(np.asarray(rows_t, dtype=np.int64), kind="stable")
     n = len(rows_t)
     return Cuboids(
@@ -60,7 +79,7 @@ def _cuboids(
         track_uuid=np.asarray(rows_u, dtype=object)[order],
         category=np.full(n, AUTO_LABEL_CATEGORY, dtype=object),
         ego_boxes=np.asarray(rows_b).reshape(-1, 7)[order],
-        num_interior_pts=np.zeros(n, dtype=np.int64),
+        num_interior_pts=np.asarray(rows_n, dtype=np.int64)[order],
         score=np.asarray(rows_s, dtype=np.float64)[order],
         refiner=np.full(n, refiner, dtype=object),
     )

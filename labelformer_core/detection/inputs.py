@@ -14,7 +14,7 @@ import torch.nn.functional as F
 
 from labelformer_core.detection.pointpillars import REG_CHANNELS, DetectorConfig, crop_to_roi
 from labelformer_core.io.av2 import AV2Log, Cuboids
-from labelformer_core.io.schemas import VEHICLE_CATEGORIES
+from labelformer_core.io.schemas import AUTO_LABEL_CATEGORY, VEHICLE_CATEGORIES
 
 
 class SweepCache:
@@ -66,9 +66,11 @@ class Targets:
 
 
 def vehicle_boxes(cuboids: Cuboids, timestamp_ns: int, cfg: DetectorConfig) -> np.ndarray:
-    """Ground-truth vehicle boxes (ego frame) with at least one point, inside the region of interest."""
+    """Vehicle boxes (ego frame; ground truth or auto-labels) with at least one point, inside the
+    region of interest."""
     at = cuboids.at(timestamp_ns)
-    b = at.ego_boxes[np.isin(at.category, VEHICLE_CATEGORIES) & (at.num_interior_pts > 0)]
+    vehicle = np.isin(at.category, (*VEHICLE_CATEGORIES, AUTO_LABEL_CATEGORY))
+    b = at.ego_boxes[vehicle & (at.num_interior_pts > 0)]
     m = (
         (b[:, 0] >= cfg.roi_x_m[0])
         & (b[:, 0] < cfg.roi_x_m[1])

@@ -69,3 +69,4 @@ VEHICLE_CATEGORIES = (
     "MESSAGE_BOARD_TRAILER",
     "RAILED_VEHICLE",
 )
+AUTO_LABEL_CATEGORY = "VEHICLE"  # the category of every auto-label box: a vehicle of any of the above

@@ -14,8 +14,18 @@ from labelformer_core.detection.inputs import (
 )
 from labelformer_core.detection.pointpillars import WEAK, PointPillars
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
-from labelformer_core.first_stage import first_stage_tracks, sweep_poses, tracks_to_cuboids, write_auto_labels
+from labelformer_core.first_stage import (
+    first_stage_tracks,
+    interior_points,
+    sweep_poses,
+    track_rows_to_cuboids,
+    tracks_to_cuboids,
+    write_auto_labels,
+)
 from labelformer_core.io import AV2Log
+from labelformer_core.io.av2 import EgoPoses
+from labelformer_core.io.schemas import AUTO_LABEL_CATEGORY
+from labelformer_core.tracks import TrackRow
 from labelformer_core.sim import simulate_snippet
 
 SMALL = dataclasses.replace(WEAK, roi_x_m=(-30.0, 30.0), roi_y_m=(-20.0, 20.0))
@@ -54,3 +64,21 @@ def test_overfitted_detector_tracks_and_evaluates(tmp_path):
     assert report["overall"]["mean_iou"] > 0.4
     assert report["detection_ap"]["ap@0.5"] > 0.4
     assert np.isfinite(report["static"]["mean_iou"]) or report["static"]["n_tracks"] == 0
+
+
+def test_auto_labels_count_the_points_inside_each_frames_box():
+    """By hand: frame 0's box at the origin (4 x 2 x 1.5 m, yaw = pi/2: 4 m along y) holds 2 of its 3
+    points; frame 1's box, 10 m ahead, holds its only point; frame 2 has no points."""
+    boxes = np.array(
+        [[0, 0, 0, 4, 2, 1.5, np.pi / 2], [10, 0, 0, 4, 2, 1.5, np.pi / 2], [20, 0, 0, 4, 2, 1.5, 0]]
+    )
+    points = np.array(
+        [[0.0, 1.9, 0.0, 0], [0.9, 0.0, 0.7, 0], [1.5, 0.0, 0.0, 0], [10.0, -1.9, -0.7, 0]], np.float32
+    )  # (0, 1.9) inside along y; (0.9, 0) inside across; (1.5, 0) outside the 2 m width
+    row = TrackRow("log", 7, np.array([0, 100, 200]), boxes, np.eye(4), np.ones(3), points,
+                   np.array([0, 3, 4, 4]), "", np.full((3, 7), np.nan))  # fmt: skip
+    np.testing.assert_array_equal(interior_points(row), [2, 1, 0])
+    poses = EgoPoses(np.array([0, 100, 200]), np.tile([1.0, 0, 0, 0], (3, 1)), np.zeros((3, 3)))
+    cub = track_rows_to_cuboids([row], poses, "labelformer")
+    np.testing.assert_array_equal(cub.num_interior_pts, [2, 1, 0])
+    assert set(cub.category) == {AUTO_LABEL_CATEGORY}
