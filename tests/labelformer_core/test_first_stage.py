@@ -25,8 +25,8 @@ from labelformer_core.first_stage import (
 from labelformer_core.io import AV2Log
 from labelformer_core.io.av2 import EgoPoses
 from labelformer_core.io.schemas import AUTO_LABEL_CATEGORY
-from labelformer_core.tracks import TrackRow
 from labelformer_core.sim import simulate_snippet
+from labelformer_core.tracks import TrackRow
 
 SMALL = dataclasses.replace(WEAK, roi_x_m=(-30.0, 30.0), roi_y_m=(-20.0, 20.0))
 
