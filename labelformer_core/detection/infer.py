@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 import torch
 
@@ -13,22 +15,29 @@ from labelformer_core.tracking.tracker import FrameDetections
 
 
 @torch.inference_mode()
-def detect_log(model: PointPillars, log: AV2Log, cache: SweepCache | None = None) -> list[FrameDetections]:
-    """Per sweep of ``log``: the detections in the city frame (for the tracker)."""
+def detect_frames(
+    model: PointPillars, log: AV2Log, cache: SweepCache | None = None
+) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+    """Per sweep of ``log``, in time order: (timestamp_ns, ego-frame boxes (D, 7), scores (D,))."""
     model.eval()
     cfg = model.cfg
     cache = cache or SweepCache(log)
-    out = []
     stamps = log.lidar_timestamps_ns
     for f, ts in enumerate(stamps):
         pts = multi_frame_points(cache, f, cfg)
         heat, reg = model(pts, torch.zeros(len(pts), dtype=torch.long), 1)
         ((ego_boxes, scores),) = decode(heat, reg, cfg)
-        city = (
-            transform_boxes(log.poses.city_SE3_ego(int(ts)), ego_boxes)
-            if len(ego_boxes)
-            else np.zeros((0, 7))
-        )
-        out.append(FrameDetections(int(ts), city, scores))
         cache.drop_before(int(stamps[max(0, f - cfg.past_frames + 1)]))
-    return out
+        yield int(ts), ego_boxes, scores
+
+
+def detect_log(model: PointPillars, log: AV2Log, cache: SweepCache | None = None) -> list[FrameDetections]:
+    """Per sweep of ``log``: the detections in the city frame (for the tracker)."""
+    return [
+        FrameDetections(
+            ts,
+            transform_boxes(log.poses.city_SE3_ego(ts), ego_boxes) if len(ego_boxes) else np.zeros((0, 7)),
+            scores,
+        )
+        for ts, ego_boxes, scores in detect_frames(model, log, cache)
+    ]

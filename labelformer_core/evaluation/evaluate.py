@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from labelformer_core.detection.infer import detect_frames
+from labelformer_core.detection.pointpillars import PointPillars
 from labelformer_core.evaluation.metrics import detection_ap, is_static, summarize_tracks, track_iou
 from labelformer_core.geometry.transforms import transform_boxes
 from labelformer_core.io.av2 import AV2Log, Cuboids, list_logs
@@ -53,7 +55,7 @@ def evaluate_log(labels: Cuboids, truth_log: AV2Log, cfg: EvalConfig) -> LogResu
     if labels.score is None:
         raise ValueError(f"labels for {truth_log.log_id} have no 'score' column")
     gt_all = truth_log.annotations()
-    gt = gt_all.select(np.flatnonzero(np.isin(gt_all.category, VEHICLE_CATEGORIES)))
+    gt = _vehicles(gt_all)
     truth = GroundTruthFrames(gt.timestamp_ns, gt.track_uuid.astype(str), gt.ego_boxes)
     # city-frame ground-truth trajectories for the static / dynamic split
     city_of: dict[str, list[np.ndarray]] = {}
@@ -77,12 +79,37 @@ def evaluate_log(labels: Cuboids, truth_log: AV2Log, cfg: EvalConfig) -> LogResu
 
     frames = []
     for ts in np.unique(gt_all.timestamp_ns):
-        g = gt.at(int(ts))
-        g_keep = _in_roi(g.ego_boxes, cfg) & (g.num_interior_pts >= cfg.min_gt_points)
         d = labels.at(int(ts))
         d_keep = _in_roi(d.ego_boxes, cfg)
-        frames.append((d.ego_boxes[d_keep], d.score[d_keep], g.ego_boxes[g_keep]))
+        frames.append((d.ego_boxes[d_keep], d.score[d_keep], _ap_truth(gt, int(ts), cfg)))
     return LogResult(truth_log.log_id, np.array(ious), np.array(static, dtype=bool), fps, frames)
+
+
+def _vehicles(gt_all: Cuboids) -> Cuboids:
+    return gt_all.select(np.flatnonzero(np.isin(gt_all.category, VEHICLE_CATEGORIES)))
+
+
+def _ap_truth(vehicles: Cuboids, timestamp_ns: int, cfg: EvalConfig) -> np.ndarray:
+    """The ground-truth boxes AP counts at one timestamp: vehicles in the region with enough points."""
+    g = vehicles.at(timestamp_ns)
+    return g.ego_boxes[_in_roi(g.ego_boxes, cfg) & (g.num_interior_pts >= cfg.min_gt_points)]
+
+
+def evaluate_detector(detector: PointPillars, truth_root: str, cfg: EvalConfig = EvalConfig()) -> dict:
+    """Detection AP of ``detector`` run on every sweep of the labelled logs under ``truth_root``
+    (the downstream study's metric): {"ap@0.5", "ap@0.7", "ap@0.8", "mean_ap", "n_logs", "n_frames"}."""
+    log_ids = list_logs(truth_root)
+    if not log_ids:
+        raise AV2FormatError(truth_root, "no labelled logs found")
+    frames = []
+    for log_id in log_ids:
+        log = AV2Log.open(truth_root, log_id)
+        vehicles = _vehicles(log.annotations())
+        for ts, ego_boxes, scores in detect_frames(detector, log):
+            keep = _in_roi(ego_boxes, cfg)
+            frames.append((ego_boxes[keep], scores[keep], _ap_truth(vehicles, ts, cfg)))
+    logger.info("evaluated the detector on %d logs, %d frames", len(log_ids), len(frames))
+    return {**detection_ap(frames), "n_logs": len(log_ids), "n_frames": len(frames)}
 
 
 def _read_labels(labels_root: str, log_id: str) -> Cuboids:

@@ -13,7 +13,7 @@ from labelformer_core.detection.inputs import (
     vehicle_boxes,
 )
 from labelformer_core.detection.pointpillars import WEAK, PointPillars
-from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
+from labelformer_core.evaluation.evaluate import EvalConfig, evaluate, evaluate_detector
 from labelformer_core.first_stage import (
     first_stage_tracks,
     interior_points,
@@ -64,6 +64,14 @@ def test_overfitted_detector_tracks_and_evaluates(tmp_path):
     assert report["overall"]["mean_iou"] > 0.4
     assert report["detection_ap"]["ap@0.5"] > 0.4
     assert np.isfinite(report["static"]["mean_iou"]) or report["static"]["n_tracks"] == 0
+    # the detector's own AP (every sweep, no tracker): what the downstream study measures
+    ap = evaluate_detector(model, truth, EvalConfig(roi_x_m=SMALL.roi_x_m, roi_y_m=SMALL.roi_y_m))
+    assert ap["n_logs"] == 1 and ap["n_frames"] == len(log.lidar_timestamps_ns)
+    assert ap["ap@0.5"] > 0.4 and ap["ap@0.5"] >= ap["ap@0.7"] >= ap["ap@0.8"]
+    untrained = evaluate_detector(
+        PointPillars(SMALL), truth, EvalConfig(roi_x_m=SMALL.roi_x_m, roi_y_m=SMALL.roi_y_m)
+    )
+    assert untrained["mean_ap"] < ap["mean_ap"]
 
 
 def test_auto_labels_count_the_points_inside_each_frames_box():
