@@ -20,7 +20,7 @@ from labelformer_core.detection.pointpillars import (
     config_to_dict,
     detector_config,
 )
-from labelformer_core.detection.train import DetectorTrainConfig, train_detector
+from labelformer_core.detection.train import DetectorTrainConfig, TrainLog, train_detector
 from labelformer_core.io.av2 import list_logs
 from workflows.ray_env import RayConfig, absolute_url, init_ray
 from workflows.ray_train import TrainerResources, fit_and_export, prepare, resume_state, worker_report
@@ -29,10 +29,19 @@ logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
+class AutoLabelled:
+    """Unlabelled logs and their auto-labels, to train on as if they were labelled."""
+
+    logs: str = ""  # the raw logs (their sweeps)
+    labels: str = ""  # `labelformer autolabel` output for them (its annotations); its logs are used
+
+
+@dataclass(frozen=True)
 class TrainDetectorConfig:
-    """Train the multi-frame PointPillars detector on labelled AV2-layout logs."""
+    """Train the multi-frame PointPillars detector on labelled AV2-layout logs (and auto-labelled ones)."""
 
     data: tuple[str, ...] = ()  # folders of labelled logs
+    auto_labelled: tuple[AutoLabelled, ...] = ()
     detector: str = "weak"  # weak | strong
     out: str = "models/detector.pt"  # the exported weights (model + config only)
     name: str = "train-detector"
@@ -55,9 +64,18 @@ def _train_loop(config: dict) -> None:
 
 def run_train_detector(cfg: TrainDetectorConfig) -> Path:
     """Train, then export ``cfg.out`` (weights + config) from the final checkpoint."""
-    if not cfg.data:
-        raise ValueError("train-detector needs data=[<folder of labelled logs>, ...]")
-    logs = [(root, log_id) for root in map(absolute_url, cfg.data) for log_id in list_logs(root)]
+    if not cfg.data and not cfg.auto_labelled:
+        raise ValueError("train-detector needs data=[<folder of labelled logs>, ...] (or auto_labelled=...)")
+    logs = [TrainLog(root, log_id) for root in map(absolute_url, cfg.data) for log_id in list_logs(root)]
+    for auto in cfg.auto_labelled:
+        raw, labels = absolute_url(auto.logs), absolute_url(auto.labels)
+        have = set(list_logs(raw))
+        labelled = [
+            log_id for log_id in list_logs(labels) if log_id in have
+        ]  # failed snippets have no labels
+        if not labelled:
+            raise ValueError(f"no auto-labelled logs of {auto.logs} in {auto.labels}")
+        logs += [TrainLog(raw, log_id, labels) for log_id in labelled]
     if not logs:
         raise ValueError(f"no logs found in {list(cfg.data)}")
     init_ray(cfg.ray)

@@ -55,16 +55,28 @@ def _flip(points: torch.Tensor, boxes: np.ndarray) -> tuple[torch.Tensor, np.nda
     return p, b
 
 
+@dataclass(frozen=True)
+class TrainLog:
+    """One training log: its sweeps from ``root``; its boxes from its own annotations, or from the
+    same log id under ``labels_root`` (auto-labels: ``labelformer autolabel`` output)."""
+
+    root: str
+    log_id: str
+    labels_root: str = ""
+
+
 def iter_samples(
-    roots_and_logs: Sequence[tuple[str, str]],
+    logs: Sequence[TrainLog],
     det: DetectorConfig,
     cfg: DetectorTrainConfig,
     rng: np.random.Generator,
 ) -> Iterator[tuple[torch.Tensor, Targets]]:
-    for i in rng.permutation(len(roots_and_logs)):
-        root, log_id = roots_and_logs[i]
-        log = AV2Log.open(root, log_id)
-        cuboids = log.annotations()
+    for i in rng.permutation(len(logs)):
+        src = logs[i]
+        log = AV2Log.open(src.root, src.log_id)
+        cuboids = (
+            AV2Log.open(src.labels_root, src.log_id).annotations() if src.labels_root else log.annotations()
+        )
         cache = SweepCache(log)
         frames = np.arange(0, len(log.lidar_timestamps_ns), cfg.frame_stride)
         for f in rng.permutation(frames):
@@ -78,7 +90,7 @@ def iter_samples(
 
 def train_detector(
     model: PointPillars,
-    roots_and_logs: Sequence[tuple[str, str]],
+    logs: Sequence[TrainLog],
     cfg: DetectorTrainConfig,
     report: Callable[[dict, dict | None], None],
     state: dict | None = None,
@@ -86,15 +98,15 @@ def train_detector(
     """Train ``model`` (``report`` and ``state`` as in ``labelformer_core.training.TrainingRun``)."""
     det = getattr(model, "module", model).cfg
     frames_per_epoch = sum(
-        math.ceil(len(AV2Log.open(r, lid).lidar_timestamps_ns) / cfg.frame_stride)
-        for r, lid in roots_and_logs
+        math.ceil(len(AV2Log.open(src.root, src.log_id).lidar_timestamps_ns) / cfg.frame_stride)
+        for src in logs
     )
     settings = OptimSettings.of(cfg)
     total = cfg.max_steps or cfg.epochs * frames_per_epoch // cfg.batch_size
     run = TrainingRun(model, settings, total, report, config_to_dict(det), state)
     while run.epoch < cfg.epochs and not run.done:
         batch: list[tuple[torch.Tensor, Targets]] = []
-        for sample in iter_samples(roots_and_logs, det, cfg, np.random.default_rng([cfg.seed, run.epoch])):
+        for sample in iter_samples(logs, det, cfg, np.random.default_rng([cfg.seed, run.epoch])):
             batch.append(sample)
             if len(batch) < cfg.batch_size:
                 continue
