@@ -37,6 +37,7 @@ class FirstStageConfig:
     detector: str = "models/detector_urban.pt"
     threads_per_actor: int = 1
     track_rows: bool = False  # also write <output>/<log_id>/track_rows.feather
+    associate: bool = True  # track rows of labelled logs carry their associated ground truth
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     ray: RayConfig = field(default_factory=RayConfig)
 
@@ -58,7 +59,8 @@ class DetectAndTrack:
             cuboids = tracks_to_cuboids(tracks, log.poses)
             write_auto_labels(self.cfg.output, log.log_id, sweep_poses(log), cuboids)
             if self.cfg.track_rows:
-                truth = city_ground_truth(log, VEHICLE_CATEGORIES) if log.has_annotations else None
+                labelled = self.cfg.associate and log.has_annotations
+                truth = city_ground_truth(log, VEHICLE_CATEGORIES) if labelled else None
                 write_track_rows(
                     self.cfg.output, log.log_id, build_track_rows(log, tracks, SweepCache(log), truth)
                 )

@@ -20,4 +20,5 @@ def stored_report(path: Path, settings: dict) -> dict | None:
 
 def store_report(path: Path, settings: dict, report: dict) -> None:
     """Written whole, once the work is complete."""
+    path.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(str(path), json.dumps({"settings": settings, "report": report}, indent=1))

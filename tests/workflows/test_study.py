@@ -1,0 +1,73 @@
+"""labelformer study end to end on a tiny config: every step runs, the report has every row, a rerun
+reuses every step, and a changed setting redoes only the steps that depend on it."""
+
+import dataclasses
+import json
+
+import pytest
+
+from labelformer_core.detection.train import DetectorTrainConfig
+from labelformer_core.refinement.train import RefinerTrainConfig
+from tests.workflows.autolabel_inputs import DETECTOR
+from workflows.ray_train import TrainerResources
+from workflows.study import Labeller, StudyConfig, StudyData, run_study
+
+
+def _tiny(tmp_path, **changes) -> StudyConfig:
+    steps = DetectorTrainConfig(max_steps=2, epochs=1000, batch_size=1, warmup_steps=1, frame_stride=3)
+    settings = dict(
+        out=str(tmp_path / "study"),
+        report=str(tmp_path / "reports" / "downstream.md"),
+        data=StudyData(duration_s=1.0, labelled_train=1, labelled_val=1, unlabelled=3, seed=7),
+        first_stage_checkpoint=str(DETECTOR),  # a trained detector, so the tiny first stage finds tracks
+        labellers=(Labeller("none"), Labeller("labelformer", 2)),
+        refiner_train=RefinerTrainConfig(max_steps=2, warmup_steps=1, batch_size=4),
+        downstream_train=steps,
+        seeds=(0, 1),
+        resources=TrainerResources(threads=1),
+    )
+    return StudyConfig(**{**settings, **changes})
+
+
+def _mtimes(tmp_path) -> dict[str, int]:
+    return {p.name: p.stat().st_mtime_ns for p in (tmp_path / "study" / "steps").iterdir()}
+
+
+def test_tiny_study_end_to_end_and_rerun(local_ray, tmp_path):
+    cfg = _tiny(tmp_path)
+    report = run_study(cfg)
+    text = report.read_text()
+    for row in ("labelled only", "labelled + init (no refinement)", "labelled + LabelFormer"):
+        assert f"| {row} |" in text
+    data = json.loads(report.with_suffix(".json").read_text())
+    assert set(data["results"]) == {"labelled only", "none", "labelformer"}
+    for runs in data["results"].values():
+        assert len(runs) == 2 and all(0.0 <= r["ap@0.5"] <= 1.0 and r["n_frames"] == 10 for r in runs)
+    assert data["config"]["seeds"] == [0, 1] and set(data["label_quality"]) == {"none", "labelformer"}
+    assert data["label_quality"]["labelformer"]["overall"]["n_tracks"] > 0  # the labels were scored
+    mtimes = _mtimes(tmp_path)
+    assert len(mtimes) == 3 + 2 + 1 + 2 * 2 + 2 * 3 * 2  # simulate, first stages, refiner, labels, downstream
+
+    assert run_study(cfg).read_text() == text  # everything reused: the same report
+    assert _mtimes(tmp_path) == mtimes
+
+    # another evaluation region: only the evaluations are redone, no training, no labelling
+    wider = dataclasses.replace(cfg.eval, roi_x_m=(-50.0, 70.0))
+    run_study(_tiny(tmp_path, eval=wider))
+    changed = {name for name, t in _mtimes(tmp_path).items() if t != mtimes[name]}
+    assert changed == {"quality-none.json", "quality-labelformer.json"} | {
+        f"evaluate-downstream-{v}-seed{s}.json"
+        for v in ("labelled-only", "none", "labelformer")
+        for s in (0, 1)
+    }
+
+
+def test_bad_study_configs_are_clear_errors():
+    with pytest.raises(ValueError, match="at least one seed"):
+        StudyConfig(seeds=())
+    with pytest.raises(ValueError, match="each labeller once"):
+        StudyConfig(labellers=(Labeller("none"), Labeller("none")))
+    with pytest.raises(ValueError, match="needs max_steps"):
+        StudyConfig(labellers=(Labeller("labelformer", 0),))
+    with pytest.raises(ValueError, match="method"):
+        StudyConfig(labellers=(Labeller("pointrcnn", 5),))

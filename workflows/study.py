@@ -1,0 +1,311 @@
+"""``labelformer study``: do the auto-labels make a better detector? (paper §4, Table 4)
+
+Every step is one of the project's own jobs, run in order, each on the previous one's output:
+
+    simulate     a labelled train set, a held-back labelled validation set, an unlabelled set
+    train        the first-stage detector, then every refiner, on the labelled train set only
+    label        the unlabelled set: the first stage once (detect + track + group, as `labelformer
+                 autolabel` does), then each labeller refines its track rows ("none": the first
+                 stage's boxes). The annotations the simulator wrote for the unlabelled set are never
+                 read to label it; they only score the labels (the label-quality table)
+    downstream   the same detector architecture and schedule, for each seed, on the labelled set
+                 alone and on the labelled set + each labeller's auto-labelled set
+    evaluate     each downstream detector on the validation set: AP at BEV IoU 0.5 / 0.7 / 0.8, mean
+    report       ``report`` (markdown, Table 4's layout, mean +- std over seeds) and a JSON beside it
+                 with every per-seed number and the exact config
+
+Each finished step leaves ``<out>/steps/<step>.json`` with the settings it ran with (its upstream
+steps' settings included); a rerun reuses every step whose settings are unchanged, so a study cut
+short resumes at its first unfinished step and changing one labeller redoes only what depends on it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from labelformer_core.autolabel import file_digest
+from labelformer_core.config import to_dict
+from labelformer_core.detection.train import DetectorTrainConfig
+from labelformer_core.evaluation.evaluate import EvalConfig, evaluate, evaluate_detector
+from labelformer_core.io.fs import write_text_atomic
+from labelformer_core.refinement.refine import RefinerChoice
+from labelformer_core.refinement.train import RefinerTrainConfig
+from workflows.first_stage import FirstStageConfig, run_first_stage
+from workflows.ray_env import RayConfig
+from workflows.ray_train import TrainerResources
+from workflows.refine import RefineConfig, run_refine
+from workflows.simulate import SimulateConfig, run_simulate
+from workflows.study_results import store_report, stored_report
+from workflows.train_detector import AutoLabelled, TrainDetectorConfig, load_detector, run_train_detector
+from workflows.train_refiner import TrainRefinerConfig, run_train_refiner
+
+logger = logging.getLogger(__name__)
+
+AP_KEYS = ("ap@0.5", "ap@0.7", "ap@0.8", "mean_ap")
+LABELLED_ONLY = "labelled only"
+
+
+@dataclass(frozen=True)
+class StudyData:
+    """The simulated sets (``preset`` scenes, ``duration_s`` each); seeds never shared between sets."""
+
+    preset: str = "urban"
+    duration_s: float = 15.0
+    labelled_train: int = 20
+    labelled_val: int = 6
+    unlabelled: int = 60  # the paper: 150 labelled, 500 auto-labelled
+    seed: int = 0  # train: seed.., validation: seed + 10000.., unlabelled: seed + 20000..
+
+
+@dataclass(frozen=True)
+class Labeller:
+    """One way to label the unlabelled set: ``none`` (the first stage) or a refiner trained here."""
+
+    method: str = "labelformer"  # none | auto4d | 3dal | labelformer
+    max_steps: int = 0  # the refiner's training steps (the same training time for every refiner)
+    dynamic_only: bool = False  # 3dal: the dynamic branch alone (the paper's highway setting)
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """The downstream study: auto-label an unlabelled set with each labeller, train the detector on
+    labelled + auto-labelled data, and compare detection AP on held-back labelled data."""
+
+    out: str = "out/study"
+    report: str = "reports/downstream.md"
+    data: StudyData = field(default_factory=StudyData)
+    detector: str = "weak"  # the first-stage and the downstream detector's config
+    first_stage_checkpoint: str = ""  # "": train the first-stage detector on the labelled train set
+    first_stage_train: DetectorTrainConfig = field(
+        default_factory=lambda: DetectorTrainConfig(max_steps=1000)
+    )
+    labellers: tuple[Labeller, ...] = (
+        Labeller("none"),
+        Labeller("auto4d", 1000),
+        Labeller("3dal", 500),
+        Labeller("labelformer", 1000),
+    )
+    refiner_model: str = "cpu"
+    refiner_train: RefinerTrainConfig = field(default_factory=lambda: RefinerTrainConfig(lr=5e-4))
+    downstream_train: DetectorTrainConfig = field(
+        default_factory=lambda: DetectorTrainConfig(max_steps=1000, epochs=1000)
+    )  # max_steps, not epochs, ends every run: the same schedule whatever the data size
+    seeds: tuple[int, ...] = (0, 1, 2)
+    eval: EvalConfig = field(
+        default_factory=lambda: EvalConfig(roi_x_m=(-60.0, 80.0), roi_y_m=(-40.0, 40.0))
+    )  # the detector's region: the study compares detectors, not their range
+    resources: TrainerResources = field(default_factory=TrainerResources)
+    ray: RayConfig = field(default_factory=RayConfig)
+
+    def __post_init__(self) -> None:
+        if not self.seeds:
+            raise ValueError("study needs at least one seed")
+        methods = [lab.method for lab in self.labellers]
+        if len(set(methods)) != len(methods):
+            raise ValueError(f"each labeller once: got {methods}")
+        for lab in self.labellers:
+            RefinerChoice(lab.method)  # an unknown method fails here
+            if lab.method != "none" and lab.max_steps <= 0:
+                raise ValueError(f"labeller {lab.method} needs max_steps > 0")
+
+
+class Study:
+    """The steps of one study, in order; each reuses its stored result when its settings match."""
+
+    def __init__(self, cfg: StudyConfig) -> None:
+        self.cfg = cfg
+        self.out = Path(cfg.out).resolve()
+        self.steps = self.out / "steps"
+
+    def _once(self, name: str, settings: dict, make: Callable[[], dict]) -> dict:
+        marker = self.steps / f"{name}.json"
+        done = stored_report(marker, settings)
+        if done is not None:
+            logger.info("study: %s done before, reusing it", name)
+            return done
+        logger.info("study: %s", name)
+        result = make()
+        store_report(marker, settings, result)
+        return result
+
+    def simulate(self, name: str, count: int, seed: int) -> dict:
+        d = self.cfg.data
+        path = self.out / "data" / name
+        settings = {"preset": d.preset, "duration_s": d.duration_s, "count": count, "seed": seed}
+
+        def make() -> dict:
+            shutil.rmtree(path, ignore_errors=True)
+            cfg = SimulateConfig(out=str(path), preset=d.preset, num_snippets=count, seed=seed, duration_s=d.duration_s, ray=self.cfg.ray)  # fmt: skip
+            run_simulate(cfg)
+            return {"path": str(path)}
+
+        return {"settings": settings, **self._once(f"simulate-{name}", settings, make)}
+
+    def train_detector(self, name: str, settings: dict, train: DetectorTrainConfig, auto: tuple = ()) -> dict:
+        """A detector on the labelled train set (+ ``auto``: AutoLabelled sets), exported to models/."""
+        path = self.out / "models" / f"{name}.pt"
+        settings = {**settings, "detector": self.cfg.detector, "train": to_dict(train)}
+
+        def make() -> dict:
+            shutil.rmtree(
+                self.out / "runs" / name, ignore_errors=True
+            )  # never resume another run's checkpoint
+            run_train_detector(
+                TrainDetectorConfig(
+                    data=(settings["train_set"]["path"],), auto_labelled=auto, detector=self.cfg.detector,
+                    out=str(path), name=name, storage=str(self.out / "runs"), resources=self.cfg.resources,
+                    train=train, ray=self.cfg.ray,
+                )
+            )  # fmt: skip
+            return {"path": str(path), "digest": file_digest(path)}
+
+        return {"settings": settings, **self._once(f"train-{name}", settings, make)}
+
+    def first_stage(self, name: str, data: dict, detector: dict, labelled: bool) -> dict:
+        """Track rows of ``data`` (with their associated ground truth when ``labelled``)."""
+        path = self.out / "first_stage" / name
+        settings = {"data": data["settings"], "detector": detector["digest"], "labelled": labelled}
+
+        def make() -> dict:
+            shutil.rmtree(path, ignore_errors=True)
+            run_first_stage(FirstStageConfig(input=data["path"], output=str(path), detector=detector["path"], track_rows=True, associate=labelled, ray=self.cfg.ray))  # fmt: skip
+            return {"path": str(path)}
+
+        return {"settings": settings, **self._once(f"first-stage-{name}", settings, make)}
+
+    def train_refiner(self, lab: Labeller, tracks: dict) -> dict:
+        path = self.out / "models" / f"{lab.method}.pt"
+        train = dataclasses.replace(self.cfg.refiner_train, max_steps=lab.max_steps)
+        settings = {"tracks": tracks["settings"], "labeller": to_dict(lab), "model": self.cfg.refiner_model, "train": to_dict(train)}  # fmt: skip
+
+        def make() -> dict:
+            shutil.rmtree(self.out / "runs" / f"refiner-{lab.method}", ignore_errors=True)
+            run_train_refiner(
+                TrainRefinerConfig(
+                    data=(tracks["path"],), method=lab.method, model=self.cfg.refiner_model,
+                    dynamic_only=lab.dynamic_only, out=str(path), name=f"refiner-{lab.method}",
+                    storage=str(self.out / "runs"), resources=self.cfg.resources, train=train, ray=self.cfg.ray,
+                )
+            )  # fmt: skip
+            return {"path": str(path), "digest": file_digest(path)}
+
+        return {"settings": settings, **self._once(f"train-refiner-{lab.method}", settings, make)}
+
+    def label(self, lab: Labeller, tracks: dict, refiner: dict | None, unlabelled: dict) -> dict:
+        """The unlabelled set's auto-labels by ``lab``, and their quality against the simulator's truth."""
+        path = self.out / "labels" / lab.method
+        settings = {"tracks": tracks["settings"], "refiner": None if refiner is None else refiner["digest"]}
+
+        def make() -> dict:
+            shutil.rmtree(path, ignore_errors=True)
+            choice = RefinerChoice(lab.method, checkpoint="" if refiner is None else refiner["path"])
+            run_refine(RefineConfig(input=tracks["path"], output=str(path), refiner=choice, ray=self.cfg.ray))
+            return {"path": str(path)}
+
+        labels = {"settings": settings, **self._once(f"label-{lab.method}", settings, make)}
+        quality_settings = {"labels": settings, "eval": to_dict(self.cfg.eval)}
+        quality = self._once(f"quality-{lab.method}", quality_settings, lambda: evaluate(str(path), unlabelled["path"], self.cfg.eval))  # fmt: skip
+        return {**labels, "quality": quality}
+
+    def downstream(self, variant: str, seed: int, base: dict, labels: dict | None, unlabelled: dict, val: dict) -> dict:  # fmt: skip
+        """One downstream detector (labelled + ``labels``; labelled only when None) and its validation AP."""
+        name = f"downstream-{variant.replace(' ', '-')}-seed{seed}"
+        auto = () if labels is None else (AutoLabelled(logs=unlabelled["path"], labels=labels["path"]),)
+        settings = {**base, "labels": None if labels is None else labels["settings"], "seed": seed}
+        train = dataclasses.replace(self.cfg.downstream_train, seed=seed)
+        model = self.train_detector(name, settings, train, auto)
+        ap_settings = {"model": model["digest"], "val": val["settings"], "eval": to_dict(self.cfg.eval)}
+        return self._once(f"evaluate-{name}", ap_settings, lambda: evaluate_detector(load_detector(model["path"]), val["path"], self.cfg.eval))  # fmt: skip
+
+
+def run_study(cfg: StudyConfig) -> Path:
+    """The whole study; returns the report's path."""
+    study, d = Study(cfg), cfg.data
+    train_set = study.simulate("labelled-train", d.labelled_train, d.seed)
+    val = study.simulate("labelled-val", d.labelled_val, d.seed + 10_000)
+    unlabelled = study.simulate("unlabelled", d.unlabelled, d.seed + 20_000)
+    base = {"train_set": {"path": train_set["path"], **train_set["settings"]}}
+    if cfg.first_stage_checkpoint:
+        detector = {"path": cfg.first_stage_checkpoint, "digest": file_digest(cfg.first_stage_checkpoint)}
+    else:
+        detector = study.train_detector("first-stage-detector", base, cfg.first_stage_train)
+    train_tracks = study.first_stage("labelled-train", train_set, detector, labelled=True)
+    unlabelled_tracks = study.first_stage("unlabelled", unlabelled, detector, labelled=False)
+    labels = {}
+    for lab in cfg.labellers:
+        refiner = None if lab.method == "none" else study.train_refiner(lab, train_tracks)
+        labels[lab.method] = study.label(lab, unlabelled_tracks, refiner, unlabelled)
+    results: dict[str, list[dict]] = {LABELLED_ONLY: []}
+    for seed in cfg.seeds:
+        results[LABELLED_ONLY].append(study.downstream(LABELLED_ONLY, seed, base, None, unlabelled, val))
+        for method, lab in labels.items():
+            results.setdefault(method, []).append(study.downstream(method, seed, base, lab, unlabelled, val))
+    return write_report(cfg, results, {m: lab["quality"] for m, lab in labels.items()})
+
+
+def _mean_std(values: list[float]) -> tuple[float, float]:
+    v = np.asarray(values, dtype=np.float64)
+    return float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0
+
+
+NAMES = {"none": "init (no refinement)", "auto4d": "Auto4D", "3dal": "3DAL", "labelformer": "LabelFormer"}
+
+
+def write_report(cfg: StudyConfig, results: dict[str, list[dict]], quality: dict[str, dict]) -> Path:
+    """``cfg.report`` (markdown) and the JSON beside it."""
+    d = cfg.data
+    lines = [
+        "# Downstream study: a detector trained on labelled + auto-labelled data (paper Table 4)",
+        "",
+        f"Reproduce: `labelformer study` with this config (the JSON beside this file holds it whole). "
+        f"{d.labelled_train} labelled {d.preset} snippets for training (and for every refiner), "
+        f"{d.unlabelled} unlabelled snippets auto-labelled by each labeller, {d.labelled_val} held-back "
+        f"labelled snippets for evaluation, {d.duration_s:g} s each. The `{cfg.detector}` detector, "
+        f"{cfg.downstream_train.max_steps} steps, seeds {list(cfg.seeds)}: mean +- std (sample) over "
+        f"seeds. AP at BEV IoU, percent, in the detector's region {list(cfg.eval.roi_x_m)} x "
+        f"{list(cfg.eval.roi_y_m)} m.",
+        "",
+        "| training labels | AP@0.5 | AP@0.7 | AP@0.8 | mean AP | AP@0.7 vs labelled only |",
+        "|---|---|---|---|---|---|",
+    ]
+    base07 = _mean_std([r["ap@0.7"] for r in results[LABELLED_ONLY]])[0]
+    for variant, runs in results.items():
+        cells = []
+        for k in AP_KEYS:
+            m, s = _mean_std([r[k] for r in runs])
+            cells.append(f"{100 * m:.2f} +- {100 * s:.2f}")
+        name = LABELLED_ONLY if variant == LABELLED_ONLY else f"labelled + {NAMES.get(variant, variant)}"
+        delta = (
+            ""
+            if variant == LABELLED_ONLY
+            else f"{100 * (_mean_std([r['ap@0.7'] for r in runs])[0] - base07):+.2f}"
+        )
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {delta} |")
+    lines += [
+        "",
+        "## The auto-labels themselves, against the simulator's truth of the unlabelled set",
+        "",
+        "| labeller | tracks | mean IoU | RC@0.5 | RC@0.7 | RC@0.8 | label AP@0.7 |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for method, q in quality.items():
+        o = q["overall"]
+        lines.append(
+            f"| {NAMES.get(method, method)} | {o['n_tracks']} | {100 * o['mean_iou']:.2f} | {100 * o['rc@0.5']:.2f} | "
+            f"{100 * o['rc@0.7']:.2f} | {100 * o['rc@0.8']:.2f} | {100 * q['detection_ap']['ap@0.7']:.2f} |"
+        )  # fmt: skip
+    path = Path(cfg.report)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(str(path), "\n".join(lines) + "\n")
+    payload = {"config": to_dict(cfg), "results": results, "label_quality": quality}
+    write_text_atomic(str(path.with_suffix(".json")), json.dumps(payload, indent=1))
+    logger.info("study: wrote %s", path)
+    return path
