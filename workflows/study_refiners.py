@@ -133,7 +133,14 @@ def _tables(cfg: StudyRefinersConfig, results: dict, timing: dict) -> str:
     lines = [
         "# Refiners compared (paper Table 1, supp. Table 2, Fig. 3)",
         "",
-        f"Reproduce: `labelformer study-refiners` with `configs/study_refiners.yaml` (checkpoints from `{cfg.models_dir}/`).",
+        f"Reproduce: `labelformer study-refiners` with `configs/study_refiners.yaml` (checkpoints from `{cfg.models_dir}/`)",
+        "and, where they differ from its list, these settings (`settings=[...]`):",
+        "",
+        *(
+            f"- `{{domain: {s.domain}, detector: {s.detector}, val_tracks: {s.val_tracks}, truth: {s.truth}}}`"
+            for s in cfg.settings
+        ),
+        "",
         "Gain: mean IoU minus the initialisation's (points). Percentages.",
     ]
     for part in ("overall", "static", "dynamic"):
