@@ -47,6 +47,7 @@ def main() -> None:
     ap.add_argument("--detect-actors", type=int, default=1)
     ap.add_argument("--refine-actors", type=int, default=1)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--ray-only", action="store_true", help="skip the in-process reference run")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     ray_cfg = RayConfig()
@@ -61,7 +62,11 @@ def main() -> None:
     for run in ("in_process", "ray"):  # fresh outputs: a rerun must not skip committed snippets
         shutil.rmtree(f"{args.out}/{run}", ignore_errors=True)
     t0 = time.perf_counter()
-    ref = autolabel_in_process(dataclasses.replace(base, output=f"{args.out}/in_process"))
+    ref = (
+        []
+        if args.ray_only
+        else autolabel_in_process(dataclasses.replace(base, output=f"{args.out}/in_process"))
+    )
     t_ref = time.perf_counter() - t0
     t0 = time.perf_counter()
     init_ray(ray_cfg)  # started before the timed run; its start-up is reported on its own
@@ -69,13 +74,23 @@ def main() -> None:
     t0 = time.perf_counter()
     got = run_autolabel(dataclasses.replace(base, output=f"{args.out}/ray"))
     t_ray = time.perf_counter() - t0
-    print(f"{len(ref)} snippets of {args.duration_s:g} s")
-    print(f"in-process: {t_ref:.1f} s wall ({t_ref / len(ref):.2f} s per snippet); {per_stage(ref)}")
+    print(f"{len(got)} snippets of {args.duration_s:g} s")
+    if ref:
+        print(f"in-process: {t_ref:.1f} s wall ({t_ref / len(ref):.2f} s per snippet); {per_stage(ref)}")
     print(
         f"ray ({args.detect_actors} detect + {args.refine_actors} refine actors): {t_ray:.1f} s wall "
         f"({t_ray / len(got):.2f} s per snippet; Ray start-up {t_start:.1f} s more); {per_stage(got)}"
     )
-    print(f"ratio ray / in-process wall: {t_ray / t_ref:.3f}")
+    if ref:
+        print(f"ratio ray / in-process wall: {t_ray / t_ref:.3f}")
+        stage = {
+            k: np.mean([r[k] for r in got]) / np.mean([r[k] for r in ref])
+            for k in ("seconds_detect", "seconds_refine")
+        }
+        print(
+            "ratio ray / in-process per stage (the cost of running a stage in an actor beside the other): "
+            + ", ".join(f"{k.removeprefix('seconds_')} {v:.3f}" for k, v in stage.items())
+        )
 
 
 if __name__ == "__main__":
