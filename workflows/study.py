@@ -39,7 +39,7 @@ from labelformer_core.io.fs import write_text_atomic
 from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.refinement.train import RefinerTrainConfig
 from workflows.first_stage import FirstStageConfig, run_first_stage
-from workflows.ray_env import RayConfig
+from workflows.ray_env import RayConfig, absolute_url
 from workflows.ray_train import TrainerResources
 from workflows.refine import RefineConfig, run_refine
 from workflows.simulate import SimulateConfig, run_simulate
@@ -233,8 +233,9 @@ def run_study(cfg: StudyConfig) -> Path:
     val = study.simulate("labelled-val", d.labelled_val, d.seed + 10_000)
     unlabelled = study.simulate("unlabelled", d.unlabelled, d.seed + 20_000)
     base = {"train_set": {"path": train_set["path"], **train_set["settings"]}}
-    if cfg.first_stage_checkpoint:
-        detector = {"path": cfg.first_stage_checkpoint, "digest": file_digest(cfg.first_stage_checkpoint)}
+    if cfg.first_stage_checkpoint:  # absolute: Ray workers run in another directory
+        path = absolute_url(cfg.first_stage_checkpoint)
+        detector = {"path": path, "digest": file_digest(path)}
     else:
         detector = study.train_detector("first-stage-detector", base, cfg.first_stage_train)
     train_tracks = study.first_stage("labelled-train", train_set, detector, labelled=True)

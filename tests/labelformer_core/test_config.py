@@ -55,6 +55,7 @@ def test_every_shipped_config_loads():
     from workflows.first_stage import FirstStageConfig
     from workflows.refine import RefineConfig
     from workflows.simulate import SimulateConfig
+    from workflows.study import StudyConfig
     from workflows.study_ablations import StudyAblationsConfig
     from workflows.study_refiners import StudyRefinersConfig
     from workflows.train_detector import TrainDetectorConfig
@@ -70,6 +71,8 @@ def test_every_shipped_config_loads():
         "study_ablations": StudyAblationsConfig,
         "study_refiners": StudyRefinersConfig,
         "autolabel": AutolabelConfig,
+        "study": StudyConfig,
+        "study_small": StudyConfig,
     }
     assert {p.stem for p in CONFIG_DIR.glob("*.yaml")} == set(pairs)
     for name, cls in pairs.items():
