@@ -42,26 +42,41 @@ def _children() -> dict[int, list[int]]:
     return tree
 
 
-def tree_memory_mb(root_pid: int) -> tuple[float, float]:
-    """(PSS, RSS) in MB summed over ``root_pid`` and all its descendants."""
-    tree, todo, pss, rss = _children(), [root_pid], 0.0, 0.0
+def _pss_mb(pid: int) -> tuple[float, float, float]:
+    """(PSS, PSS of Ray's shared-memory object store mapping, RSS) of one process, in MB."""
+    pss = store = rss = 0.0
+    in_store = False
+    for line in Path(f"/proc/{pid}/smaps").read_text().splitlines():
+        if line[:1] in "0123456789abcdef" and "-" in line.split(" ", 1)[0]:  # a mapping's header
+            in_store = "/dev/shm/plasma" in line
+        elif line.startswith("Pss:"):
+            kb = int(line.split()[1]) / 1024
+            pss += kb
+            store += kb if in_store else 0.0
+        elif line.startswith("Rss:"):
+            rss += int(line.split()[1]) / 1024
+    return pss, store, rss
+
+
+def tree_memory_mb(root_pid: int) -> tuple[float, float, float]:
+    """(PSS, object-store PSS, RSS) in MB summed over ``root_pid`` and all its descendants."""
+    tree, todo, total = _children(), [root_pid], [0.0, 0.0, 0.0]
     while todo:
         pid = todo.pop()
         todo.extend(tree.get(pid, []))
         try:
-            for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
-                if line.startswith("Pss:"):
-                    pss += int(line.split()[1]) / 1024
-                elif line.startswith("Rss:"):
-                    rss += int(line.split()[1]) / 1024
-        except OSError:  # the process ended meanwhile
+            for k, v in enumerate(_pss_mb(pid)):
+                total[k] += v
+        except (OSError, ValueError, IndexError):  # the process ended meanwhile
             continue
-    return pss, rss
+    return total[0], total[1], total[2]
 
 
 def run_job(args: list[str], cores: set[int] | None) -> dict:
-    """Run ``labelformer autolabel args`` (optionally pinned to ``cores``), sampling its tree's memory."""
-    peak = [0.0, 0.0]
+    """Run ``labelformer autolabel args`` (optionally pinned to ``cores``), sampling its tree's memory
+    every 0.5 s. Besides the peaks, the peak PSS of the run's second half against its first: a job
+    that keeps per-snippet state grows through the run, a bounded one levels off."""
+    samples: list[tuple[float, float, float, float]] = []  # (t, PSS, store PSS, RSS)
     t0 = time.perf_counter()
     proc = subprocess.Popen(
         [sys.executable, "-m", "jobs.autolabel", "--log-level", "WARNING", *args],
@@ -73,8 +88,7 @@ def run_job(args: list[str], cores: set[int] | None) -> dict:
 
     def sample() -> None:
         while proc.poll() is None:
-            pss, rss = tree_memory_mb(proc.pid)
-            peak[0], peak[1] = max(peak[0], pss), max(peak[1], rss)
+            samples.append((time.perf_counter() - t0, *tree_memory_mb(proc.pid)))
             time.sleep(0.5)
 
     sampler = threading.Thread(target=sample, daemon=True)
@@ -84,7 +98,16 @@ def run_job(args: list[str], cores: set[int] | None) -> dict:
     sampler.join()
     if proc.returncode != 0:
         raise RuntimeError(f"autolabel {' '.join(args)} exited {proc.returncode}:\n{err[-3000:]}")
-    return {"wall_s": wall, "peak_pss_mb": peak[0], "peak_rss_mb": peak[1]}
+    first = [s[1] for s in samples if s[0] < wall / 2] or [0.0]
+    second = [s[1] for s in samples if s[0] >= wall / 2] or [0.0]
+    return {
+        "wall_s": wall,
+        "peak_pss_mb": max(s[1] for s in samples),
+        "peak_store_pss_mb": max(s[2] for s in samples),
+        "peak_private_pss_mb": max(s[1] - s[2] for s in samples),
+        "peak_rss_mb": max(s[3] for s in samples),
+        "half_ratio": max(second) / max(max(first), 1e-9),
+    }
 
 
 def subset(root: Path, logs: list[str], n: int) -> Path:
@@ -121,14 +144,18 @@ def main() -> None:
         print(
             f"{n} snippets of {args.duration_s:g} s: {r['wall_s']:.1f} s wall, "
             f"{n / r['wall_s'] * 60:.1f} snippets/min, peak PSS {r['peak_pss_mb']:.0f} MB "
-            f"(RSS {r['peak_rss_mb']:.0f} MB)",
+            f"(object store {r['peak_store_pss_mb']:.0f} MB, the rest {r['peak_private_pss_mb']:.0f} MB; "
+            f"RSS {r['peak_rss_mb']:.0f} MB); peak PSS second half / first half of the run "
+            f"{r['half_ratio']:.3f}",
             flush=True,
         )
     lo, hi = min(args.sizes), max(args.sizes)
     if lo != hi:
         print(
             f"peak PSS ratio {hi}/{lo}: {results[hi]['peak_pss_mb'] / results[lo]['peak_pss_mb']:.3f} "
-            f"(RSS {results[hi]['peak_rss_mb'] / results[lo]['peak_rss_mb']:.3f})"
+            f"(without the object store "
+            f"{results[hi]['peak_private_pss_mb'] / results[lo]['peak_private_pss_mb']:.3f}; "
+            f"RSS {results[hi]['peak_rss_mb'] / results[lo]['peak_rss_mb']:.3f})"
         )
     walls = {}
     for w in args.workers:
