@@ -7,12 +7,15 @@ report: reports/downstream.md
 data: {preset: urban, duration_s: 15.0, labelled_train: 8, labelled_val: 4, unlabelled: 24, seed: 0}
 detector: weak
 first_stage_train: {max_steps: 600, epochs: 1000}
-# the same training time for every refiner: LabelFormer 600 steps x ~0.9 s; Auto4D 325 size + 325
-# motion steps (0.21 + 1.45 s); 3DAL 200 static + 200 dynamic steps
+# the same training time for every refiner, the rule of the shipped urban baselines (models/3dal_urban.md):
+# per-step costs from `python benchmarks/refiner_train_step.py out/fs/urban-train-weak --steps 20 --warmup 5`,
+# LabelFormer 1.51 s, Auto4D 0.12 (size) + 3.71 (motion) s, 3DAL 0.57 (static) + 5.46 (dynamic) s, so
+# LabelFormer's 600 steps (906 s) buy Auto4D 236 + 236 steps and 3DAL 150 + 150 (a method's steps are
+# split evenly between its stages)
 labellers:
   - {method: none}
-  - {method: auto4d, max_steps: 650}
-  - {method: 3dal, max_steps: 400}
+  - {method: auto4d, max_steps: 472}
+  - {method: 3dal, max_steps: 300}
   - {method: labelformer, max_steps: 600}
 refiner_model: cpu
 refiner_train: {lr: 0.0005}
