@@ -8,7 +8,9 @@ sweeps each), then runs the job as a subprocess on the first N of them for each 
 memory of the whole process tree (driver, GCS, raylet, every worker) every 0.5 s. Memory is the
 sum of PSS (proportional set size: a page shared by k processes counts 1/k to each, so Ray's
 shared-memory object store is counted once), and RSS beside it. Prints snippets per minute, peak
-PSS / RSS, the ratio peak(largest) / peak(smallest) (target <= 1.2: nothing kept per snippet), and
+PSS (split into the object store's mapping, which fills up to its cap, and the rest) / RSS, the peak
+PSS of each run's second half over its first (> 1: memory still growing at the end), the ratio
+peak(largest) / peak(smallest) (target <= 1.2: nothing kept per snippet), and
 for ``--workers``: the job on w cores (CPU affinity {0..w-1}, ``ray.num_cpus=w``, w detect actors
 and one refine actor: detection is the larger stage) on the smallest N, 1 against 2 (target ratio
 >= 1.8).
