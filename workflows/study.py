@@ -25,6 +25,7 @@ import dataclasses
 import json
 import logging
 import shutil
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,7 +44,7 @@ from workflows.ray_env import RayConfig, absolute_url
 from workflows.ray_train import TrainerResources
 from workflows.refine import RefineConfig, run_refine
 from workflows.simulate import SimulateConfig, run_simulate
-from workflows.study_results import store_report, stored_report
+from workflows.study_results import store_report, stored_report, stored_seconds
 from workflows.train_detector import AutoLabelled, TrainDetectorConfig, load_detector, run_train_detector
 from workflows.train_refiner import TrainRefinerConfig, run_train_refiner
 
@@ -124,16 +125,21 @@ class Study:
         self.cfg = cfg
         self.out = Path(cfg.out).resolve()
         self.steps = self.out / "steps"
+        self.seconds: dict[str, float | None] = {}  # step -> its wall time (when it ran, or before)
 
     def _once(self, name: str, settings: dict, make: Callable[[], dict]) -> dict:
         marker = self.steps / f"{name}.json"
         done = stored_report(marker, settings)
         if done is not None:
             logger.info("study: %s done before, reusing it", name)
+            self.seconds[name] = stored_seconds(marker)
             return done
         logger.info("study: %s", name)
+        t0 = time.perf_counter()
         result = make()
-        store_report(marker, settings, result)
+        self.seconds[name] = time.perf_counter() - t0
+        store_report(marker, settings, result, self.seconds[name])
+        logger.info("study: %s took %.0f s", name, self.seconds[name])
         return result
 
     def simulate(self, name: str, count: int, seed: int) -> dict:
@@ -249,7 +255,7 @@ def run_study(cfg: StudyConfig) -> Path:
         results[LABELLED_ONLY].append(study.downstream(LABELLED_ONLY, seed, base, None, unlabelled, val))
         for method, lab in labels.items():
             results.setdefault(method, []).append(study.downstream(method, seed, base, lab, unlabelled, val))
-    return write_report(cfg, results, {m: lab["quality"] for m, lab in labels.items()})
+    return write_report(cfg, results, {m: lab["quality"] for m, lab in labels.items()}, study.seconds)
 
 
 def _mean_std(values: list[float]) -> tuple[float, float]:
@@ -260,8 +266,13 @@ def _mean_std(values: list[float]) -> tuple[float, float]:
 NAMES = {"none": "init (no refinement)", "auto4d": "Auto4D", "3dal": "3DAL", "labelformer": "LabelFormer"}
 
 
-def write_report(cfg: StudyConfig, results: dict[str, list[dict]], quality: dict[str, dict]) -> Path:
-    """``cfg.report`` (markdown) and the JSON beside it."""
+def write_report(
+    cfg: StudyConfig,
+    results: dict[str, list[dict]],
+    quality: dict[str, dict],
+    seconds: dict[str, float | None],
+) -> Path:
+    """``cfg.report`` (markdown) and the JSON beside it (``seconds``: each step's wall time)."""
     d = cfg.data
     lines = [
         "# Downstream study: a detector trained on labelled + auto-labelled data (paper Table 4)",
@@ -303,10 +314,19 @@ def write_report(cfg: StudyConfig, results: dict[str, list[dict]], quality: dict
             f"| {NAMES.get(method, method)} | {o['n_tracks']} | {100 * o['mean_iou']:.2f} | {100 * o['rc@0.5']:.2f} | "
             f"{100 * o['rc@0.7']:.2f} | {100 * o['rc@0.8']:.2f} | {100 * q['detection_ap']['ap@0.7']:.2f} |"
         )  # fmt: skip
+    known = [s for s in seconds.values() if s is not None]
+    lines += [
+        "",
+        f"## Wall time per step: {sum(known) / 60:.1f} min in all",
+        "",
+        "| step | min |",
+        "|---|---|",
+    ]
+    lines += [f"| {name} | {'' if s is None else f'{s / 60:.1f}'} |" for name, s in seconds.items()]
     path = Path(cfg.report)
     path.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(str(path), "\n".join(lines) + "\n")
-    payload = {"config": to_dict(cfg), "results": results, "label_quality": quality}
+    payload = {"config": to_dict(cfg), "results": results, "label_quality": quality, "seconds": seconds}
     write_text_atomic(str(path.with_suffix(".json")), json.dumps(payload, indent=1))
     logger.info("study: wrote %s", path)
     return path

@@ -18,7 +18,13 @@ def stored_report(path: Path, settings: dict) -> dict | None:
     return done["report"] if done.get("settings") == settings else None
 
 
-def store_report(path: Path, settings: dict, report: dict) -> None:
-    """Written whole, once the work is complete."""
+def stored_seconds(path: Path) -> float | None:
+    """How long the stored work took (None: not recorded)."""
+    return json.loads(path.read_text()).get("seconds") if path.exists() else None
+
+
+def store_report(path: Path, settings: dict, report: dict, seconds: float | None = None) -> None:
+    """Written whole, once the work is complete (with the wall time it took, when given)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(str(path), json.dumps({"settings": settings, "report": report}, indent=1))
+    done = {"settings": settings, "report": report, **({} if seconds is None else {"seconds": seconds})}
+    write_text_atomic(str(path), json.dumps(done, indent=1))

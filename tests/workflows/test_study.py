@@ -47,6 +47,8 @@ def test_tiny_study_end_to_end_and_rerun(local_ray, tmp_path):
     assert data["label_quality"]["labelformer"]["overall"]["n_tracks"] > 0  # the labels were scored
     mtimes = _mtimes(tmp_path)
     assert len(mtimes) == 3 + 2 + 1 + 2 * 2 + 2 * 3 * 2  # simulate, first stages, refiner, labels, downstream
+    assert set(data["seconds"]) == {p.removesuffix(".json") for p in mtimes}  # every step timed
+    assert all(s > 0 for s in data["seconds"].values()) and "## Wall time per step" in text
 
     assert run_study(cfg).read_text() == text  # everything reused: the same report
     assert _mtimes(tmp_path) == mtimes
