@@ -263,6 +263,18 @@ def _mean_std(values: list[float]) -> tuple[float, float]:
     return float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0
 
 
+def _cell(values: list[float]) -> str:
+    m, s = _mean_std(values)
+    return f"{100 * m:.2f} +- {100 * s:.2f}"
+
+
+def paired_differences(results: dict[str, list[dict]], a: str, b: str, key: str = "ap@0.7") -> list[float]:
+    """Per seed, ``a``'s ``key`` minus ``b``'s (both rows hold one result per seed, in seed order)."""
+    if len(results[a]) != len(results[b]):
+        raise ValueError(f"{a} has {len(results[a])} seeds, {b} {len(results[b])}")
+    return [ra[key] - rb[key] for ra, rb in zip(results[a], results[b])]
+
+
 NAMES = {"none": "init (no refinement)", "auto4d": "Auto4D", "3dal": "3DAL", "labelformer": "LabelFormer"}
 
 
@@ -285,22 +297,31 @@ def write_report(
         f"seeds. AP at BEV IoU, percent, in the detector's region {list(cfg.eval.roi_x_m)} x "
         f"{list(cfg.eval.roi_y_m)} m.",
         "",
-        "| training labels | AP@0.5 | AP@0.7 | AP@0.8 | mean AP | AP@0.7 vs labelled only |",
+        "| training labels | AP@0.5 | AP@0.7 | AP@0.8 | mean AP | AP@0.7 - labelled only, per seed |",
         "|---|---|---|---|---|---|",
     ]
-    base07 = _mean_std([r["ap@0.7"] for r in results[LABELLED_ONLY]])[0]
     for variant, runs in results.items():
-        cells = []
-        for k in AP_KEYS:
-            m, s = _mean_std([r[k] for r in runs])
-            cells.append(f"{100 * m:.2f} +- {100 * s:.2f}")
+        cells = [_cell([r[k] for r in runs]) for k in AP_KEYS]
         name = LABELLED_ONLY if variant == LABELLED_ONLY else f"labelled + {NAMES.get(variant, variant)}"
-        delta = (
-            ""
-            if variant == LABELLED_ONLY
-            else f"{100 * (_mean_std([r['ap@0.7'] for r in runs])[0] - base07):+.2f}"
-        )
+        delta = "" if variant == LABELLED_ONLY else _cell(paired_differences(results, variant, LABELLED_ONLY))
         lines.append(f"| {name} | " + " | ".join(cells) + f" | {delta} |")
+    if "labelformer" in results:
+        others = [v for v in results if v not in ("labelformer", LABELLED_ONLY)]
+        lines += [
+            "",
+            "Paired by seed (the same seed trains every row, so the difference of each seed's pair cancels "
+            "what the seeds share): LabelFormer's AP@0.7 minus each other row's, mean +- std over seeds; "
+            "a difference is beyond the seed noise when its mean exceeds twice its std.",
+            "",
+            "| LabelFormer minus | AP@0.7 | mean AP | beyond the noise (AP@0.7) |",
+            "|---|---|---|---|",
+        ]
+        for other in [LABELLED_ONLY, *others]:
+            d07 = paired_differences(results, "labelformer", other)
+            dmean = paired_differences(results, "labelformer", other, "mean_ap")
+            m, s = _mean_std(d07)
+            name = other if other == LABELLED_ONLY else f"labelled + {NAMES.get(other, other)}"
+            lines.append(f"| {name} | {_cell(d07)} | {_cell(dmean)} | {'yes' if abs(m) > 2 * s else 'no'} |")
     lines += [
         "",
         "## The auto-labels themselves, against the simulator's truth of the unlabelled set",

@@ -1,0 +1,42 @@
+"""The downstream report's arithmetic on hand-built per-seed results: cells are mean +- sample std,
+and LabelFormer is compared to each row seed by seed."""
+
+import json
+
+import pytest
+
+from workflows.study import LABELLED_ONLY, StudyConfig, paired_differences, write_report
+
+
+def _ap(ap07: float, mean_ap: float = 0.5) -> dict:
+    return {"ap@0.5": 0.6, "ap@0.7": ap07, "ap@0.8": 0.2, "mean_ap": mean_ap}
+
+
+RESULTS = {
+    LABELLED_ONLY: [_ap(0.30), _ap(0.40), _ap(0.35)],
+    "none": [_ap(0.31), _ap(0.39), _ap(0.36)],
+    "labelformer": [_ap(0.33), _ap(0.43), _ap(0.38)],  # +0.03 on every seed: noise-free
+}
+
+
+def test_paired_differences_by_seed():
+    assert paired_differences(RESULTS, "labelformer", LABELLED_ONLY) == pytest.approx([0.03, 0.03, 0.03])
+    assert paired_differences(RESULTS, "labelformer", "none") == pytest.approx([0.02, 0.04, 0.02])
+    with pytest.raises(ValueError, match="seeds"):
+        paired_differences({"a": [_ap(0.1)], "b": [_ap(0.1), _ap(0.2)]}, "a", "b")
+
+
+def test_report_cells_and_verdicts(tmp_path):
+    cfg = StudyConfig(out=str(tmp_path / "study"), report=str(tmp_path / "downstream.md"))
+    quality = {m: {"overall": {"n_tracks": 3, "mean_iou": 0.6, "rc@0.5": 0.8, "rc@0.7": 0.5, "rc@0.8": 0.1},
+                   "detection_ap": {"ap@0.7": 0.4}} for m in ("none", "labelformer")}  # fmt: skip
+    text = write_report(cfg, RESULTS, quality, {"simulate-unlabelled": 120.0, "label-none": None}).read_text()
+    # labelled only AP@0.7: mean 35.00, sample std 5.00 (values 30, 40, 35)
+    assert "| labelled only | 60.00 +- 0.00 | 35.00 +- 5.00 |" in text
+    # LabelFormer - labelled only: +3 on each seed, std 0: beyond the noise, though the cells' stds are 5
+    assert "| labelled only | 3.00 +- 0.00 | 0.00 +- 0.00 | yes |" in text
+    # LabelFormer - init: 2, 4, 2 -> mean 2.67, std 1.15: 2.67 > 2.31, beyond
+    assert "| labelled + init (no refinement) | 2.67 +- 1.15 | 0.00 +- 0.00 | yes |" in text
+    assert "## Wall time per step: 2.0 min in all" in text
+    saved = json.loads((tmp_path / "downstream.json").read_text())
+    assert saved["results"]["labelformer"][1]["ap@0.7"] == 0.43
