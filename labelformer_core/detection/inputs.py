@@ -28,9 +28,11 @@ class SweepCache:
     def get(self, timestamp_ns: int) -> np.ndarray:
         if timestamp_ns not in self._sweeps:
             s = self.log.sweep(timestamp_ns)
-            intensity = s.intensity.astype(np.float32) / 255.0
-            offset_s = s.offset_ns.astype(np.float64) * 1e-9
-            self._sweeps[timestamp_ns] = np.c_[s.xyz_m, intensity, offset_s].astype(np.float32)
+            pts = np.empty((len(s.xyz_m), 5), dtype=np.float32)  # filled column by column: no temporaries
+            pts[:, :3] = s.xyz_m
+            pts[:, 3] = s.intensity.astype(np.float32) / 255.0
+            pts[:, 4] = s.offset_ns.astype(np.float64) * 1e-9
+            self._sweeps[timestamp_ns] = pts
         return self._sweeps[timestamp_ns]
 
     def drop_before(self, timestamp_ns: int) -> None:
@@ -44,18 +46,20 @@ def multi_frame_points(cache: SweepCache, frame: int, cfg: DetectorConfig) -> to
     stamps = cache.log.lidar_timestamps_ns
     t0 = int(stamps[frame])
     ego_SE3_city = cache.log.poses.city_SE3_ego(t0).inverse()
-    parts = []
-    for j in range(max(0, frame - cfg.past_frames), min(len(stamps), frame + cfg.future_frames + 1)):
-        tj = int(stamps[j])
-        pts = cache.get(tj)
-        if j != frame:
-            pts = pts[:: cfg.context_stride]
-            xyz = ego_SE3_city.compose(cache.log.poses.city_SE3_ego(tj)).transform_points(pts[:, :3])
+    window = range(max(0, frame - cfg.past_frames), min(len(stamps), frame + cfg.future_frames + 1))
+    sweeps = [cache.get(int(stamps[j]))[:: 1 if j == frame else cfg.context_stride] for j in window]
+    out = np.empty((sum(len(s) for s in sweeps), 5), dtype=np.float32)  # written in place, part by part
+    start = 0
+    for j, pts in zip(window, sweeps):
+        tj, part = int(stamps[j]), out[start : start + len(pts)]
+        if j == frame:
+            part[:, :3] = pts[:, :3]
         else:
-            xyz = pts[:, :3]
-        dt = np.full((len(pts), 1), (tj - t0) * 1e-9, dtype=np.float32)
-        parts.append(np.c_[xyz.astype(np.float32), pts[:, 3:4], dt])
-    return crop_to_roi(torch.from_numpy(np.concatenate(parts)), cfg)
+            part[:, :3] = ego_SE3_city.compose(cache.log.poses.city_SE3_ego(tj)).transform_points(pts[:, :3])
+        part[:, 3] = pts[:, 3]
+        part[:, 4] = np.float32((tj - t0) * 1e-9)
+        start += len(pts)
+    return crop_to_roi(torch.from_numpy(out), cfg)
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from labelformer_core.detection.inputs import (
     vehicle_boxes,
 )
 from labelformer_core.detection.pointpillars import (
+    EVAL_CHUNK_POINTS,
     WEAK,
     PointPillars,
     config_from_dict,
@@ -143,16 +144,21 @@ def _randomise_batchnorm(model: torch.nn.Module) -> None:
             m.bias.data.copy_(torch.randn(m.num_features, generator=g))
 
 
-def test_eval_pillar_features_match_the_per_point_formula():
-    """The eval path (BN folded, pillar-centre terms per cell) equals ReLU(BN(Linear([p, |dt|, p_xy - c]))) maxed per pillar."""
+@pytest.mark.parametrize("frozen", [False, True])
+@pytest.mark.parametrize("n_points", [3000, 2 * EVAL_CHUNK_POINTS + 17])  # one chunk; three, the last short
+def test_eval_pillar_features_match_the_per_point_formula(n_points, frozen):
+    """The eval path (BN folded, pillar-centre terms per cell, points in chunks; the terms precomputed
+    when frozen) equals ReLU(BN(Linear([p, |dt|, p_xy - c]))) maxed per pillar."""
     model = PointPillars(SMALL)
     _randomise_batchnorm(model)
     pfn = model.pfn.eval()
+    if frozen:
+        pfn.freeze()
     g = torch.Generator().manual_seed(1)
-    pts = torch.rand(3000, 5, generator=g) * torch.tensor([50.0, 30.0, 3.0, 1.0, 0.4]) - torch.tensor(
+    pts = torch.rand(n_points, 5, generator=g) * torch.tensor([50.0, 30.0, 3.0, 1.0, 0.4]) - torch.tensor(
         [25.0, 15.0, 1.0, 0.0, 0.2]
     )
-    idx = torch.randint(0, 2, (3000,), generator=g)
+    idx = torch.randint(0, 2, (n_points,), generator=g)
     h, w = SMALL.grid_hw
     ix = torch.floor((pts[:, 0] - SMALL.roi_x_m[0]) / SMALL.pillar_m).long()
     iy = torch.floor((pts[:, 1] - SMALL.roi_y_m[0]) / SMALL.pillar_m).long()
