@@ -10,7 +10,8 @@ sum of PSS (proportional set size: a page shared by k processes counts 1/k to ea
 shared-memory object store is counted once), and RSS beside it. Prints snippets per minute, peak
 PSS (split into the object store's mapping, which fills up to its cap, and the rest) / RSS, the peak
 PSS of each run's second half over its first (> 1: memory still growing at the end), the ratio
-peak(largest) / peak(smallest) (target <= 1.2: nothing kept per snippet), and
+peak(largest) / peak(smallest) (target <= 1.2: nothing kept per snippet), each kind of process's
+own peak PSS (the driver, each actor class, raylet, ...: which one grows with the run), and
 for ``--workers``: the job on w cores (CPU affinity {0..w-1}, ``ray.num_cpus=w``, w detect actors
 and one refine actor: detection is the larger stage) on the smallest N, 1 against 2 (target ratio
 >= 1.8).
@@ -60,18 +61,31 @@ def _pss_mb(pid: int) -> tuple[float, float, float]:
     return pss, store, rss
 
 
-def tree_memory_mb(root_pid: int) -> tuple[float, float, float]:
-    """(PSS, object-store PSS, RSS) in MB summed over ``root_pid`` and all its descendants."""
-    tree, todo, total = _children(), [root_pid], [0.0, 0.0, 0.0]
+def _role(pid: int, root_pid: int) -> str:
+    """What a process of the tree is: the job's driver, a Ray worker by its title (``ray::...``, an
+    actor's class), or the program's name (raylet, gcs_server, ...)."""
+    if pid == root_pid:
+        return "driver"
+    argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    name = argv[0].decode(errors="replace")
+    return name.split()[0][:48] if name.startswith("ray::") else Path(name).name[:48]
+
+
+def tree_memory_mb(root_pid: int) -> tuple[float, float, float, dict[str, float]]:
+    """(PSS, object-store PSS, RSS) in MB summed over ``root_pid`` and all its descendants, and the
+    PSS by process role (``_role``)."""
+    tree, todo, total, roles = _children(), [root_pid], [0.0, 0.0, 0.0], {}
     while todo:
         pid = todo.pop()
         todo.extend(tree.get(pid, []))
         try:
-            for k, v in enumerate(_pss_mb(pid)):
-                total[k] += v
+            mem, role = _pss_mb(pid), _role(pid, root_pid)
         except (OSError, ValueError, IndexError):  # the process ended meanwhile
             continue
-    return total[0], total[1], total[2]
+        for k, v in enumerate(mem):
+            total[k] += v
+        roles[role] = roles.get(role, 0.0) + mem[0]
+    return total[0], total[1], total[2], roles
 
 
 def run_job(args: list[str], cores: set[int] | None) -> dict:
@@ -79,6 +93,7 @@ def run_job(args: list[str], cores: set[int] | None) -> dict:
     every 0.5 s. Besides the peaks, the peak PSS of the run's second half against its first: a job
     that keeps per-snippet state grows through the run, a bounded one levels off."""
     samples: list[tuple[float, float, float, float]] = []  # (t, PSS, store PSS, RSS)
+    by_role: dict[str, float] = {}  # each role's peak PSS over the run
     t0 = time.perf_counter()
     proc = subprocess.Popen(
         [sys.executable, "-m", "jobs.autolabel", "--log-level", "WARNING", *args],
@@ -90,7 +105,10 @@ def run_job(args: list[str], cores: set[int] | None) -> dict:
 
     def sample() -> None:
         while proc.poll() is None:
-            samples.append((time.perf_counter() - t0, *tree_memory_mb(proc.pid)))
+            pss, store, rss, roles = tree_memory_mb(proc.pid)
+            samples.append((time.perf_counter() - t0, pss, store, rss))
+            for role, mb in roles.items():
+                by_role[role] = max(by_role.get(role, 0.0), mb)
             time.sleep(0.5)
 
     sampler = threading.Thread(target=sample, daemon=True)
@@ -109,6 +127,7 @@ def run_job(args: list[str], cores: set[int] | None) -> dict:
         "peak_private_pss_mb": max(s[1] - s[2] for s in samples),
         "peak_rss_mb": max(s[3] for s in samples),
         "half_ratio": max(second) / max(max(first), 1e-9),
+        "peak_pss_by_role_mb": by_role,
     }
 
 
@@ -151,6 +170,9 @@ def main() -> None:
             f"{r['half_ratio']:.3f}",
             flush=True,
         )
+    for n, r in results.items():  # which process grows with the run's length
+        roles = sorted(r["peak_pss_by_role_mb"].items(), key=lambda kv: -kv[1])
+        print(f"  {n}: peak PSS by process, MB: " + ", ".join(f"{k} {v:.0f}" for k, v in roles[:8]))
     lo, hi = min(args.sizes), max(args.sizes)
     if lo != hi:
         print(

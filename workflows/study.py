@@ -103,12 +103,15 @@ class StudyConfig:
     eval: EvalConfig = field(
         default_factory=lambda: EvalConfig(roi_x_m=(-60.0, 80.0), roi_y_m=(-40.0, 40.0))
     )  # the detector's region: the study compares detectors, not their range
+    eval_frame_stride: int = 1  # the downstream detectors' AP on every n-th validation sweep
     resources: TrainerResources = field(default_factory=TrainerResources)
     ray: RayConfig = field(default_factory=RayConfig)
 
     def __post_init__(self) -> None:
         if not self.seeds:
             raise ValueError("study needs at least one seed")
+        if self.eval_frame_stride < 1:
+            raise ValueError(f"eval_frame_stride must be >= 1, got {self.eval_frame_stride}")
         methods = [lab.method for lab in self.labellers]
         if len(set(methods)) != len(methods):
             raise ValueError(f"each labeller once: got {methods}")
@@ -228,8 +231,9 @@ class Study:
         settings = {**base, "labels": None if labels is None else labels["settings"], "seed": seed}
         train = dataclasses.replace(self.cfg.downstream_train, seed=seed)
         model = self.train_detector(name, settings, train, auto)
-        ap_settings = {"model": model["digest"], "val": val["settings"], "eval": to_dict(self.cfg.eval)}
-        return self._once(f"evaluate-{name}", ap_settings, lambda: evaluate_detector(load_detector(model["path"]), val["path"], self.cfg.eval))  # fmt: skip
+        stride = self.cfg.eval_frame_stride
+        ap_settings = {"model": model["digest"], "val": val["settings"], "eval": to_dict(self.cfg.eval), "frame_stride": stride}  # fmt: skip
+        return self._once(f"evaluate-{name}", ap_settings, lambda: evaluate_detector(load_detector(model["path"]), val["path"], self.cfg.eval, stride))  # fmt: skip
 
 
 def run_study(cfg: StudyConfig) -> Path:

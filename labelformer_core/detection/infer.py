@@ -16,14 +16,18 @@ from labelformer_core.tracking.tracker import FrameDetections
 
 @torch.inference_mode()
 def detect_frames(
-    model: PointPillars, log: AV2Log, cache: SweepCache | None = None
+    model: PointPillars, log: AV2Log, cache: SweepCache | None = None, frame_stride: int = 1
 ) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
-    """Per sweep of ``log``, in time order: (timestamp_ns, ego-frame boxes (D, 7), scores (D,))."""
+    """Per sweep of ``log`` (every ``frame_stride``-th from the first), in time order: (timestamp_ns,
+    ego-frame boxes (D, 7), scores (D,)). Every frame's input still holds its neighbouring sweeps."""
+    if frame_stride < 1:
+        raise ValueError(f"frame_stride must be >= 1, got {frame_stride}")
     model.eval()
     cfg = model.cfg
     cache = cache or SweepCache(log)
     stamps = log.lidar_timestamps_ns
-    for f, ts in enumerate(stamps):
+    for f in range(0, len(stamps), frame_stride):
+        ts = stamps[f]
         pts = multi_frame_points(cache, f, cfg)
         heat, reg = model(pts, torch.zeros(len(pts), dtype=torch.long), 1)
         ((ego_boxes, scores),) = decode(heat, reg, cfg)

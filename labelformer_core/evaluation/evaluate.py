@@ -95,9 +95,12 @@ def _ap_truth(vehicles: Cuboids, timestamp_ns: int, cfg: EvalConfig) -> np.ndarr
     return g.ego_boxes[_in_roi(g.ego_boxes, cfg) & (g.num_interior_pts >= cfg.min_gt_points)]
 
 
-def evaluate_detector(detector: PointPillars, truth_root: str, cfg: EvalConfig = EvalConfig()) -> dict:
-    """Detection AP of ``detector`` run on every sweep of the labelled logs under ``truth_root``
-    (the downstream study's metric): {"ap@0.5", "ap@0.7", "ap@0.8", "mean_ap", "n_logs", "n_frames"}."""
+def evaluate_detector(
+    detector: PointPillars, truth_root: str, cfg: EvalConfig = EvalConfig(), frame_stride: int = 1
+) -> dict:
+    """Detection AP of ``detector`` run on every (``frame_stride``-th) sweep of the labelled logs under
+    ``truth_root`` (the downstream study's metric): {"ap@0.5", "ap@0.7", "ap@0.8", "mean_ap",
+    "n_logs", "n_frames"}."""
     log_ids = list_logs(truth_root)
     if not log_ids:
         raise AV2FormatError(truth_root, "no labelled logs found")
@@ -105,7 +108,7 @@ def evaluate_detector(detector: PointPillars, truth_root: str, cfg: EvalConfig =
     for log_id in log_ids:
         log = AV2Log.open(truth_root, log_id)
         vehicles = _vehicles(log.annotations())
-        for ts, ego_boxes, scores in detect_frames(detector, log):
+        for ts, ego_boxes, scores in detect_frames(detector, log, frame_stride=frame_stride):
             keep = _in_roi(ego_boxes, cfg)
             frames.append((ego_boxes[keep], scores[keep], _ap_truth(vehicles, ts, cfg)))
     logger.info("evaluated the detector on %d logs, %d frames", len(log_ids), len(frames))

@@ -3,8 +3,10 @@
 import dataclasses
 
 import numpy as np
+import pytest
 import torch
 
+from labelformer_core.detection.infer import detect_frames
 from labelformer_core.detection.inputs import (
     SweepCache,
     detection_loss,
@@ -68,6 +70,16 @@ def test_overfitted_detector_tracks_and_evaluates(tmp_path):
     ap = evaluate_detector(model, truth, EvalConfig(roi_x_m=SMALL.roi_x_m, roi_y_m=SMALL.roi_y_m))
     assert ap["n_logs"] == 1 and ap["n_frames"] == len(log.lidar_timestamps_ns)
     assert ap["ap@0.5"] > 0.4 and ap["ap@0.5"] >= ap["ap@0.7"] >= ap["ap@0.8"]
+    # every 2nd sweep: the same detections at those sweeps (each input still holds its neighbours)
+    every2 = list(detect_frames(model, log, frame_stride=2))
+    for (ts, boxes, scores), (ts2, boxes2, scores2) in zip(
+        list(detect_frames(model, log))[::2], every2, strict=True
+    ):
+        assert ts == ts2 and np.array_equal(boxes, boxes2) and np.array_equal(scores, scores2)
+    cfg2 = EvalConfig(roi_x_m=SMALL.roi_x_m, roi_y_m=SMALL.roi_y_m)
+    assert evaluate_detector(model, truth, cfg2, frame_stride=2)["n_frames"] == len(every2)
+    with pytest.raises(ValueError, match="frame_stride"):
+        next(detect_frames(model, log, frame_stride=0))
     untrained = evaluate_detector(
         PointPillars(SMALL), truth, EvalConfig(roi_x_m=SMALL.roi_x_m, roi_y_m=SMALL.roi_y_m)
     )
