@@ -19,6 +19,9 @@ labellers:
   - {method: labelformer, max_steps: 600}
 refiner_model: cpu
 refiner_train: {lr: 0.0005}
-downstream_train: {max_steps: 400, epochs: 1000}
+# the 15 downstream detectors (5 training sets x 3 seeds) are most of the study's time: 300 steps each
+# (half the first-stage detector's 600), their AP on every 2nd validation sweep (600 -> 300 sweeps)
+downstream_train: {max_steps: 300, epochs: 1000}
+eval_frame_stride: 2
 seeds: [0, 1, 2]
 ray: {num_cpus: 2, object_store_mb: 512}
