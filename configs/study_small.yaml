@@ -1,5 +1,5 @@
 # labelformer study --config configs/study_small.yaml: the downstream study sized for this 2-core
-# machine (estimated under 3 hours; the report lists each step's wall time). 8 labelled 15 s urban snippets
+# machine (156.6 min measured, 2026-12-14; the report lists each step's wall time). 8 labelled 15 s urban snippets
 # train the first-stage detector and every refiner, 24 unlabelled snippets (3x) are auto-labelled by
 # each labeller, 4 held-back labelled snippets evaluate the downstream detectors, 3 seeds each.
 out: out/study_small
