@@ -299,7 +299,8 @@ def write_report(
         f"labelled snippets for evaluation, {d.duration_s:g} s each. The `{cfg.detector}` detector, "
         f"{cfg.downstream_train.max_steps} steps, seeds {list(cfg.seeds)}: mean +- std (sample) over "
         f"seeds. AP at BEV IoU, percent, in the detector's region {list(cfg.eval.roi_x_m)} x "
-        f"{list(cfg.eval.roi_y_m)} m.",
+        f"{list(cfg.eval.roi_y_m)} m"
+        + ("." if cfg.eval_frame_stride == 1 else f", on one validation sweep in {cfg.eval_frame_stride}."),
         "",
         "| training labels | AP@0.5 | AP@0.7 | AP@0.8 | mean AP | AP@0.7 - labelled only, per seed |",
         "|---|---|---|---|---|---|",
