@@ -67,8 +67,10 @@ def _role(pid: int, root_pid: int) -> str:
     if pid == root_pid:
         return "driver"
     argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-    name = argv[0].decode(errors="replace")
-    return name.split()[0][:48] if name.startswith("ray::") else Path(name).name[:48]
+    name = argv[0].decode(errors="replace").split(" ")[0]
+    if name.startswith("ray::"):  # the title names the method running too: "ray::MapWorker(...).submit"
+        return name.split(").")[0] + ")" if ")." in name else name
+    return Path(name).name
 
 
 def tree_memory_mb(root_pid: int) -> tuple[float, float, float, dict[str, float]]:
