@@ -6,9 +6,9 @@
 Each setup labels the same labelled snippets (their annotations are not read to label them) with
 `labelformer autolabel`'s stages in one process, one snippet after the other, ``--threads`` torch
 threads. Prints per snippet the seconds of each stage (from the manifest), the core-seconds in all,
-what two cores give at best (total / 2: both cores busy all the time) and what the default pipeline
-of one detect and one refine actor gives at best (the slower stage, the stages overlapping), and the labels' accuracy against the truth
-(mean IoU, RC@0.8, AP@0.7). Without ``--setup``: the shipped urban default (weak detector +
+what two cores give at best (total / 2: both cores busy all the time), what the default pipeline of
+one detect and one refine actor gives at best (the slower stage, the stages overlapping), and the
+labels' accuracy against the truth (mean IoU, RC@0.8, AP@0.7). Without ``--setup``: the shipped urban default (weak detector +
 LabelFormer) and the strong detector + LabelFormer.
 """
 
