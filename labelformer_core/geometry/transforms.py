@@ -32,6 +32,15 @@ class SE3:
         object.__setattr__(self, "translation", t)
 
     @classmethod
+    def _unchecked(cls, rotation: np.ndarray, translation: np.ndarray) -> SE3:
+        """An SE3 of arrays already float64 (3, 3) and (3,), built from valid transforms (``compose``,
+        ``inverse``): skips the checks, which cost more than the product itself in per-frame loops."""
+        se3 = object.__new__(cls)
+        object.__setattr__(se3, "rotation", rotation)
+        object.__setattr__(se3, "translation", translation)
+        return se3
+
+    @classmethod
     def identity(cls) -> SE3:
         return cls(np.eye(3), np.zeros(3))
 
@@ -61,11 +70,13 @@ class SE3:
 
     def compose(self, other: SE3) -> SE3:
         """``self ∘ other``: ``a_SE3_b.compose(b_SE3_c) == a_SE3_c``."""
-        return SE3(self.rotation @ other.rotation, self.rotation @ other.translation + self.translation)
+        return SE3._unchecked(
+            self.rotation @ other.rotation, self.rotation @ other.translation + self.translation
+        )
 
     def inverse(self) -> SE3:
         r_t = self.rotation.T
-        return SE3(r_t, -r_t @ self.translation)
+        return SE3._unchecked(r_t, -r_t @ self.translation)
 
     def transform_points(self, points_xyz: np.ndarray) -> np.ndarray:
         """(N, 3) -> (N, 3)."""

@@ -316,17 +316,18 @@ class AV2Log:
             raise AV2FormatError(name, "empty sweep (0 points)")
         xyz = np.stack([table[c].to_numpy().astype(np.float32) for c in ("x", "y", "z")], axis=1)
         keep = np.isfinite(xyz).all(axis=1)
-        dropped = int((~keep).sum())
+        dropped = int(len(keep) - np.count_nonzero(keep))
         if dropped:
             if dropped == len(keep):
                 raise AV2FormatError(name, f"all {dropped} points are NaN/inf")
             logger.warning("%s: dropped %d of %d points with NaN/inf coordinates", name, dropped, len(keep))
+        kept = (lambda a: a[keep]) if dropped else (lambda a: a)  # noqa: E731 (no copies when all finite)
         return Sweep(
             timestamp_ns=int(timestamp_ns),
-            xyz_m=xyz[keep],
-            intensity=table["intensity"].to_numpy()[keep],
-            laser_number=table["laser_number"].to_numpy()[keep],
-            offset_ns=table["offset_ns"].to_numpy()[keep],
+            xyz_m=kept(xyz),
+            intensity=kept(table["intensity"].to_numpy()),
+            laser_number=kept(table["laser_number"].to_numpy()),
+            offset_ns=kept(table["offset_ns"].to_numpy()),
             num_dropped_nonfinite=dropped,
         )
 

@@ -29,6 +29,12 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+# Frames per BEV-CNN pass at inference on CPU: a chunk's maps (32 x 32 x 60 x 20 floats at the `cpu`
+# config, 4.9 MB) stay in cache between the memory-bound GroupNorm / ReLU / add passes, where a
+# 150-frame track's (23 MB) would go to memory each time; frames are independent, so the values
+# are the same (``python benchmarks/refiner_speed.py`` times it).
+CPU_CHUNK_FRAMES = 32
+
 
 @dataclass(frozen=True)
 class PointEncoderConfig:
@@ -78,9 +84,14 @@ class Bottleneck(nn.Module):
             if stride == 1 and cin == cout
             else nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), _gn(cfg, cout))
         )
+        # oneDNN's x64 backward-weights of a strided 1x1 conv on a channels-last input with fewer
+        # than 16 channels writes past its workspace (heap corruption, oneDNN issue #6035); a
+        # channels-first input takes another kernel. Only tiny test configs have so few channels.
+        self.nchw_shortcut = stride > 1 and cin < 16
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.shortcut(x) + self.residual(x)
+        s = x.contiguous() if self.nchw_shortcut and x.is_cpu and torch.is_grad_enabled() else x
+        return self.shortcut(s) + self.residual(x)
 
 
 class PointEncoder(nn.Module):
@@ -171,6 +182,13 @@ class PointEncoder(nn.Module):
     def forward(self, points: torch.Tensor, frame: torch.Tensor, n_frames: int) -> torch.Tensor:
         """-> per-frame point feature (F, fpn_channels)."""
         x = self.first_conv(*self.pillars(points, frame, n_frames), n_frames)  # (F, s1, N_x/2, N_y/2)
+        chunk = CPU_CHUNK_FRAMES if x.device.type == "cpu" and not self.training else len(x)
+        if len(x) <= chunk:
+            return self.cnn(x)
+        return torch.cat([self.cnn(x[s : s + chunk]) for s in range(0, len(x), chunk)])  # (F, D')
+
+    def cnn(self, x: torch.Tensor) -> torch.Tensor:
+        """The first conv's output (F, s1, N_x/2, N_y/2) -> per-frame feature (F, fpn_channels)."""
         _, norm, relu = self.stem[0]
         x = self.stem[1:](relu(norm(x)))  # (F, s3, N_x/2, N_y/2)
         feats = []

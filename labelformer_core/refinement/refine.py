@@ -61,7 +61,8 @@ def refine(
 
 
 def load_refiner(path: str | Path, device: str = "cpu") -> torch.nn.Module:
-    """A shipped or exported refiner checkpoint (any method), loaded with ``weights_only=True``."""
+    """A shipped or exported refiner checkpoint (any method), loaded with ``weights_only=True``, for
+    inference."""
     if not Path(path).is_file():
         raise FileNotFoundError(f"refiner checkpoint not found: {path}")
     state = torch.load(path, weights_only=True, map_location=device)
@@ -70,7 +71,9 @@ def load_refiner(path: str | Path, device: str = "cpu") -> torch.nn.Module:
         model.load_state_dict(state["model"])
     except (KeyError, TypeError, ValueError, RuntimeError) as err:
         raise ValueError(f"{path}: not a refiner checkpoint of this code version: {err}") from err
-    return model.to(device).eval()
+    # channels-last conv weights: the BEV maps are channels-last already (scattered from pillars),
+    # and oneDNN's channels-last convs and GroupNorms are the fast ones on CPU (the same values)
+    return model.to(device, memory_format=torch.channels_last).eval()
 
 
 @dataclass(frozen=True)

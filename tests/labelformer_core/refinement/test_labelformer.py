@@ -15,6 +15,7 @@ from labelformer_core.refinement.labelformer import (
     flip_vote,
     refinement_loss,
 )
+from labelformer_core.refinement import point_encoder
 from labelformer_core.refinement.methods import build_refiner, model_config_dict
 from labelformer_core.refinement.point_encoder import (
     PointEncoder,
@@ -125,6 +126,26 @@ def test_sparse_first_conv_equals_the_dense_conv_of_the_bev_map():
     sparse = enc.first_conv(*enc.pillars(points, frame, n_frames), n_frames)
     assert sparse.shape == dense.shape and float(dense[1].abs().max()) == 0.0
     torch.testing.assert_close(sparse, dense, atol=1e-5, rtol=1e-5)
+
+
+def test_frame_chunked_cnn_equals_one_pass_over_all_frames(monkeypatch):
+    """At inference on CPU the BEV CNN runs over the frames in chunks (and channels-last, as
+    ``load_refiner`` returns it): the same per-frame features as one pass, frames in order."""
+    torch.manual_seed(0)
+    enc = PointEncoder(TINY.points).eval()
+    n_frames = 11
+    points = torch.rand(900, 4) * torch.tensor([6.0, 3.0, 2.0, 1.0]) - torch.tensor([3.0, 1.5, 0.0, 0.0])
+    frame = torch.randint(0, n_frames - 1, (900,))  # the last frame has no points
+    with torch.no_grad():
+        monkeypatch.setattr(point_encoder, "CPU_CHUNK_FRAMES", n_frames)
+        whole = enc(points, frame, n_frames)
+        monkeypatch.setattr(point_encoder, "CPU_CHUNK_FRAMES", 4)  # chunks of 4, 4, 3 frames
+        chunked = enc(points, frame, n_frames)
+        chunked_cl = enc.to(memory_format=torch.channels_last)(points, frame, n_frames)
+    assert whole.shape == (n_frames, TINY.points.fpn_channels)
+    torch.testing.assert_close(chunked, whole, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(chunked_cl, whole, atol=1e-5, rtol=1e-5)
+    assert not torch.equal(whole[0], whole[-1])  # frames are not all alike, so order is checked
 
 
 @pytest.mark.parametrize("hw", [(30, 10), (15, 5), (6, 4), (2, 1), (1, 1)])
