@@ -29,10 +29,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-# Frames per BEV-CNN pass at inference on CPU: a chunk's maps (32 x 32 x 60 x 20 floats at the `cpu`
-# config, 4.9 MB) stay in cache between the memory-bound GroupNorm / ReLU / add passes, where a
-# 150-frame track's (23 MB) would go to memory each time; frames are independent, so the values
-# are the same (``python benchmarks/refiner_speed.py`` times it).
+# Frames per first conv + BEV-CNN pass at inference on CPU: a chunk's maps (32 x 32 x 60 x 20 floats
+# at the `cpu` config, 4.9 MB) stay in cache between the memory-bound GroupNorm / ReLU / add passes,
+# where a batch of 1,200 frames (184 MB) would go to memory each time; frames are independent, so
+# the values are the same (``python benchmarks/refiner_speed.py`` times it).
 CPU_CHUNK_FRAMES = 32
 
 
@@ -181,11 +181,20 @@ class PointEncoder(nn.Module):
 
     def forward(self, points: torch.Tensor, frame: torch.Tensor, n_frames: int) -> torch.Tensor:
         """-> per-frame point feature (F, fpn_channels)."""
-        x = self.first_conv(*self.pillars(points, frame, n_frames), n_frames)  # (F, s1, N_x/2, N_y/2)
-        chunk = CPU_CHUNK_FRAMES if x.device.type == "cpu" and not self.training else len(x)
-        if len(x) <= chunk:
-            return self.cnn(x)
-        return torch.cat([self.cnn(x[s : s + chunk]) for s in range(0, len(x), chunk)])  # (F, D')
+        cells, feats = self.pillars(points, frame, n_frames)
+        chunk = CPU_CHUNK_FRAMES if points.device.type == "cpu" and not self.training else n_frames
+        if n_frames <= chunk:
+            return self.cnn(self.first_conv(cells, feats, n_frames))
+        nx, ny, _ = self.cfg.grid_xyz
+        starts = list(range(0, n_frames, chunk))
+        # cells ascend, frame-major: each chunk's pillars are one slice
+        bounds = torch.searchsorted(cells, torch.tensor([*starts, n_frames], device=cells.device) * nx * ny)
+        return torch.cat(
+            [
+                self.cnn(self.first_conv(cells[lo:hi] - s * nx * ny, feats[lo:hi], min(chunk, n_frames - s)))
+                for s, lo, hi in zip(starts, bounds[:-1].tolist(), bounds[1:].tolist())
+            ]
+        )  # (F, D')
 
     def cnn(self, x: torch.Tensor) -> torch.Tensor:
         """The first conv's output (F, s1, N_x/2, N_y/2) -> per-frame feature (F, fpn_channels)."""

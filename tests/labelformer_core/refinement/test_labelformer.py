@@ -135,7 +135,7 @@ def test_frame_chunked_cnn_equals_one_pass_over_all_frames(monkeypatch):
     enc = PointEncoder(TINY.points).eval()
     n_frames = 11
     points = torch.rand(900, 4) * torch.tensor([6.0, 3.0, 2.0, 1.0]) - torch.tensor([3.0, 1.5, 0.0, 0.0])
-    frame = torch.randint(0, n_frames - 1, (900,))  # the last frame has no points
+    frame = torch.randint(0, 8, (900,))  # frames 8-10 have no points: the last chunk has no pillars
     with torch.no_grad():
         monkeypatch.setattr(point_encoder, "CPU_CHUNK_FRAMES", n_frames)
         whole = enc(points, frame, n_frames)
