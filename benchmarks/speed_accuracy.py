@@ -6,9 +6,10 @@
 Each setup labels the same labelled snippets (their annotations are not read to label them) with
 `labelformer autolabel`'s stages in one process, one snippet after the other, ``--threads`` torch
 threads. Prints per snippet the seconds of each stage (from the manifest), the core-seconds in all,
-what two cores give at best (total / 2: both cores busy all the time), what the default pipeline of
-one detect and one refine actor gives at best (the slower stage, the stages overlapping), and the
-labels' accuracy against the truth (mean IoU, RC@0.8, AP@0.7). Without ``--setup``: the shipped urban default (weak detector +
+what the default pipeline of two detect actors and one refine actor gives at best on two cores (the
+larger of total / 2, both cores busy all the time, and the refine stage alone), and the labels'
+accuracy against the truth (mean IoU, RC@0.8, AP@0.7). ``benchmarks/autolabel_throughput.py``
+measures the pipeline's wall time itself. Without ``--setup``: the shipped urban default (weak detector +
 LabelFormer) and the strong detector + LabelFormer.
 """
 
@@ -59,8 +60,8 @@ def main() -> None:
     data = subset(args.data, args.snippets, Path(args.out) / "input")
     resources = StageResources(threads_per_actor=args.threads)
     lines = [
-        "| setup | detect + group s | refine s | write s | core-s | 2 cores, best s | 1 + 1 actors, best s | mean IoU | RC@0.8 | AP@0.7 |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| setup | detect + group s | refine s | write s | core-s | 2 + 1 actors on 2 cores, best s | mean IoU | RC@0.8 | AP@0.7 |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for k, (name, detector, method, refiner) in enumerate(args.setup or DEFAULT_SETUPS):
         out = Path(args.out) / f"setup{k}"
@@ -75,12 +76,12 @@ def main() -> None:
             raise SystemExit(f"{name}: snippets failed: {failed}")
         sec = {s: float(np.mean([r[s] for r in manifest])) for s in STAGES}
         total = sum(sec.values())
-        pipeline = max(sec["seconds_detect"], sec["seconds_refine"])
+        pipeline = max(total / 2, sec["seconds_refine"] + sec["seconds_write"])
         report = evaluate(str(out), args.data)
         o, ap = report["overall"], report["detection_ap"]
         lines.append(
             f"| {name} | {sec['seconds_detect']:.2f} | {sec['seconds_refine']:.2f} | {sec['seconds_write']:.2f} | "
-            f"{total:.2f} | {total / 2:.2f} | {pipeline:.2f} | {100 * o['mean_iou']:.2f} | {100 * o['rc@0.8']:.2f} | {100 * ap['ap@0.7']:.2f} |"
+            f"{total:.2f} | {pipeline:.2f} | {100 * o['mean_iou']:.2f} | {100 * o['rc@0.8']:.2f} | {100 * ap['ap@0.7']:.2f} |"
         )  # fmt: skip
         print(lines[-1], flush=True)
     print(f"\n{args.snippets} snippets of {args.data}, {args.threads} torch thread(s), per snippet:\n")

@@ -8,8 +8,8 @@ detector:
 refiner:
   method: labelformer
   checkpoint: ""
-detect:       # actor pool of the detect + track + group stage
-  num_actors: 1
+detect:       # actor pool of the detect + track + group stage (~2x the refine stage's work per snippet)
+  num_actors: 2
   cpus_per_actor: 0.5
   gpus_per_actor: 0.0
   threads_per_actor: 1

@@ -101,7 +101,9 @@ class AutolabelConfig:
     detector: DetectorChoice = field(default_factory=DetectorChoice)
     refiner: RefinerChoice = field(default_factory=RefinerChoice)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
-    detect: StageResources = field(default_factory=StageResources)
+    # two detect actors and one refine actor: the detect stage is ~2x the refine stage's work per
+    # snippet, so on 2 cores this keeps both cores busy (benchmarks/autolabel_throughput.py)
+    detect: StageResources = field(default_factory=lambda: StageResources(num_actors=2))
     refine: StageResources = field(default_factory=StageResources)
     initial_output: str = ""  # also commit the unrefined first-stage labels here (for comparison)
     batch_size: int = 16  # tracks per refiner batch
