@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from labelformer_core.geometry.iou import bev_iou_pairs
+from labelformer_core.refinement import point_encoder
 from labelformer_core.refinement.batch import collate
 from labelformer_core.refinement.labelformer import (
     CPU,
@@ -15,7 +16,6 @@ from labelformer_core.refinement.labelformer import (
     flip_vote,
     refinement_loss,
 )
-from labelformer_core.refinement import point_encoder
 from labelformer_core.refinement.methods import build_refiner, model_config_dict
 from labelformer_core.refinement.point_encoder import (
     PointEncoder,
