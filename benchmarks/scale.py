@@ -12,7 +12,7 @@ PSS (split into the object store's mapping, which fills up to its cap, and the r
 PSS of each run's second half over its first (> 1: memory still growing at the end), the ratio
 peak(largest) / peak(smallest) (target <= 1.2: nothing kept per snippet), each kind of process's
 own peak PSS (the driver, each actor class, raylet, ...: which one grows with the run), and
-for ``--workers``: the job on w cores (CPU affinity {0..w-1}, ``ray.num_cpus=w``, w detect actors
+for ``--workers``: each kind of process's CPU seconds, and the job on w cores (CPU affinity {0..w-1}, ``ray.num_cpus=w``, w detect actors
 and one refine actor: detection is the larger stage) on the smallest N, 1 against 2 (target ratio
 >= 1.8).
 """
@@ -73,21 +73,30 @@ def _role(pid: int, root_pid: int) -> str:
     return Path(name).name
 
 
-def tree_memory_mb(root_pid: int) -> tuple[float, float, float, dict[str, float]]:
-    """(PSS, object-store PSS, RSS) in MB summed over ``root_pid`` and all its descendants, and the
-    PSS by process role (``_role``)."""
-    tree, todo, total, roles = _children(), [root_pid], [0.0, 0.0, 0.0], {}
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds a process has used so far."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+
+
+def tree_memory_mb(
+    root_pid: int,
+) -> tuple[float, float, float, dict[str, float], dict[int, tuple[str, float]]]:
+    """(PSS, object-store PSS, RSS) in MB summed over ``root_pid`` and all its descendants, the
+    PSS by process role (``_role``), and each process's (role, CPU seconds so far)."""
+    tree, todo, total, roles, cpu = _children(), [root_pid], [0.0, 0.0, 0.0], {}, {}
     while todo:
         pid = todo.pop()
         todo.extend(tree.get(pid, []))
         try:
-            mem, role = _pss_mb(pid), _role(pid, root_pid)
+            mem, role, cpu_s = _pss_mb(pid), _role(pid, root_pid), _cpu_s(pid)
         except (OSError, ValueError, IndexError):  # the process ended meanwhile
             continue
         for k, v in enumerate(mem):
             total[k] += v
         roles[role] = roles.get(role, 0.0) + mem[0]
-    return total[0], total[1], total[2], roles
+        cpu[pid] = (role, cpu_s)
+    return total[0], total[1], total[2], roles, cpu
 
 
 def run_job(args: list[str], cores: set[int] | None) -> dict:
@@ -96,6 +105,7 @@ def run_job(args: list[str], cores: set[int] | None) -> dict:
     that keeps per-snippet state grows through the run, a bounded one levels off."""
     samples: list[tuple[float, float, float, float]] = []  # (t, PSS, store PSS, RSS)
     by_role: dict[str, float] = {}  # each role's peak PSS over the run
+    cpu_by_pid: dict[int, tuple[str, float]] = {}  # each process's role and CPU seconds, last seen
     t0 = time.perf_counter()
     proc = subprocess.Popen(
         [sys.executable, "-m", "jobs.autolabel", "--log-level", "WARNING", *args],
@@ -107,7 +117,8 @@ def run_job(args: list[str], cores: set[int] | None) -> dict:
 
     def sample() -> None:
         while proc.poll() is None:
-            pss, store, rss, roles = tree_memory_mb(proc.pid)
+            pss, store, rss, roles, cpu = tree_memory_mb(proc.pid)
+            cpu_by_pid.update(cpu)
             samples.append((time.perf_counter() - t0, pss, store, rss))
             for role, mb in roles.items():
                 by_role[role] = max(by_role.get(role, 0.0), mb)
@@ -120,6 +131,9 @@ def run_job(args: list[str], cores: set[int] | None) -> dict:
     sampler.join()
     if proc.returncode != 0:
         raise RuntimeError(f"autolabel {' '.join(args)} exited {proc.returncode}:\n{err[-3000:]}")
+    cpu_by_role: dict[str, float] = {}
+    for role, cpu_s in cpu_by_pid.values():
+        cpu_by_role[role] = cpu_by_role.get(role, 0.0) + cpu_s
     first = [s[1] for s in samples if s[0] < wall / 2] or [0.0]
     second = [s[1] for s in samples if s[0] >= wall / 2] or [0.0]
     return {
@@ -130,6 +144,7 @@ def run_job(args: list[str], cores: set[int] | None) -> dict:
         "peak_rss_mb": max(s[3] for s in samples),
         "half_ratio": max(second) / max(max(first), 1e-9),
         "peak_pss_by_role_mb": by_role,
+        "cpu_s_by_role": cpu_by_role,  # up to the last sample (0.5 s before the end at most)
     }
 
 
@@ -193,9 +208,14 @@ def main() -> None:
             f"ray.num_cpus={w}",
             f"detect.num_actors={w}",
         ]
-        walls[w] = run_job(job, set(range(w)))["wall_s"]
+        r = run_job(job, set(range(w)))
+        walls[w] = r["wall_s"]
+        cpu = sorted(r["cpu_s_by_role"].items(), key=lambda kv: -kv[1])
         print(
-            f"{w} core(s), {lo} snippets: {walls[w]:.1f} s wall, {lo / walls[w] * 60:.1f} snippets/min",
+            f"{w} core(s), {lo} snippets: {walls[w]:.1f} s wall, {lo / walls[w] * 60:.1f} snippets/min; "
+            f"CPU s by process: "
+            + ", ".join(f"{k} {v:.1f}" for k, v in cpu[:8])
+            + f"; all {sum(v for _, v in cpu):.1f} of {w * walls[w]:.1f} core-s",
             flush=True,
         )
     if 1 in walls and 2 in walls:
