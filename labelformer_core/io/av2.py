@@ -321,13 +321,13 @@ class AV2Log:
             if dropped == len(keep):
                 raise AV2FormatError(name, f"all {dropped} points are NaN/inf")
             logger.warning("%s: dropped %d of %d points with NaN/inf coordinates", name, dropped, len(keep))
-        kept = (lambda a: a[keep]) if dropped else (lambda a: a)  # noqa: E731 (no copies when all finite)
+        rows = keep if dropped else slice(None)  # a slice is a view: no copies when every point is finite
         return Sweep(
             timestamp_ns=int(timestamp_ns),
-            xyz_m=kept(xyz),
-            intensity=kept(table["intensity"].to_numpy()),
-            laser_number=kept(table["laser_number"].to_numpy()),
-            offset_ns=kept(table["offset_ns"].to_numpy()),
+            xyz_m=xyz[rows],
+            intensity=table["intensity"].to_numpy()[rows],
+            laser_number=table["laser_number"].to_numpy()[rows],
+            offset_ns=table["offset_ns"].to_numpy()[rows],
             num_dropped_nonfinite=dropped,
         )
 
