@@ -12,9 +12,9 @@ PSS (split into the object store's mapping, which fills up to its cap, and the r
 PSS of each run's second half over its first (> 1: memory still growing at the end), the ratio
 peak(largest) / peak(smallest) (target <= 1.2: nothing kept per snippet), each kind of process's
 own peak PSS (the driver, each actor class, raylet, ...: which one grows with the run), and
-for ``--workers``: each kind of process's CPU seconds, and the job on w cores (CPU affinity {0..w-1}, ``ray.num_cpus=w``, w detect actors
+for ``--workers``: the job on w cores (CPU affinity {0..w-1}, ``ray.num_cpus=w``, w detect actors
 and one refine actor: detection is the larger stage) on the smallest N, 1 against 2 (target ratio
->= 1.8).
+>= 1.8), with each kind of process's CPU seconds and the share of the core-seconds used.
 """
 
 from __future__ import annotations
@@ -79,7 +79,7 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
 
 
-def tree_memory_mb(
+def sample_tree(
     root_pid: int,
 ) -> tuple[float, float, float, dict[str, float], dict[int, tuple[str, float]]]:
     """(PSS, object-store PSS, RSS) in MB summed over ``root_pid`` and all its descendants, the
@@ -117,7 +117,7 @@ def run_job(args: list[str], cores: set[int] | None) -> dict:
 
     def sample() -> None:
         while proc.poll() is None:
-            pss, store, rss, roles, cpu = tree_memory_mb(proc.pid)
+            pss, store, rss, roles, cpu = sample_tree(proc.pid)
             cpu_by_pid.update(cpu)
             samples.append((time.perf_counter() - t0, pss, store, rss))
             for role, mb in roles.items():
