@@ -26,6 +26,7 @@ from labelformer_core.refinement.train import (
     true_positive_tracks,
 )
 from labelformer_core.tracks import list_track_logs, read_track_rows
+from labelformer_core.training import OptimSettings
 
 
 def model_for(name: str) -> torch.nn.Module:
@@ -51,7 +52,12 @@ def stage_step_seconds(model: torch.nn.Module, rows: list, steps: int, warmup: i
     for stage, points in reports.items():
         points = sorted(set(points))
         (s0, t0), (s1, t1) = min(points, key=lambda p: abs(p[0] - warmup)), points[-1]
-        out[stage] = (t1 - t0) / max(1, s1 - s0)
+        if s1 <= s0:  # one report only: nothing timed between two of them
+            raise SystemExit(
+                f"stage {stage}: the loop reports every {OptimSettings.report_every_steps} steps; "
+                f"--warmup {warmup} and --steps {steps} must each be at least that"
+            )
+        out[stage] = (t1 - t0) / (s1 - s0)
     return out
 
 

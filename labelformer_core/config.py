@@ -30,8 +30,8 @@ def _coerce(value: Any, tp: Any, key: str, source: str) -> Any:
         return value
     if origin in (typing.Union, types.UnionType):
         options = get_args(tp)
-        if value is None and type(None) in options:
-            return None
+        if type(None) in options and (value is None or (isinstance(value, str) and value.lower() == "none")):
+            return None  # `key=none` on the command line; a plain str field keeps "none" (refiner.method=none)
         errors = []
         for opt in options:
             if opt is type(None):
@@ -117,8 +117,6 @@ def parse_override(text: str) -> dict:
     if not key or any(not part for part in key.split(".")):
         raise ConfigError(f"override '{text}' has an empty key")
     value = yaml.safe_load(raw) if raw.strip() else ""
-    if isinstance(value, str) and value.lower() == "none":
-        value = None
     nested: dict = {}
     cur = nested
     parts = key.split(".")

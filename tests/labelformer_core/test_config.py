@@ -30,6 +30,14 @@ def test_defaults_file_and_overrides(tmp_path):
         cfg.n = 5  # frozen
 
 
+def test_none_is_null_only_where_the_field_admits_it():
+    # "path: str | None" takes none as null; "inner.name: str" keeps the word (refiner.method=none)
+    cfg = load_config(Outer, None, ["path=none", "inner.name=none"])
+    assert cfg.path is None and cfg.inner.name == "none"
+    assert load_config(Outer, None, ["path=None"]).path is None
+    assert load_config(Outer, None, ["path=nonexistent.yaml"]).path == "nonexistent.yaml"
+
+
 def test_unknown_keys_are_named(tmp_path):
     f = tmp_path / "c.yaml"
     f.write_text("inner:\n  rat: 1\n")
