@@ -41,21 +41,24 @@ def synthetic_track(m: int, n_points: int, rng: np.random.Generator) -> tuple[np
 
 
 def peak_gflops(repeats: int = 5) -> tuple[float, float]:
-    """(matmul, 3x3 conv) GFLOP/s on this machine at the current thread count."""
+    """(matmul, 3x3 conv) GFLOP/s on this machine at the current thread count (the conv: the faster of
+    the channels-first and channels-last layouts)."""
     a, b = torch.randn(2048, 2048), torch.randn(2048, 2048)
-    conv = torch.nn.Conv2d(128, 128, 3, padding=1, bias=False).eval()
-    x = torch.randn(8, 128, 64, 64)
     with torch.inference_mode():
         a @ b
-        conv(x)
         t0 = time.perf_counter()
         for _ in range(repeats):
             a @ b
         mm = 2 * 2048**3 * repeats / (time.perf_counter() - t0) / 1e9
-        t0 = time.perf_counter()
-        for _ in range(repeats):
+        cv = 0.0
+        for layout in (torch.contiguous_format, torch.channels_last):
+            conv = torch.nn.Conv2d(128, 128, 3, padding=1, bias=False).to(memory_format=layout).eval()
+            x = torch.randn(8, 128, 64, 64).to(memory_format=layout)
             conv(x)
-        cv = 2 * 8 * 128 * 128 * 9 * 64 * 64 * repeats / (time.perf_counter() - t0) / 1e9
+            t0 = time.perf_counter()
+            for _ in range(repeats):
+                conv(x)
+            cv = max(cv, 2 * 8 * 128 * 128 * 9 * 64 * 64 * repeats / (time.perf_counter() - t0) / 1e9)
     return mm, cv
 
 
@@ -111,7 +114,8 @@ def main() -> None:
         cfg = refiner_config(method, size)
         if method == "3dal":  # an untrained classifier routes at random: time the windowed dynamic branch
             cfg = dataclasses.replace(cfg, dynamic_only=True)
-        model = build_refiner({"method": method, **to_dict(cfg)}).eval()
+        # channels-last weights, as load_refiner serves a checkpoint
+        model = build_refiner({"method": method, **to_dict(cfg)}).to(memory_format=torch.channels_last).eval()
         with torch.inference_mode(), FlopCounterMode(display=False) as fc:
             model(batch)
         gflop = fc.get_total_flops() / 1e9
