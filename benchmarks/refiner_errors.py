@@ -16,6 +16,7 @@ import argparse
 import numpy as np
 import torch
 
+from labelformer_core.geometry.rotation import wrap_angle
 from labelformer_core.refinement.refine import load_refiner, refine
 from labelformer_core.refinement.train import true_positive_tracks
 from labelformer_core.tracks import list_track_logs, read_track_rows
@@ -27,7 +28,7 @@ def box_errors(boxes: np.ndarray, gt: np.ndarray) -> np.ndarray:
     """(M, 7) boxes and ground truth (no NaN) -> (M, 5) errors in the ground truth's box frame."""
     c, s = np.cos(gt[:, 6]), np.sin(gt[:, 6])
     dx, dy = boxes[:, 0] - gt[:, 0], boxes[:, 1] - gt[:, 1]
-    heading = np.angle(np.exp(2j * (boxes[:, 6] - gt[:, 6]))) / 2
+    heading = wrap_angle(2 * (boxes[:, 6] - gt[:, 6])) / 2  # modulo pi
     return np.c_[
         c * dx + s * dy, -s * dx + c * dy, boxes[:, 3] - gt[:, 3], boxes[:, 4] - gt[:, 4], np.degrees(heading)
     ]

@@ -26,6 +26,7 @@ from labelformer_core.config import to_dict
 from labelformer_core.refinement.batch import collate
 from labelformer_core.refinement.methods import build_refiner, refiner_config
 from labelformer_core.refinement.point_encoder import PointEncoder
+from labelformer_core.refinement.refine import for_inference
 
 
 def synthetic_track(m: int, n_points: int, rng: np.random.Generator) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -114,8 +115,7 @@ def main() -> None:
         cfg = refiner_config(method, size)
         if method == "3dal":  # an untrained classifier routes at random: time the windowed dynamic branch
             cfg = dataclasses.replace(cfg, dynamic_only=True)
-        # channels-last weights, as load_refiner serves a checkpoint
-        model = build_refiner({"method": method, **to_dict(cfg)}).to(memory_format=torch.channels_last).eval()
+        model = for_inference(build_refiner({"method": method, **to_dict(cfg)}))  # as load_refiner serves it
         with torch.inference_mode(), FlopCounterMode(display=False) as fc:
             model(batch)
         gflop = fc.get_total_flops() / 1e9

@@ -71,8 +71,13 @@ def load_refiner(path: str | Path, device: str = "cpu") -> torch.nn.Module:
         model.load_state_dict(state["model"])
     except (KeyError, TypeError, ValueError, RuntimeError) as err:
         raise ValueError(f"{path}: not a refiner checkpoint of this code version: {err}") from err
-    # channels-last conv weights: the BEV maps are channels-last already (scattered from pillars),
-    # and oneDNN's channels-last convs and GroupNorms are the fast ones on CPU (the same values)
+    return for_inference(model, device)
+
+
+def for_inference(model: torch.nn.Module, device: str = "cpu") -> torch.nn.Module:
+    """``model`` on ``device`` in eval mode with channels-last conv weights: the BEV maps are
+    channels-last already (scattered from pillars), and oneDNN's channels-last convs and GroupNorms
+    are the fast ones on CPU (the same values)."""
     return model.to(device, memory_format=torch.channels_last).eval()
 
 
