@@ -57,7 +57,7 @@ def main() -> None:
         input=args.data,
         detect=StageResources(num_actors=args.detect_actors, threads_per_actor=args.threads),
         refine=StageResources(num_actors=args.refine_actors, threads_per_actor=args.threads),
-        ray=ray_cfg,
+        ray=ray_cfg.cluster(),
     )
     for run in ("in_process", "ray"):  # fresh outputs: a rerun must not skip committed snippets
         shutil.rmtree(f"{args.out}/{run}", ignore_errors=True)

@@ -1,17 +1,22 @@
-"""Shared argument handling for jobs: ``[--config FILE] [--show-config] [key.sub=value ...]``."""
+"""Shared argument handling for jobs: ``[--config FILE] [--show-config] [--debug] [key.sub=value ...]``.
+
+``run_job`` is every job's ``main``: a bad input the job refuses (a path, a key, a checkpoint, an
+output in use, an unreachable cluster) ends it with one line on stderr and exit status 2; the
+traceback is shown only with ``--debug``."""
 
 from __future__ import annotations
 
 import argparse
 import logging
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TypeVar
 
 import yaml
 
 from labelformer_core.config import ConfigError, load_config, to_dict
+from labelformer_core.io.lease import OutputInUseError
 
 T = TypeVar("T")
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
@@ -25,9 +30,8 @@ def parse_job_args(job: str, cls: type[T], argv: Sequence[str] | None) -> T:
     parser.add_argument(
         "--show-config", action="store_true", help="print every key with its value (YAML) and exit"
     )
-    parser.add_argument(
-        "overrides", nargs="*", help="dotted overrides, e.g. num_snippets=8 sensor.dropout=0.1"
-    )
+    parser.add_argument("--debug", action="store_true", help="on an error, show its full traceback")
+    parser.add_argument("overrides", nargs="*", help="dotted overrides, e.g. num_snippets=8 seed=3")
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
     logging.basicConfig(
         level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
@@ -44,3 +48,23 @@ def parse_job_args(job: str, cls: type[T], argv: Sequence[str] | None) -> T:
         sys.exit(0)
     logging.getLogger(f"jobs.{job}").info("config: %s", to_dict(cfg))
     return cfg
+
+
+# what a job refuses with one line: ValueError covers ConfigError, AV2FormatError, CheckpointError,
+# OutputError; OSError covers missing files, permissions and ConnectionError; ImportError a missing
+# fsspec backend (s3fs, gcsfs)
+USER_ERRORS = (ValueError, OSError, ImportError, OutputInUseError)
+
+
+def run_job(job: str, cls: type[T], argv: Sequence[str] | None, body: Callable[[T], int | None]) -> int:
+    """Parse the command line into ``cls``, run ``body(cfg)``; its result is the exit status."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    cfg = parse_job_args(job, cls, args)
+    try:
+        return int(body(cfg) or 0)
+    except USER_ERRORS as err:
+        if "--debug" in args:
+            raise
+        message = " ".join(str(err).split()) or type(err).__name__
+        sys.stderr.write(f"labelformer {job}: error: {message} (--debug shows the traceback)\n")
+        return 2

@@ -5,14 +5,17 @@ from __future__ import annotations
 
 import sys
 
-from jobs._entry import parse_job_args
+from jobs._entry import run_job
 from workflows.autolabel import AutolabelConfig, run_autolabel
 
 
-def main(argv: list[str] | None = None) -> int:
-    cfg = parse_job_args("autolabel", AutolabelConfig, argv)
+def _run(cfg: AutolabelConfig) -> int:
     manifest = run_autolabel(cfg)
     return 0 if all(r["status"] == "ok" for r in manifest) else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_job("autolabel", AutolabelConfig, argv, _run)
 
 
 if __name__ == "__main__":

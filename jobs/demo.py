@@ -5,14 +5,17 @@ from __future__ import annotations
 
 import sys
 
-from jobs._entry import parse_job_args
+from jobs._entry import run_job
 from workflows.demo import DemoConfig, run_demo
 
 
-def main(argv: list[str] | None = None) -> int:
-    cfg = parse_job_args("demo", DemoConfig, argv)
+def _run(cfg: DemoConfig) -> int:
     sys.stdout.write(run_demo(cfg))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_job("demo", DemoConfig, argv, _run)
 
 
 if __name__ == "__main__":

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import fsspec
 
-from jobs._entry import parse_job_args
+from jobs._entry import run_job
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate, format_report
 
 
@@ -32,8 +32,7 @@ def _nan_to_none(value):
     return value
 
 
-def main(argv: list[str] | None = None) -> int:
-    cfg = parse_job_args("evaluate", EvaluateJobConfig, argv)
+def _run(cfg: EvaluateJobConfig) -> int:
     if not cfg.labels or not cfg.truth:
         sys.stderr.write("labelformer evaluate: labels=<dir> and truth=<dir> are required\n")
         return 2
@@ -46,6 +45,10 @@ def main(argv: list[str] | None = None) -> int:
         json.dump(_nan_to_none(report), f, indent=2)  # strict JSON: an empty split's metrics are null
     sys.stdout.write(format_report(report, cfg.name) + f"written: {cfg.report}\n")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_job("evaluate", EvaluateJobConfig, argv, _run)
 
 
 if __name__ == "__main__":

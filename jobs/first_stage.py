@@ -4,14 +4,17 @@ from __future__ import annotations
 
 import sys
 
-from jobs._entry import parse_job_args
+from jobs._entry import run_job
 from workflows.first_stage import FirstStageConfig, run_first_stage
 
 
-def main(argv: list[str] | None = None) -> int:
-    cfg = parse_job_args("first-stage", FirstStageConfig, argv)
+def _run(cfg: FirstStageConfig) -> int:
     run_first_stage(cfg)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_job("first-stage", FirstStageConfig, argv, _run)
 
 
 if __name__ == "__main__":

@@ -4,14 +4,17 @@ from __future__ import annotations
 
 import sys
 
-from jobs._entry import parse_job_args
+from jobs._entry import run_job
 from workflows.simulate import SimulateConfig, run_simulate
 
 
-def main(argv: list[str] | None = None) -> int:
-    cfg = parse_job_args("simulate", SimulateConfig, argv)
+def _run(cfg: SimulateConfig) -> int:
     run_simulate(cfg)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_job("simulate", SimulateConfig, argv, _run)
 
 
 if __name__ == "__main__":

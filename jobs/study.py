@@ -4,14 +4,17 @@ from __future__ import annotations
 
 import sys
 
-from jobs._entry import parse_job_args
+from jobs._entry import run_job
 from workflows.study import StudyConfig, run_study
 
 
-def main(argv: list[str] | None = None) -> int:
-    cfg = parse_job_args("study", StudyConfig, argv)
+def _run(cfg: StudyConfig) -> int:
     sys.stdout.write(run_study(cfg).read_text())
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_job("study", StudyConfig, argv, _run)
 
 
 if __name__ == "__main__":

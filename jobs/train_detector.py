@@ -4,14 +4,17 @@ from __future__ import annotations
 
 import sys
 
-from jobs._entry import parse_job_args
+from jobs._entry import run_job
 from workflows.train_detector import TrainDetectorConfig, run_train_detector
 
 
-def main(argv: list[str] | None = None) -> int:
-    cfg = parse_job_args("train-detector", TrainDetectorConfig, argv)
+def _run(cfg: TrainDetectorConfig) -> int:
     run_train_detector(cfg)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_job("train-detector", TrainDetectorConfig, argv, _run)
 
 
 if __name__ == "__main__":

@@ -4,14 +4,17 @@ from __future__ import annotations
 
 import sys
 
-from jobs._entry import parse_job_args
+from jobs._entry import run_job
 from workflows.train_refiner import TrainRefinerConfig, run_train_refiner
 
 
-def main(argv: list[str] | None = None) -> int:
-    cfg = parse_job_args("train-refiner", TrainRefinerConfig, argv)
+def _run(cfg: TrainRefinerConfig) -> int:
     run_train_refiner(cfg)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_job("train-refiner", TrainRefinerConfig, argv, _run)
 
 
 if __name__ == "__main__":

@@ -4,19 +4,18 @@ there calls the same functions one after the other (the equivalence test compare
 
 A snippet's auto-labels are committed all or nothing: written into a hidden sibling folder, then
 moved into place; a reader never sees a half-written log. The commit carries its record
-(``autolabel_commit.json``: input fingerprint, config hash, counts, timings), so a rerun can tell a
-snippet that is done from one that must be redone.
+(``autolabel_commit.json``: the input's content fingerprint with its per-file digests, config hash,
+counts, timings), so a rerun can tell a snippet that is done from one that must be redone
+(``provenance.py``). The dataset-level rules (manifest, ``_SUCCESS``, what a folder may hold) are
+``io/labelled_dataset.py``.
 """
 
 from __future__ import annotations
 
-import hashlib
-import importlib.metadata
 import io
 import json
 import posixpath
 from collections.abc import Callable, Sequence
-from pathlib import Path
 
 import pyarrow as pa
 import torch
@@ -31,6 +30,7 @@ from labelformer_core.first_stage import (
 )
 from labelformer_core.io.av2 import AV2Log, Cuboids
 from labelformer_core.io.fs import commit_dir, join, resolve, temp_sibling
+from labelformer_core.io.schemas import COMMIT_RECORD_FILE
 from labelformer_core.refinement.refine import refine_or_keep
 from labelformer_core.tracking.tracker import TrackerConfig
 from labelformer_core.tracks import TrackRow, build_track_rows, rows_to_table, table_to_rows
@@ -54,9 +54,6 @@ def refined_cuboids(
     """Refine the rows (``None``: keep the first stage's boxes) -> AV2 cuboids in the ego frame."""
     refined = refine_or_keep(refiner, rows, batch_size=batch_size, max_frames_per_batch=max_frames_per_batch)
     return track_rows_to_cuboids(refined, log.poses, method)
-
-
-COMMIT_RECORD_FILE = "autolabel_commit.json"
 
 
 def commit_auto_labels(
@@ -97,15 +94,6 @@ def read_commit_record(out_url: str, log_id: str) -> dict | None:
     return record if isinstance(record, dict) else None
 
 
-def file_digest(path: str | Path) -> str:
-    """SHA-256 (first 16 hex digits) of a file's bytes: what identifies a checkpoint in a config hash."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()[:16]
-
-
 def rows_to_ipc(rows: Sequence[TrackRow]) -> bytes:
     """Track rows as Arrow IPC stream bytes (how they travel between the pipeline's stages)."""
     table = rows_to_table(list(rows))
@@ -117,30 +105,3 @@ def rows_to_ipc(rows: Sequence[TrackRow]) -> bytes:
 
 def rows_from_ipc(data: bytes) -> list[TrackRow]:
     return table_to_rows(pa.ipc.open_stream(data).read_all())
-
-
-def input_fingerprint(log: AV2Log) -> str:
-    """A digest of the log's file names and sizes (cheap, content-free; changes when files do)."""
-    entries = sorted(
-        (posixpath.relpath(path, log.path), int(info.get("size") or 0))
-        for path, info in log.fs.find(log.path, detail=True).items()
-    )
-    return hashlib.sha256(json.dumps(entries).encode()).hexdigest()[:16]
-
-
-def config_hash(config: dict) -> str:
-    return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
-
-
-def code_version() -> str:
-    """``<package version>+<digest of the library's source>``: the same on every worker of a run."""
-    try:
-        version = importlib.metadata.version("labelformer-on-ray")
-    except importlib.metadata.PackageNotFoundError:
-        version = "unknown"
-    root = Path(__file__).resolve().parent
-    digest = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
-        digest.update(path.relative_to(root).as_posix().encode())
-        digest.update(path.read_bytes())
-    return f"{version}+{digest.hexdigest()[:12]}"

@@ -87,9 +87,12 @@ def _coerce(value: Any, tp: Any, key: str, source: str) -> Any:
 def _build(cls: type[T], data: dict, prefix: str, source: str) -> T:
     hints = get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
+    moved = getattr(cls, "moved_keys", {})  # a ClassVar: old key -> where it lives now
     for k in data:
         if k not in names:
             full = f"{prefix}.{k}" if prefix else k
+            if k in moved:
+                raise ConfigError(f"{source}: '{full}' is not a key here; it is {moved[k]}")
             raise ConfigError(f"{source}: unknown key '{full}' (known: {sorted(names)})")
     kwargs = {}
     for f in dataclasses.fields(cls):
@@ -100,6 +103,8 @@ def _build(cls: type[T], data: dict, prefix: str, source: str) -> T:
         return cls(**kwargs)
     except TypeError as err:
         raise ConfigError(f"{source}: {cls.__name__}: {err}") from err
+    except ValueError as err:  # a __post_init__ check: its message starts with the field name
+        raise ConfigError(f"{source}: {prefix + '.' if prefix else ''}{err}") from err
 
 
 def _merge(base: dict, update: dict) -> dict:
@@ -158,7 +163,10 @@ def _build_partial_check(cls: type, update: dict, text: str) -> None:
     """Reject an override whose key does not exist, naming the override."""
     hints = get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
+    moved = getattr(cls, "moved_keys", {})
     for k, v in update.items():
+        if k in moved and k not in names:
+            raise ConfigError(f"override '{text}': '{k}' is not a key of {cls.__name__}; it is {moved[k]}")
         if k not in names:
             raise ConfigError(
                 f"override '{text}': unknown key '{k}' in {cls.__name__} (known: {sorted(names)})"

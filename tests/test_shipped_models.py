@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from labelformer_core.detection.infer import load_detector
 from labelformer_core.refinement.refine import load_refiner
-from workflows.train_detector import load_detector
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 CHECKPOINTS = sorted(MODELS.glob("*.pt"))

@@ -7,69 +7,77 @@
                                  refine, commit <output>/<log_id>/ all or nothing
       -> the driver writes <output>/manifest.parquet (one row per input snippet), then _SUCCESS
 
-A snippet that fails (a broken file, a crash in a stage) is recorded in the manifest as ``failed``
-with its error and nothing of it is written; the other snippets go on. Rerunning on the same output
-skips every snippet whose commit record matches its input fingerprint and the labelling config
-(detector and refiner checkpoint digests, method, tracker, batching) and redoes the rest. The core stages are
-``labelformer_core/autolabel.py``; ``autolabel_in_process`` runs them without Ray.
+Before any work the run refuses, with one line naming the key or path: an output that is the input,
+inside it or around it, or holds files the job did not write; an output it cannot write; a bad
+checkpoint; an unreachable ``ray.address``; another run holding the output's lease (one writer per
+output). A snippet that fails (a broken file, a crash in a stage) is a ``failed`` manifest row with
+its error and has no folder (earlier labels of it are removed), nor has an input log that is gone;
+the other snippets go on. Rerunning on the same output skips every snippet whose commit record
+matches its input's content fingerprint and the labelling config (detector and refiner checkpoint
+digests, method, tracker, batching) and redoes the rest. The core stages are
+``labelformer_core/autolabel.py``, the output's rules ``labelformer_core/io/labelled_dataset.py``;
+``autolabel_in_process`` runs the stages without Ray.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import json
 import logging
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 import ray
 import torch
 
 from labelformer_core.autolabel import (
-    code_version,
     commit_auto_labels,
-    config_hash,
     detect_and_group,
-    file_digest,
-    input_fingerprint,
     read_commit_record,
     refined_cuboids,
     rows_from_ipc,
     rows_to_ipc,
 )
 from labelformer_core.config import to_dict
-from labelformer_core.io.av2 import AV2Log, list_logs
-from labelformer_core.io.fs import join, remove_stale_temps, resolve, temp_sibling
+from labelformer_core.detection.infer import load_detector
+from labelformer_core.io.av2 import AV2Log, LogListing, discover_logs
+from labelformer_core.io.fs import join
+from labelformer_core.io.labelled_dataset import (
+    check_output_is_own,
+    check_output_location,
+    check_writable,
+    finish_output,
+    start_output,
+)
+from labelformer_core.io.lease import OutputLease
+from labelformer_core.io.schemas import MANIFEST as MANIFEST_SCHEMA
+from labelformer_core.provenance import (
+    code_version,
+    config_hash,
+    file_digest,
+    fingerprint_from_record,
+    input_fingerprint,
+    to_record,
+)
 from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.tracking.tracker import TrackerConfig
 from workflows import faults
 from workflows.faults import FaultPlan
-from workflows.ray_env import RayConfig, absolute_url, init_ray, tolerate_actor_init_failures
-from workflows.train_detector import load_detector
+from workflows.ray_env import (
+    RayCluster,
+    absolute_url,
+    check_ray_address,
+    init_ray,
+    tolerate_actor_init_failures,
+)
 
 logger = logging.getLogger(__name__)
 
-MANIFEST_FILE = "manifest.parquet"
-SUCCESS_FILE = "_SUCCESS"
 DOMAINS = ("urban", "highway")
-MANIFEST_SCHEMA = pa.schema(
-    [
-        ("log_id", pa.string()),
-        ("status", pa.string()),  # ok | failed
-        ("error", pa.string()),
-        ("n_tracks", pa.int64()),
-        ("n_boxes", pa.int64()),
-        ("input_fingerprint", pa.string()),
-        ("config_hash", pa.string()),
-        ("code_version", pa.string()),
-        ("seconds_detect", pa.float64()),
-        ("seconds_refine", pa.float64()),
-        ("seconds_write", pa.float64()),
-    ]
-)
 
 
 @dataclass(frozen=True)
@@ -90,6 +98,16 @@ class StageResources:
     gpus_per_actor: float = 0.0  # > 0 on a GPU cluster (the refiner)
     threads_per_actor: int = 1
 
+    def __post_init__(self) -> None:
+        if self.num_actors < 1 or self.threads_per_actor < 1:
+            raise ValueError(
+                f"num_actors and threads_per_actor must be >= 1, got {self.num_actors} and {self.threads_per_actor}"
+            )
+        if not self.cpus_per_actor > 0 or self.gpus_per_actor < 0:
+            raise ValueError(
+                f"cpus_per_actor must be > 0 and gpus_per_actor >= 0, got {self.cpus_per_actor} and {self.gpus_per_actor}"
+            )
+
 
 @dataclass(frozen=True)
 class AutolabelConfig:
@@ -108,11 +126,18 @@ class AutolabelConfig:
     initial_output: str = ""  # also commit the unrefined first-stage labels here (for comparison)
     batch_size: int = 16  # tracks per refiner batch
     max_frames_per_batch: int = 1200  # padded frames per refiner batch
-    ray: RayConfig = field(default_factory=RayConfig)
+    ray: RayCluster = field(default_factory=RayCluster)
 
     def __post_init__(self) -> None:
         if self.domain not in DOMAINS:
             raise ValueError(f"domain must be one of {DOMAINS}, got '{self.domain}'")
+        if self.batch_size < 1 or self.max_frames_per_batch < 1:
+            raise ValueError(
+                f"batch_size and max_frames_per_batch must be >= 1, got {self.batch_size} and {self.max_frames_per_batch}"
+            )
+
+    def outputs(self) -> list[str]:
+        return [self.output] + ([self.initial_output] if self.initial_output else [])
 
 
 def _device(stage: StageResources) -> str:
@@ -121,6 +146,9 @@ def _device(stage: StageResources) -> str:
 
 def _failure(err: BaseException) -> str:
     return f"{type(err).__name__}: {err}"
+
+
+DETECT_COLUMNS = ("log_id", "status", "error", "fingerprint", "rows", "n_tracks", "seconds_detect")
 
 
 class DetectAndGroup:
@@ -133,23 +161,19 @@ class DetectAndGroup:
         self.detector = load_detector(cfg.detector.path(cfg.domain))
 
     def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        out: dict[str, list] = {
-            k: [] for k in ("log_id", "status", "error", "fingerprint", "rows", "n_tracks", "seconds_detect")
-        }
+        out: dict[str, list] = {k: [] for k in DETECT_COLUMNS}
         for log_id in batch["log_id"]:
             t0 = time.perf_counter()
             status, error, fingerprint, data, n = "ok", "", "", b"", 0
             try:
                 log = AV2Log.open(self.cfg.input, str(log_id))
-                fingerprint = input_fingerprint(log)
+                fingerprint = json.dumps(to_record(input_fingerprint(log)))  # before the sweeps are read
                 rows = detect_and_group(self.detector, log, self.cfg.tracker)
                 data, n = rows_to_ipc(rows), len(rows)
             except Exception as err:  # recorded in the manifest; the other snippets go on
                 status, error = "failed", f"detect: {_failure(err)}"
                 logger.warning("snippet %s failed in detect + track: %s", log_id, error)
-            for k, v in zip(
-                out, (str(log_id), status, error, fingerprint, data, n, time.perf_counter() - t0)
-            ):
+            for k, v in zip(out, (str(log_id), status, error, fingerprint, data, n, time.perf_counter() - t0)):
                 out[k].append(v)
         return {k: np.asarray(v, dtype=object if k in ("rows",) else None) for k, v in out.items()}
 
@@ -167,24 +191,26 @@ class RefineAndCommit:
     def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         rows_out = []
         for i, log_id in enumerate(batch["log_id"]):
+            fingerprint = json.loads(str(batch["fingerprint"][i]) or "{}")
             row = dict(
                 log_id=str(log_id), status=str(batch["status"][i]), error=str(batch["error"][i]),
-                n_tracks=int(batch["n_tracks"][i]), n_boxes=0, input_fingerprint=str(batch["fingerprint"][i]),
+                n_tracks=int(batch["n_tracks"][i]), n_boxes=0,
+                input_fingerprint=fingerprint.get("input_fingerprint", ""),
                 config_hash=self.config_hash, code_version=self.code_version,
                 seconds_detect=float(batch["seconds_detect"][i]), seconds_refine=0.0, seconds_write=0.0,
             )  # fmt: skip
             if row["status"] == "ok":
                 try:
-                    self._refine_and_commit(row, rows_from_ipc(batch["rows"][i]))
+                    self._refine_and_commit(row, rows_from_ipc(batch["rows"][i]), fingerprint)
                 except Exception as err:
                     row.update(status="failed", error=f"refine: {_failure(err)}", n_boxes=0)
                     logger.warning("snippet %s failed in refine + write: %s", log_id, row["error"])
             rows_out.append(row)
         return {name: np.asarray([r[name] for r in rows_out]) for name in MANIFEST_SCHEMA.names}
 
-    def _refine_and_commit(self, row: dict, track_rows: list) -> None:
-        """Refine ``track_rows``, commit (with the manifest ``row`` as the commit record), and fill in
-        ``row``'s counts and times."""
+    def _refine_and_commit(self, row: dict, track_rows: list, fingerprint: dict) -> None:
+        """Refine ``track_rows``, commit (with the manifest ``row`` and the input's ``fingerprint`` as
+        the commit record), and fill in ``row``'s counts and times."""
         log = AV2Log.open(self.cfg.input, row["log_id"])
         t0 = time.perf_counter()
         cuboids = refined_cuboids(
@@ -198,28 +224,19 @@ class RefineAndCommit:
         t1 = time.perf_counter()
         row.update(n_boxes=len(cuboids), seconds_refine=t1 - t0)
         # a resumed run reports the write as unknown: it is measured only after the record is written
+        record = {**row, **fingerprint, "seconds_write": None}
         if self.cfg.initial_output:  # before the labels: a committed snippet has both
-            commit_auto_labels(self.cfg.initial_output, log, refined_cuboids(None, track_rows, log, "none"))
+            initial = refined_cuboids(None, track_rows, log, "none")
+            commit_auto_labels(self.cfg.initial_output, log, initial, {**record, "n_boxes": len(initial)})
         commit_auto_labels(
             self.cfg.output,
             log,
             cuboids,
-            {**row, "seconds_write": None},
+            record,
             on_written=lambda: faults.on_written(self.fault_plan, row["log_id"]),
         )
         faults.on_committed(self.fault_plan, row["log_id"])
         row["seconds_write"] = time.perf_counter() - t1
-
-
-def _check(cfg: AutolabelConfig) -> list[str]:
-    if not cfg.input or not cfg.output:
-        raise ValueError("autolabel needs input=<folder or URL of AV2 logs> and output=<folder or URL>")
-    logs = list_logs(cfg.input)
-    if not logs:
-        raise ValueError(f"no AV2 logs in {cfg.input}")
-    load_detector(cfg.detector.path(cfg.domain))  # fail here, clearly, rather than in every actor
-    cfg.refiner.load(cfg.domain)
-    return logs
 
 
 def label_config_hash(cfg: AutolabelConfig) -> str:
@@ -238,17 +255,20 @@ def label_config_hash(cfg: AutolabelConfig) -> str:
 
 
 def done_snippets(cfg: AutolabelConfig, logs: list[str], label_hash: str) -> dict[str, dict]:
-    """log id -> its commit record, for the snippets already committed with this input and config."""
+    """log id -> its commit record, for the snippets already committed (in every output) with this
+    config and the same input content (files unchanged since they were hashed are not re-read)."""
     done = {}
     for log_id in logs:
-        record = read_commit_record(cfg.output, log_id)
-        if record is None or record.get("config_hash") != label_hash:
+        records = [read_commit_record(out, log_id) for out in cfg.outputs()]
+        record = records[0]
+        if any(r is None or r.get("config_hash") != label_hash for r in records):
             continue
+        cached = fingerprint_from_record(record)
         try:
-            fingerprint = input_fingerprint(AV2Log.open(cfg.input, log_id))
+            fingerprint = input_fingerprint(AV2Log.open(cfg.input, log_id), cached)
         except Exception:  # a broken input is redone, and fails with its message
             continue
-        if record.get("input_fingerprint") == fingerprint:
+        if all(r.get("input_fingerprint") == fingerprint.digest for r in records):
             done[log_id] = {k: record.get(k) for k in MANIFEST_SCHEMA.names}
     return done
 
@@ -267,18 +287,63 @@ def _absolute(cfg: AutolabelConfig) -> AutolabelConfig:
     )
 
 
-def _prepare(cfg: AutolabelConfig) -> tuple[AutolabelConfig, str, dict[str, dict], list[str]]:
-    """Checked config (absolute paths), its label hash, the snippets already done and those to do."""
+def preflight(cfg: AutolabelConfig, uses_ray: bool) -> tuple[AutolabelConfig, LogListing]:
+    """Every check that can refuse the run, before it changes anything but creating the outputs:
+    the inputs, where the outputs are, the checkpoints, the cluster, that the outputs are writable."""
+    if not cfg.input or not cfg.output:
+        raise ValueError("autolabel needs input=<folder or URL of AV2 logs> and output=<folder or URL>")
     cfg = _absolute(cfg)
-    logs = _check(cfg)
-    label_hash = label_config_hash(cfg)
-    _start_output(cfg.output)
-    done = done_snippets(cfg, logs, label_hash)
-    todo = [lid for lid in logs if lid not in done]
-    logger.info(
-        "autolabel: %d snippets, %d already committed (skipped), %d to do", len(logs), len(done), len(todo)
-    )
-    return cfg, label_hash, done, todo
+    listing = discover_logs(cfg.input)
+    if not listing.logs and not listing.rejected:
+        raise ValueError(f"no AV2 logs in {cfg.input} (a log is a folder with {'city_SE3_egovehicle.feather'})")
+    keys = ["output"] + (["initial_output"] if cfg.initial_output else [])
+    every_log = listing.logs + list(listing.rejected)
+    for key, out in zip(keys, cfg.outputs()):
+        check_output_location(out, cfg.input, every_log, key)
+        check_output_is_own(out, key)
+    if cfg.initial_output and cfg.initial_output == cfg.output:
+        raise ValueError("initial_output must differ from output")
+    load_detector(cfg.detector.path(cfg.domain))  # fail here, clearly, rather than in every actor
+    cfg.refiner.load(cfg.domain)
+    if uses_ray:
+        check_ray_address(cfg.ray)
+    for key, out in zip(keys, cfg.outputs()):
+        check_writable(out, key)
+    return cfg, listing
+
+
+Execute = Callable[[AutolabelConfig, str, list[str]], list[dict]]
+
+
+def _labelling_run(cfg: AutolabelConfig, execute: Execute, uses_ray: bool) -> list[dict]:
+    """Pre-flight, lease the outputs, skip what is done, ``execute`` the rest, then make each output
+    tell the truth (``finish_output``); returns the manifest rows (sorted by log id)."""
+    cfg, listing = preflight(cfg, uses_ray)
+    with contextlib.ExitStack() as leases:
+        for out in cfg.outputs():
+            leases.enter_context(OutputLease.acquire(out, job="autolabel"))
+        label_hash = label_config_hash(cfg)
+        for out in cfg.outputs():
+            start_output(out)
+        done = done_snippets(cfg, listing.logs, label_hash)
+        todo = [lid for lid in listing.logs if lid not in done]
+        logger.info(
+            "autolabel: %d snippets, %d already committed (skipped), %d to do, %d not readable as logs",
+            len(listing.logs), len(done), len(todo), len(listing.rejected),
+        )  # fmt: skip
+        t0 = time.perf_counter()
+        rows = execute(cfg, label_hash, todo) if todo else []
+        rejected = [_rejected_row(lid, why, label_hash) for lid, why in listing.rejected.items()]
+        manifest = sorted(rows + list(done.values()) + rejected, key=lambda r: r["log_id"])
+        for out in cfg.outputs():
+            finish_output(out, manifest)
+    _log_summary(manifest, time.perf_counter() - t0)
+    return manifest
+
+
+def _rejected_row(log_id: str, why: str, label_hash: str) -> dict:
+    row = {name: None for name in MANIFEST_SCHEMA.names}
+    return {**row, "log_id": log_id, "status": "failed", "error": f"open: {why}", "n_tracks": 0, "n_boxes": 0, "config_hash": label_hash}  # fmt: skip
 
 
 def _actor_pool(
@@ -294,39 +359,35 @@ def _actor_pool(
     )
 
 
-def run_autolabel(cfg: AutolabelConfig) -> list[dict]:
-    """The Ray Data pipeline; returns the manifest rows (sorted by log id)."""
-    cfg, label_hash, done, todo = _prepare(cfg)
+def _on_ray(cfg: AutolabelConfig, label_hash: str, todo: list[str]) -> list[dict]:
     plan = FaultPlan.from_env()  # None unless a fault-injection test set it
     plan = dataclasses.replace(plan, driver_pid=os.getpid()) if plan is not None else None
-    t0 = time.perf_counter()
+    init_ray(cfg.ray)
+    tolerate_actor_init_failures()
+    ds = ray.data.from_items([{"log_id": lid} for lid in todo], override_num_blocks=len(todo))
+    ds = _actor_pool(ds, DetectAndGroup, {"cfg": cfg, "fault_plan": plan}, cfg.detect, len(todo))
+    refine_kwargs = {"cfg": cfg, "label_hash": label_hash, "fault_plan": plan}
+    ds = _actor_pool(ds, RefineAndCommit, refine_kwargs, cfg.refine, len(todo))
+    return ds.take_all()
+
+
+def _in_process(cfg: AutolabelConfig, label_hash: str, todo: list[str]) -> list[dict]:
+    detect, refine = DetectAndGroup(cfg), RefineAndCommit(cfg, label_hash)
     rows = []
-    if todo:
-        init_ray(cfg.ray)
-        tolerate_actor_init_failures()
-        ds = ray.data.from_items([{"log_id": lid} for lid in todo], override_num_blocks=len(todo))
-        ds = _actor_pool(ds, DetectAndGroup, {"cfg": cfg, "fault_plan": plan}, cfg.detect, len(todo))
-        refine_kwargs = {"cfg": cfg, "label_hash": label_hash, "fault_plan": plan}
-        ds = _actor_pool(ds, RefineAndCommit, refine_kwargs, cfg.refine, len(todo))
-        rows = ds.take_all()
-    manifest = sorted(rows + list(done.values()), key=lambda r: r["log_id"])
-    _finish_output(cfg.output, manifest, time.perf_counter() - t0)
-    return manifest
+    for log_id in todo:
+        out = refine(detect({"log_id": np.asarray([log_id])}))
+        rows.append({k: v[0].item() if hasattr(v[0], "item") else v[0] for k, v in out.items()})
+    return rows
+
+
+def run_autolabel(cfg: AutolabelConfig) -> list[dict]:
+    """The Ray Data pipeline; returns the manifest rows (sorted by log id)."""
+    return _labelling_run(cfg, _on_ray, uses_ray=True)
 
 
 def autolabel_in_process(cfg: AutolabelConfig) -> list[dict]:
     """The same stages in this process, one snippet after the other, no Ray (the reference run)."""
-    cfg, label_hash, done, todo = _prepare(cfg)
-    t0 = time.perf_counter()
-    rows = []
-    if todo:
-        detect, refine = DetectAndGroup(cfg), RefineAndCommit(cfg, label_hash)
-        for log_id in todo:
-            out = refine(detect({"log_id": np.asarray([log_id])}))
-            rows.append({k: v[0].item() if hasattr(v[0], "item") else v[0] for k, v in out.items()})
-    manifest = sorted(rows + list(done.values()), key=lambda r: r["log_id"])
-    _finish_output(cfg.output, manifest, time.perf_counter() - t0)
-    return manifest
+    return _labelling_run(cfg, _in_process, uses_ray=False)
 
 
 def _mean(values: list) -> float:
@@ -334,34 +395,7 @@ def _mean(values: list) -> float:
     return float(np.mean(finite)) if finite else float("nan")
 
 
-def _start_output(out_url: str) -> None:
-    """A run in progress has no _SUCCESS (an older run's is removed first), nor the uncommitted
-    leftovers of a run that crashed."""
-    fs, root = resolve(out_url)
-    fs.makedirs(root, exist_ok=True)
-    if fs.exists(join(root, SUCCESS_FILE)):
-        fs.rm(join(root, SUCCESS_FILE))
-    _remove_stale_temps(fs, root)
-
-
-def _remove_stale_temps(fs, root: str) -> None:
-    for name in remove_stale_temps(fs, root):
-        logger.info("removed %s: the uncommitted output of a writer that crashed", name)
-
-
-def _finish_output(out_url: str, manifest: list[dict], seconds: float) -> None:
-    fs, root = resolve(out_url)
-    _remove_stale_temps(fs, root)  # an actor killed mid-commit in this run (its snippet was redone)
-    table = pa.Table.from_pylist(
-        [{k: r[k] for k in MANIFEST_SCHEMA.names} for r in manifest], schema=MANIFEST_SCHEMA
-    )
-    path = join(root, MANIFEST_FILE)
-    tmp = temp_sibling(path)
-    with fs.open(tmp, "wb") as f:
-        pq.write_table(table, f)
-    fs.mv(tmp, path)
-    with fs.open(join(root, SUCCESS_FILE), "wb") as f:
-        f.write(b"")
+def _log_summary(manifest: list[dict], seconds: float) -> None:
     ok = [r for r in manifest if r["status"] == "ok"]
     logger.info(
         "autolabel: %d snippets (%d failed), %d tracks, %d boxes in %.1f s; per snippet: detect %.1f s, "

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate, format_report
 from labelformer_core.evaluation.plots import plot_tracks_bev
-from labelformer_core.io import list_logs
+from labelformer_core.io.labelled_dataset import labelled_logs
 from labelformer_core.refinement.refine import RefinerChoice
 from workflows.autolabel import AutolabelConfig, StageResources, run_autolabel
 from workflows.ray_env import RayConfig
@@ -49,7 +49,7 @@ def run_demo(cfg: DemoConfig) -> str:
     )  # fmt: skip
     manifest = run_autolabel(
         AutolabelConfig(
-            input=raw, output=labels, initial_output=initial, domain=cfg.domain, refiner=cfg.refiner, detect=cfg.detect, ray=cfg.ray
+            input=raw, output=labels, initial_output=initial, domain=cfg.domain, refiner=cfg.refiner, detect=cfg.detect, ray=cfg.ray.cluster()
         )
     )  # fmt: skip
     failed = [r["log_id"] for r in manifest if r["status"] != "ok"]
@@ -62,7 +62,7 @@ def run_demo(cfg: DemoConfig) -> str:
         format_report(evaluate(initial, raw, EvalConfig()), "initial (first stage)"),
         format_report(evaluate(labels, raw, EvalConfig()), f"refined ({cfg.refiner.method})"),
     ]
-    for log_id in list_logs(labels)[: cfg.plots]:
+    for log_id in labelled_logs(labels).logs[: cfg.plots]:
         png = plot_tracks_bev(
             raw, {"initial": initial, "refined": labels}, log_id, out / "plots" / f"{log_id}.png"
         )

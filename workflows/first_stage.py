@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from labelformer_core.detection.infer import load_detector
 from labelformer_core.detection.inputs import SweepCache
 from labelformer_core.first_stage import first_stage_tracks, sweep_poses, tracks_to_cuboids, write_auto_labels
 from labelformer_core.io.av2 import AV2Log, list_logs
@@ -23,7 +24,6 @@ from labelformer_core.io.schemas import VEHICLE_CATEGORIES
 from labelformer_core.tracking.tracker import TrackerConfig
 from labelformer_core.tracks import build_track_rows, city_ground_truth, write_track_rows
 from workflows.ray_env import RayConfig, map_rows_with_actors
-from workflows.train_detector import load_detector
 
 logger = logging.getLogger(__name__)
 

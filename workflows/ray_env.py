@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import logging
 import os
+import socket
 from dataclasses import dataclass
+from typing import ClassVar
 
 import ray
 
@@ -12,12 +14,44 @@ logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
-class RayConfig:
+class RayCluster:
+    """Where a job's Ray runs."""
+
+    # keys that belong to the job's actor pools, not here (named in the error for the old spelling)
+    moved_keys: ClassVar[dict[str, str]] = {
+        "num_actors": "the job's pool: detect.num_actors / refine.num_actors",
+        "cpus_per_actor": "the job's pool: detect.cpus_per_actor / refine.cpus_per_actor",
+    }
     address: str | None = None  # None: start a local Ray; "auto" or "ray://host:10001": join a cluster
     num_cpus: int = 2  # local Ray only
     object_store_mb: int = 512  # local Ray only: capped so a 24 GiB machine keeps its memory
+    connect_timeout_s: float = 10.0  # with an address: how long the cluster may take to answer
+
+    def __post_init__(self) -> None:
+        for name in ("num_cpus", "object_store_mb"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not self.connect_timeout_s > 0:
+            raise ValueError(f"connect_timeout_s must be > 0, got {self.connect_timeout_s}")
+
+
+@dataclass(frozen=True)
+class RayConfig(RayCluster):
+    """Where a job's Ray runs, and its one actor pool (``map_rows_with_actors``)."""
+
+    moved_keys: ClassVar[dict[str, str]] = {}
     num_actors: int = 2
     cpus_per_actor: float = 0.5  # fractional, so two actors and the driver's tasks never deadlock on 2 cores
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.num_actors < 1:
+            raise ValueError(f"num_actors must be >= 1, got {self.num_actors}")
+        if not self.cpus_per_actor > 0:
+            raise ValueError(f"cpus_per_actor must be > 0, got {self.cpus_per_actor}")
+
+    def cluster(self) -> RayCluster:
+        return RayCluster(self.address, self.num_cpus, self.object_store_mb, self.connect_timeout_s)
 
 
 def absolute_url(url: str) -> str:
@@ -25,7 +59,24 @@ def absolute_url(url: str) -> str:
     return url if "://" in url else os.path.abspath(url)
 
 
-def init_ray(cfg: RayConfig) -> None:
+def check_ray_address(cfg: RayCluster) -> None:
+    """Refuse an address where no cluster answers, before any work (``ray.init`` would retry for
+    minutes). ``auto`` is left to ``ray.init``, which fails at once when no cluster runs here."""
+    if cfg.address is None or cfg.address in ("auto", "local"):
+        return
+    host, sep, port = cfg.address.removeprefix("ray://").rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise ValueError(f"ray.address={cfg.address!r}: expected auto, <host>:<port> or ray://<host>:<port>")
+    try:
+        socket.create_connection((host, int(port)), timeout=cfg.connect_timeout_s).close()
+    except OSError as err:
+        raise ConnectionError(
+            f"ray.address={cfg.address}: no Ray cluster answers there within {cfg.connect_timeout_s:g} s "
+            f"({err}); check the address, or leave ray.address unset for a local Ray"
+        ) from err
+
+
+def init_ray(cfg: RayCluster) -> None:
     if ray.is_initialized():
         return
     if cfg.address is None:

@@ -32,11 +32,12 @@ from pathlib import Path
 
 import numpy as np
 
-from labelformer_core.autolabel import file_digest
 from labelformer_core.config import to_dict
+from labelformer_core.detection.infer import load_detector
 from labelformer_core.detection.train import DetectorTrainConfig
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate, evaluate_detector
 from labelformer_core.io.fs import write_text_atomic
+from labelformer_core.provenance import file_digest
 from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.refinement.train import RefinerTrainConfig
 from workflows.first_stage import FirstStageConfig, run_first_stage
@@ -45,7 +46,7 @@ from workflows.ray_train import TrainerResources
 from workflows.refine import RefineConfig, run_refine
 from workflows.simulate import SimulateConfig, run_simulate
 from workflows.study_results import store_report, stored_report, stored_seconds
-from workflows.train_detector import AutoLabelled, TrainDetectorConfig, load_detector, run_train_detector
+from workflows.train_detector import AutoLabelled, TrainDetectorConfig, run_train_detector
 from workflows.train_refiner import TrainRefinerConfig, run_train_refiner
 
 logger = logging.getLogger(__name__)

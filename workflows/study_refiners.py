@@ -19,9 +19,9 @@ from pathlib import Path
 
 import torch
 
-from labelformer_core.autolabel import file_digest
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
 from labelformer_core.io.fs import write_text_atomic
+from labelformer_core.provenance import file_digest
 from labelformer_core.refinement.refine import RefinerChoice, time_per_track_ms
 from labelformer_core.tracks import list_track_logs, read_track_rows
 from workflows.ray_env import RayConfig

@@ -22,6 +22,7 @@ from labelformer_core.detection.pointpillars import (
 )
 from labelformer_core.detection.train import DetectorTrainConfig, TrainLog, train_detector
 from labelformer_core.io.av2 import list_logs
+from labelformer_core.io.labelled_dataset import labelled_logs
 from workflows.ray_env import RayConfig, absolute_url, init_ray
 from workflows.ray_train import TrainerResources, fit_and_export, prepare, resume_state, worker_report
 
@@ -70,9 +71,7 @@ def run_train_detector(cfg: TrainDetectorConfig) -> Path:
     for auto in cfg.auto_labelled:
         raw, labels = absolute_url(auto.logs), absolute_url(auto.labels)
         have = set(list_logs(raw))
-        labelled = [
-            log_id for log_id in list_logs(labels) if log_id in have
-        ]  # failed snippets have no labels
+        labelled = [log_id for log_id in labelled_logs(labels).logs if log_id in have]  # the manifest's ok logs
         if not labelled:
             raise ValueError(f"no auto-labelled logs of {auto.logs} in {auto.labels}")
         logs += [TrainLog(raw, log_id, labels) for log_id in labelled]
@@ -85,16 +84,3 @@ def run_train_detector(cfg: TrainDetectorConfig) -> Path:
         "train": cfg.train,
     }
     return fit_and_export(_train_loop, loop_config, cfg.resources, cfg.name, cfg.storage, cfg.out)
-
-
-def load_detector(path: str | Path) -> PointPillars:
-    """A shipped or exported detector for inference (BatchNorm folded), loaded with ``weights_only=True``."""
-    if not Path(path).is_file():
-        raise FileNotFoundError(f"detector checkpoint not found: {path}")
-    state = torch.load(path, weights_only=True, map_location="cpu")
-    try:
-        model = PointPillars(config_from_dict(state["config"]))
-        model.load_state_dict(state["model"])
-    except (KeyError, TypeError, RuntimeError) as err:
-        raise ValueError(f"{path}: not a detector checkpoint of this code version: {err}") from err
-    return model.fused()

@@ -3,15 +3,28 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import torch
 
+from labelformer_core.checkpoints import build_error, read_checkpoint
 from labelformer_core.detection.inputs import SweepCache, multi_frame_points
-from labelformer_core.detection.pointpillars import PointPillars, decode
+from labelformer_core.detection.pointpillars import PointPillars, config_from_dict, decode
 from labelformer_core.geometry.transforms import transform_boxes
 from labelformer_core.io.av2 import AV2Log
 from labelformer_core.tracking.tracker import FrameDetections
+
+
+def load_detector(path: str | Path) -> PointPillars:
+    """A shipped or exported detector for inference (BatchNorm folded), loaded with ``weights_only=True``."""
+    state = read_checkpoint(path, "detector")
+    try:
+        model = PointPillars(config_from_dict(state["config"]))
+        model.load_state_dict(state["model"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as err:
+        raise build_error(path, "detector", err) from err
+    return model.fused()
 
 
 @torch.inference_mode()

@@ -20,6 +20,7 @@ from labelformer_core.evaluation.metrics import detection_ap, is_static, summari
 from labelformer_core.geometry.transforms import transform_boxes
 from labelformer_core.io.av2 import AV2Log, Cuboids, list_logs
 from labelformer_core.io.errors import AV2FormatError
+from labelformer_core.io.labelled_dataset import labelled_logs
 from labelformer_core.io.schemas import VEHICLE_CATEGORIES
 from labelformer_core.tracking.association import GroundTruthFrames, associate
 
@@ -53,7 +54,10 @@ class LogResult:
 
 def evaluate_log(labels: Cuboids, truth_log: AV2Log, cfg: EvalConfig) -> LogResult:
     if labels.score is None:
-        raise ValueError(f"labels for {truth_log.log_id} have no 'score' column")
+        raise ValueError(
+            f"the labels of log {truth_log.log_id} have no 'score' column: auto-labels carry one, "
+            "ground truth does not (is labels= a ground-truth folder?)"
+        )
     gt_all = truth_log.annotations()
     gt = _vehicles(gt_all)
     truth = GroundTruthFrames(gt.timestamp_ns, gt.track_uuid.astype(str), gt.ego_boxes)
@@ -122,13 +126,20 @@ def _read_labels(labels_root: str, log_id: str) -> Cuboids:
 
 def evaluate(labels_root: str, truth_root: str, cfg: EvalConfig = EvalConfig()) -> dict:
     """The evaluation report (the contract every later job relies on)."""
-    label_logs = list_logs(labels_root)
-    truth_logs = set(list_logs(truth_root))
-    missing = [lid for lid in label_logs if lid not in truth_logs]
+    labelled = labelled_logs(labels_root)  # an auto-labelled dataset: its manifest's ok logs
+    label_logs = labelled.logs
+    truth_logs = list_logs(truth_root)
+    missing = [lid for lid in label_logs if lid not in set(truth_logs)]
     if missing:
         raise AV2FormatError(truth_root, f"no ground truth for labelled logs {missing[:5]}")
     if not label_logs:
         raise AV2FormatError(labels_root, "no label logs found")
+    unlabelled = [lid for lid in truth_logs if lid not in set(label_logs)]
+    if unlabelled:
+        logger.warning(
+            "%d of %d truth logs have no labels in %s (not evaluated): %s",
+            len(unlabelled), len(truth_logs), labels_root, unlabelled[:10],
+        )  # fmt: skip
     results = [
         evaluate_log(_read_labels(labels_root, lid), AV2Log.open(truth_root, lid), cfg) for lid in label_logs
     ]
@@ -141,6 +152,12 @@ def evaluate(labels_root: str, truth_root: str, cfg: EvalConfig = EvalConfig()) 
         "detection_ap": detection_ap([f for r in results for f in r.ap_frames]),
         "n_false_positive_tracks": int(sum(r.num_false_positive_tracks for r in results)),
         "n_logs": len(results),
+        "coverage": {
+            "n_truth_logs": len(truth_logs),
+            "n_labelled_logs": len(label_logs),
+            "unlabelled_truth_logs": unlabelled,
+            "failed_logs": labelled.failed,  # the auto-labeller's failed snippets: log id -> error
+        },
     }
     logger.info(
         "evaluated %d logs: %d tracks, mean IoU %.4f", len(results), len(ious), report["overall"]["mean_iou"]
@@ -158,4 +175,9 @@ def format_report(report: dict, name: str = "labels") -> str:
         rows += f"| {name} | {split} | {s['n_tracks']} | {100 * s['mean_iou']:.2f} | {rc} |\n"
     ap = report["detection_ap"]
     det = f"\nDetection AP (BEV IoU): @0.5 {100 * ap['ap@0.5']:.2f}, @0.7 {100 * ap['ap@0.7']:.2f}, @0.8 {100 * ap['ap@0.8']:.2f}, mean {100 * ap['mean_ap']:.2f}"
-    return head + rows + det + f"; false-positive tracks: {report['n_false_positive_tracks']}\n"
+    text = head + rows + det + f"; false-positive tracks: {report['n_false_positive_tracks']}\n"
+    cov = report.get("coverage")
+    if cov and cov["unlabelled_truth_logs"]:
+        shown = ", ".join(cov["unlabelled_truth_logs"][:5])
+        text += f"Coverage: {cov['n_labelled_logs']} of {cov['n_truth_logs']} truth logs labelled; not evaluated: {shown}\n"
+    return text

@@ -22,7 +22,7 @@ from labelformer_core.geometry.rotation import mat_to_quat, quat_to_yaw, yaw_to_
 from labelformer_core.geometry.transforms import SE3
 from labelformer_core.io import schemas
 from labelformer_core.io.errors import AV2FormatError
-from labelformer_core.io.fs import join, read_feather, resolve, write_feather_atomic
+from labelformer_core.io.fs import is_temp_name, join, read_feather, resolve, write_feather_atomic
 
 logger = logging.getLogger(__name__)
 
@@ -221,24 +221,55 @@ class Calibration:
         return pa.table(rows, schema=schemas.CALIBRATION)
 
 
-def list_logs(root_url: str) -> list[str]:
-    """Log ids under a dataset root: every sub-folder holding ``city_SE3_egovehicle.feather``
-    (hidden folders, such as uncommitted temporary ones, are skipped)."""
+@dataclass(frozen=True)
+class LogListing:
+    """The log folders under a dataset root."""
+
+    logs: list[str]  # sorted ids of the folders that hold ego poses (they open as logs)
+    rejected: dict[str, str]  # folders that look like logs but cannot be one: id -> why, naming the path
+
+
+def discover_logs(root_url: str) -> LogListing:
+    """Every visible sub-folder (or symlink to one) that looks like a log (has ego poses,
+    ``sensors/lidar/`` or ``annotations.feather``): a log when it has ego poses and a plain name,
+    rejected with its reason otherwise. Temporary folders of writes in progress are passed over."""
     fs, root = resolve(root_url)
     if not fs.isdir(root):
         raise AV2FormatError(root_url, "dataset root is not a folder")
-    out = []
+    logs, rejected = [], {}
     for entry in fs.ls(root, detail=True):
-        name = posixpath.basename(entry["name"].rstrip("/"))
-        if (
-            (
-                entry["type"] == "directory" or (entry.get("islink") and fs.isdir(entry["name"]))
-            )  # symlinked logs too
-            and not name.startswith(".")
-            and fs.exists(join(entry["name"], schemas.POSES_FILE))
+        path = entry["name"].rstrip("/")
+        name = posixpath.basename(path)
+        is_dir = entry["type"] == "directory" or (entry.get("islink") and fs.isdir(path))
+        if not is_dir or is_temp_name(name):
+            continue
+        has_poses = fs.exists(join(path, schemas.POSES_FILE))
+        if not (
+            has_poses
+            or fs.isdir(join(path, schemas.LIDAR_DIR))
+            or fs.exists(join(path, schemas.ANNOTATIONS_FILE))
         ):
-            out.append(name)
-    return sorted(out)
+            continue
+        url = fs.unstrip_protocol(path)
+        if name in schemas.RESERVED_LOG_IDS or name.startswith("."):
+            reserved = ", ".join(schemas.RESERVED_LOG_IDS)
+            rejected[name] = f"{url}: '{name}' cannot be a log id (reserved: {reserved} and hidden names)"
+        elif not has_poses:
+            rejected[name] = (
+                f"{url}: not a readable log: no {schemas.POSES_FILE} (every log needs its ego poses)"
+            )
+        else:
+            logs.append(name)
+    return LogListing(sorted(logs), dict(sorted(rejected.items())))
+
+
+def list_logs(root_url: str) -> list[str]:
+    """Log ids under a dataset root (``discover_logs``); a folder that looks like a log but is not
+    one is logged as a warning and left out."""
+    listing = discover_logs(root_url)
+    for reason in listing.rejected.values():
+        logger.warning("skipped %s", reason)
+    return listing.logs
 
 
 class AV2Log:

@@ -82,12 +82,17 @@ def temp_sibling(path: str) -> str:
 _TEMP_NAME = re.compile(r"^\..+\.tmp-[0-9a-f]{32}$")
 
 
+def is_temp_name(name: str) -> bool:
+    """Whether ``name`` (a base name) is a ``temp_sibling``: a write in progress, or a dead writer's."""
+    return bool(_TEMP_NAME.match(name))
+
+
 def remove_stale_temps(fs: AbstractFileSystem, root: str) -> list[str]:
     """Remove the ``temp_sibling`` leftovers of writers that died before committing (call it only
     when no writer is active on ``root``); returns their names."""
     if not fs.isdir(root):
         return []
-    stale = [e for e in fs.ls(root, detail=False) if _TEMP_NAME.match(posixpath.basename(e.rstrip("/")))]
+    stale = [e for e in fs.ls(root, detail=False) if is_temp_name(posixpath.basename(e.rstrip("/")))]
     for path in stale:
         fs.rm(path, recursive=True)
     return [posixpath.basename(p.rstrip("/")) for p in stale]

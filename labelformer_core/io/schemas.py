@@ -4,6 +4,12 @@
 <root>/<log_id>/city_SE3_egovehicle.feather            EGO_POSES
 <root>/<log_id>/annotations.feather                    ANNOTATIONS (+ optional ANNOTATION_EXTRAS)
 <root>/<log_id>/calibration/egovehicle_SE3_sensor.feather  CALIBRATION
+
+An auto-labelled dataset (``labelformer autolabel``'s output, ``labelled_dataset.py``) adds:
+<root>/manifest.parquet                                MANIFEST (one row per input log)
+<root>/_SUCCESS                                        empty: the run that wrote the manifest ended
+<root>/_LEASE                                          while a run writes the folder (``lease.py``)
+<root>/<log_id>/autolabel_commit.json                  the commit record of the log's labels
 """
 
 from __future__ import annotations
@@ -14,6 +20,12 @@ LIDAR_DIR = "sensors/lidar"
 POSES_FILE = "city_SE3_egovehicle.feather"
 ANNOTATIONS_FILE = "annotations.feather"
 CALIBRATION_FILE = "calibration/egovehicle_SE3_sensor.feather"
+
+MANIFEST_FILE = "manifest.parquet"
+SUCCESS_FILE = "_SUCCESS"
+LEASE_FILE = "_LEASE"
+COMMIT_RECORD_FILE = "autolabel_commit.json"
+RESERVED_LOG_IDS = (MANIFEST_FILE, SUCCESS_FILE, LEASE_FILE)  # and every hidden name
 
 LIDAR_SWEEP = pa.schema(
     [
@@ -70,3 +82,19 @@ VEHICLE_CATEGORIES = (
     "RAILED_VEHICLE",
 )
 AUTO_LABEL_CATEGORY = "VEHICLE"  # the category of every auto-label box: a vehicle of any of the above
+
+MANIFEST = pa.schema(
+    [
+        ("log_id", pa.string()),
+        ("status", pa.string()),  # ok | failed
+        ("error", pa.string()),
+        ("n_tracks", pa.int64()),
+        ("n_boxes", pa.int64()),
+        ("input_fingerprint", pa.string()),
+        ("config_hash", pa.string()),
+        ("code_version", pa.string()),
+        ("seconds_detect", pa.float64()),
+        ("seconds_refine", pa.float64()),
+        ("seconds_write", pa.float64()),
+    ]
+)

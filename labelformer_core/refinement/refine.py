@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from labelformer_core.checkpoints import build_error, read_checkpoint
 from labelformer_core.refinement.batch import collate_rows
 from labelformer_core.refinement.methods import build_refiner, check_method, method_of
 from labelformer_core.tracks import TrackRow
@@ -63,14 +64,12 @@ def refine(
 def load_refiner(path: str | Path, device: str = "cpu") -> torch.nn.Module:
     """A shipped or exported refiner checkpoint (any method), loaded with ``weights_only=True``, for
     inference."""
-    if not Path(path).is_file():
-        raise FileNotFoundError(f"refiner checkpoint not found: {path}")
-    state = torch.load(path, weights_only=True, map_location=device)
+    state = read_checkpoint(path, "refiner", map_location=device)
     try:
         model = build_refiner(state["config"])
         model.load_state_dict(state["model"])
     except (KeyError, TypeError, ValueError, RuntimeError) as err:
-        raise ValueError(f"{path}: not a refiner checkpoint of this code version: {err}") from err
+        raise build_error(path, "refiner", err) from err
     return for_inference(model, device)
 
 

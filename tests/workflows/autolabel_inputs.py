@@ -10,7 +10,6 @@ from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.sim import simulate_snippet
 from tests.labelformer_core.refinement.test_labelformer import TINY
 from workflows.autolabel import AutolabelConfig, DetectorChoice
-from workflows.ray_env import RayConfig
 
 DETECTOR = Path(__file__).resolve().parents[2] / "models" / "detector_urban.pt"
 
@@ -32,5 +31,4 @@ def tiny_config(root, refiner, out) -> AutolabelConfig:
         output=str(out),
         detector=DetectorChoice(checkpoint=str(DETECTOR)),
         refiner=RefinerChoice(checkpoint=str(refiner)),
-        ray=RayConfig(num_actors=1),
     )

@@ -9,11 +9,11 @@ import pyarrow.parquet as pq
 import pytest
 
 from labelformer_core.io import AV2Log
+from labelformer_core.io.schemas import MANIFEST as MANIFEST_SCHEMA
 from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.sim import simulate_snippet
 from tests.workflows.autolabel_inputs import DETECTOR, simulated_inputs, tiny_config
 from workflows.autolabel import (
-    MANIFEST_SCHEMA,
     AutolabelConfig,
     DetectorChoice,
     autolabel_in_process,
@@ -75,7 +75,6 @@ def test_no_refiner_keeps_the_first_stage_and_initial_output_writes_it_beside(lo
         output=str(tmp_path / "none"),
         detector=DetectorChoice(checkpoint=str(DETECTOR)),
         refiner=RefinerChoice(method="none"),
-        ray=RayConfig(num_actors=1),
     )
     run_autolabel(cfg)
     none = AV2Log.open(str(tmp_path / "none"), "s0").annotations()

@@ -13,7 +13,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-from labelformer_core.autolabel import COMMIT_RECORD_FILE
+from labelformer_core.io.schemas import COMMIT_RECORD_FILE
 from tests.workflows.autolabel_inputs import DETECTOR, simulated_inputs, tiny_config
 from workflows.autolabel import run_autolabel
 from workflows.faults import ENV
@@ -68,7 +68,7 @@ def test_the_driver_killed_mid_run_then_rerun_ends_as_a_clean_run(inputs, clean,
     out = tmp_path / "out"
     command = [
         sys.executable, "-m", "jobs.autolabel", f"input={root}", f"output={out}",
-        f"detector.checkpoint={DETECTOR}", f"refiner.checkpoint={refiner}", "ray.num_actors=1",
+        f"detector.checkpoint={DETECTOR}", f"refiner.checkpoint={refiner}",
     ]  # fmt: skip
     plan = {"dir": str(tmp_path / "faults"), "driver_sigkill_after": "s0"}
     killed = subprocess.run(

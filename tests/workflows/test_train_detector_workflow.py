@@ -4,9 +4,10 @@ import dataclasses
 
 import torch
 
+from labelformer_core.detection.infer import load_detector
 from labelformer_core.detection.train import DetectorTrainConfig
 from labelformer_core.sim import simulate_snippet
-from workflows.train_detector import TrainDetectorConfig, load_detector, run_train_detector
+from workflows.train_detector import TrainDetectorConfig, run_train_detector
 
 
 def test_train_export_and_resume(local_ray, tmp_path):
