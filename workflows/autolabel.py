@@ -49,6 +49,7 @@ from labelformer_core.io.fs import join
 from labelformer_core.io.labelled_dataset import (
     check_output_is_own,
     check_output_location,
+    check_outputs_apart,
     check_writable,
     finish_output,
     start_output,
@@ -301,8 +302,8 @@ def preflight(cfg: AutolabelConfig, uses_ray: bool) -> tuple[AutolabelConfig, Lo
     for key, out in zip(keys, cfg.outputs()):
         check_output_location(out, cfg.input, every_log, key)
         check_output_is_own(out, key)
-    if cfg.initial_output and cfg.initial_output == cfg.output:
-        raise ValueError("initial_output must differ from output")
+    if cfg.initial_output:
+        check_outputs_apart(cfg.output, cfg.initial_output, "output", "initial_output")
     load_detector(cfg.detector.path(cfg.domain))  # fail here, clearly, rather than in every actor
     cfg.refiner.load(cfg.domain)
     if uses_ray:

@@ -20,6 +20,7 @@ from labelformer_core.detection.infer import load_detector
 from labelformer_core.detection.inputs import SweepCache
 from labelformer_core.first_stage import first_stage_tracks, sweep_poses, tracks_to_cuboids, write_auto_labels
 from labelformer_core.io.av2 import AV2Log, list_logs
+from labelformer_core.io.labelled_dataset import check_output_location
 from labelformer_core.io.schemas import VEHICLE_CATEGORIES
 from labelformer_core.tracking.tracker import TrackerConfig
 from labelformer_core.tracks import build_track_rows, city_ground_truth, write_track_rows
@@ -73,6 +74,7 @@ def run_first_stage(cfg: FirstStageConfig) -> list[dict]:
     logs = list_logs(cfg.input)
     if not logs:
         raise ValueError(f"no AV2 logs in {cfg.input}")
+    check_output_location(cfg.output, cfg.input, logs)  # it writes logs of the same ids
     load_detector(cfg.detector)  # fail here, clearly, rather than in every actor
     rows = map_rows_with_actors([{"log_id": lid} for lid in logs], DetectAndTrack, {"cfg": cfg}, cfg.ray)
     logger.info("first stage: %d logs, %d tracks", len(rows), sum(int(r["n_tracks"]) for r in rows))

@@ -14,6 +14,7 @@ import torch
 
 from labelformer_core.first_stage import track_rows_to_cuboids, write_auto_labels
 from labelformer_core.io.av2 import AV2Log
+from labelformer_core.io.labelled_dataset import check_output_location
 from labelformer_core.refinement.refine import RefinerChoice, refine_or_keep
 from labelformer_core.tracks import list_track_logs, read_track_rows
 from workflows.ray_env import RayConfig, map_rows_with_actors
@@ -70,6 +71,7 @@ def run_refine(cfg: RefineConfig) -> list[dict]:
         raise ValueError(
             f"no track_rows.feather under {cfg.input} (run `labelformer first-stage track_rows=true`)"
         )
+    check_output_location(cfg.output, cfg.input, logs)  # it writes logs of the same ids
     cfg.refiner.load(cfg.domain)  # fail here, clearly, rather than in every actor
     rows = map_rows_with_actors([{"log_id": lid} for lid in logs], RefineLogs, {"cfg": cfg}, cfg.ray)
     logger.info("refine: %d logs, %d tracks", len(rows), sum(int(r["n_tracks"]) for r in rows))

@@ -55,12 +55,16 @@ def _within(inner: str, outer: str) -> bool:
     return inner == outer or inner.startswith(outer.rstrip("/") + "/")
 
 
-def check_output_location(output_url: str, input_url: str, log_ids: Sequence[str], key: str = "output") -> None:
+def check_output_location(
+    output_url: str, input_url: str, log_ids: Sequence[str], key: str = "output"
+) -> None:
     """Refuse an output that is the input, lies inside it or one of its logs, or contains either."""
     out, root = _location(output_url), _location(input_url)
     hint = f"choose a new folder for {key}"
     if out == root:
-        raise OutputError(f"{key}={output_url} is the input folder: the labels would replace the raw logs; {hint}")
+        raise OutputError(
+            f"{key}={output_url} is the input folder: the labels would replace the raw logs; {hint}"
+        )
     if _within(out, root):
         raise OutputError(f"{key}={output_url} is inside the input {input_url}; {hint}")
     if _within(root, out):
@@ -70,6 +74,15 @@ def check_output_location(output_url: str, input_url: str, log_ids: Sequence[str
         if _within(out, log) or _within(log, out):
             where = "inside" if _within(out, log) else "around"
             raise OutputError(f"{key}={output_url} is {where} the input log {log_id} ({log}); {hint}")
+
+
+def check_outputs_apart(first_url: str, second_url: str, first_key: str, second_key: str) -> None:
+    """Two outputs of one run must not be the same folder or nest."""
+    a, b = _location(first_url), _location(second_url)
+    if _within(a, b) or _within(b, a):
+        raise OutputError(
+            f"{first_key}={first_url} and {second_key}={second_url} overlap; give each its own folder"
+        )
 
 
 def committed_logs(output_url: str) -> list[str]:
@@ -192,11 +205,14 @@ def labelled_logs(labels_url: str) -> LabelledLogs:
     if not has_manifest or not fs.exists(join(root, SUCCESS_FILE)):
         state = "is being written" if fs.exists(join(root, LEASE_FILE)) else "did not end"
         raise AV2FormatError(
-            labels_url, f"incomplete auto-labels: the run that writes them {state} (no {SUCCESS_FILE}); rerun it"
+            labels_url,
+            f"incomplete auto-labels: the run that writes them {state} (no {SUCCESS_FILE}); rerun it",
         )
     rows = read_manifest(labels_url)
     ok = sorted(r["log_id"] for r in rows if r["status"] == "ok")
     gone = [lid for lid in ok if not fs.isdir(join(root, lid))]
     if gone:
-        raise AV2FormatError(labels_url, f"the manifest lists {gone[:5]} as labelled, but their folders are missing")
+        raise AV2FormatError(
+            labels_url, f"the manifest lists {gone[:5]} as labelled, but their folders are missing"
+        )
     return LabelledLogs(ok, {r["log_id"]: r["error"] for r in rows if r["status"] != "ok"})

@@ -31,3 +31,17 @@ def test_show_config_prints_every_key_with_the_overrides_and_runs_nothing(tmp_pa
     assert shown["num_snippets"] == 3 and shown["out"] == str(tmp_path / "sim")
     assert "ray" in shown and "address" in shown["ray"]
     assert not (tmp_path / "sim").exists()
+
+
+@pytest.mark.parametrize("job", ["first-stage", "refine"])
+def test_jobs_that_write_beside_their_input_refuse_output_equal_to_input(tmp_path, capsys, job):
+    from labelformer_core.sim import simulate_snippet
+    from labelformer_core.tracks import TRACK_ROWS_FILE
+
+    simulate_snippet(str(tmp_path), "s0", 1, duration_s=0.2)
+    (tmp_path / "s0" / TRACK_ROWS_FILE).write_bytes(b"")  # refine's input: first-stage track rows
+    before = sorted((p.name, p.stat().st_mtime_ns) for p in (tmp_path / "s0").rglob("*"))
+    assert main([job, f"input={tmp_path}", f"output={tmp_path}"]) == 2
+    err = capsys.readouterr().err
+    assert f"output={tmp_path} is the input folder" in err and "Traceback" not in err
+    assert sorted((p.name, p.stat().st_mtime_ns) for p in (tmp_path / "s0").rglob("*")) == before

@@ -55,5 +55,7 @@ def test_an_unchanged_file_is_not_read_again_but_a_recently_modified_one_is(tmp_
     # the same lie about a file modified just before it was hashed is not trusted: it is re-read
     os.utime(tmp_path / "s0" / rel, None)
     recent = input_fingerprint(log)
-    lying = Fingerprint(recent.digest, {**recent.files, rel: [*recent.files[rel][:2], "0" * 64]}, recent.hashed_at)
+    lying = Fingerprint(
+        recent.digest, {**recent.files, rel: [*recent.files[rel][:2], "0" * 64]}, recent.hashed_at
+    )
     assert input_fingerprint(log, lying).files[rel][2] == real.files[rel][2]

@@ -102,9 +102,7 @@ def test_a_snippet_that_fails_on_a_rerun_loses_its_earlier_labels(labelled, tmp_
     assert sorted(p.name for p in out.iterdir()) == ["_SUCCESS", "manifest.parquet", "s0", "s2"]
 
 
-def test_labels_of_a_deleted_input_log_are_removed_and_evaluate_reports_coverage(
-    labelled, tmp_path, capsys
-):
+def test_labels_of_a_deleted_input_log_are_removed_and_evaluate_reports_coverage(labelled, tmp_path, capsys):
     raw, refiner, out = _copy(labelled, tmp_path)
     shutil.rmtree(raw / "s2")
     rows = _rerun(raw, refiner, out)
@@ -126,7 +124,9 @@ def test_a_same_size_content_change_is_redone_and_the_rest_skipped(labelled, tmp
     table = feather.read_table(sweep)
     x = (table["x"].to_numpy().astype(np.float32) + 30.0).astype(np.float16)  # 30 m further
     size = sweep.stat().st_size
-    feather.write_feather(table.set_column(0, "x", pa.array(x, pa.float16())), sweep, compression="uncompressed")
+    feather.write_feather(
+        table.set_column(0, "x", pa.array(x, pa.float16())), sweep, compression="uncompressed"
+    )
     assert sweep.stat().st_size == size
     _rerun(raw, refiner, out)
     assert (out / "s0" / COMMIT_RECORD_FILE).read_bytes() != records["s0"]  # redone
@@ -142,7 +142,10 @@ def test_a_log_folder_without_poses_and_a_reserved_log_id_are_failed_rows(labell
     shutil.copytree(raw / "s2", raw / "manifest.parquet")
     rows = _rerun(raw, refiner, out)
     assert rows["s1"]["status"] == "failed" and "no city_SE3_egovehicle.feather" in rows["s1"]["error"]
-    assert rows["manifest.parquet"]["status"] == "failed" and "cannot be a log id" in rows["manifest.parquet"]["error"]
+    assert (
+        rows["manifest.parquet"]["status"] == "failed"
+        and "cannot be a log id" in rows["manifest.parquet"]["error"]
+    )
     assert (out / "manifest.parquet").is_file() and (out / "_SUCCESS").is_file()
     assert sorted(p.name for p in out.iterdir()) == ["_SUCCESS", "manifest.parquet", "s0", "s2"]
     assert [r["log_id"] for r in pq.read_table(out / "manifest.parquet").to_pylist()] == [
@@ -207,7 +210,9 @@ def test_bad_checkpoints_inputs_and_labels_are_one_line_errors_naming_the_file(l
     text.write_text("hello\n")
     truncated.write_bytes(DETECTOR.read_bytes()[:1000])
     for checkpoint in (text, truncated):
-        status, err = _job(capsys, f"input={raw}", f"output={tmp_path / 'o'}", f"detector.checkpoint={checkpoint}")
+        status, err = _job(
+            capsys, f"input={raw}", f"output={tmp_path / 'o'}", f"detector.checkpoint={checkpoint}"
+        )
         _assert_refused(status, err, str(checkpoint), "expected a detector checkpoint")
     status, err = _job(capsys, f"input={raw}", f"output={tmp_path / 'o'}", f"refiner.checkpoint={text}")
     _assert_refused(status, err, str(text), "expected a refiner checkpoint")

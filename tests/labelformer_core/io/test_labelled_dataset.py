@@ -10,6 +10,7 @@ from labelformer_core.io.labelled_dataset import (
     OutputError,
     check_output_is_own,
     check_output_location,
+    check_outputs_apart,
     check_writable,
     finish_output,
     labelled_logs,
@@ -44,6 +45,10 @@ def test_an_output_that_is_inside_or_around_the_input_or_one_of_its_logs_is_refu
         with pytest.raises(OutputError, match=text):
             check_output_location(str(out), str(raw), logs)
     check_output_location(str(tmp_path / "labels"), str(raw), logs)  # a sibling is fine
+    with pytest.raises(OutputError, match="overlap"):
+        check_outputs_apart(
+            str(tmp_path / "labels"), str(tmp_path / "labels" / "initial"), "output", "initial_output"
+        )
 
 
 def test_an_output_holding_files_the_job_did_not_write_is_refused(tmp_path):
