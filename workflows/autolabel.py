@@ -56,6 +56,7 @@ from labelformer_core.io.labelled_dataset import (
 )
 from labelformer_core.io.lease import OutputLease
 from labelformer_core.io.schemas import MANIFEST as MANIFEST_SCHEMA
+from labelformer_core.io.schemas import POSES_FILE
 from labelformer_core.provenance import (
     code_version,
     config_hash,
@@ -100,14 +101,15 @@ class StageResources:
     threads_per_actor: int = 1
 
     def __post_init__(self) -> None:
-        if self.num_actors < 1 or self.threads_per_actor < 1:
-            raise ValueError(
-                f"num_actors and threads_per_actor must be >= 1, got {self.num_actors} and {self.threads_per_actor}"
-            )
-        if not self.cpus_per_actor > 0 or self.gpus_per_actor < 0:
-            raise ValueError(
-                f"cpus_per_actor must be > 0 and gpus_per_actor >= 0, got {self.cpus_per_actor} and {self.gpus_per_actor}"
-            )
+        _at_least(self, {"num_actors": 1, "threads_per_actor": 1, "gpus_per_actor": 0})
+        if not self.cpus_per_actor > 0:
+            raise ValueError(f"cpus_per_actor must be > 0, got {self.cpus_per_actor}")
+
+
+def _at_least(cfg: object, minimum: dict[str, float]) -> None:
+    for name, low in minimum.items():
+        if getattr(cfg, name) < low:
+            raise ValueError(f"{name} must be >= {low}, got {getattr(cfg, name)}")
 
 
 @dataclass(frozen=True)
@@ -132,10 +134,7 @@ class AutolabelConfig:
     def __post_init__(self) -> None:
         if self.domain not in DOMAINS:
             raise ValueError(f"domain must be one of {DOMAINS}, got '{self.domain}'")
-        if self.batch_size < 1 or self.max_frames_per_batch < 1:
-            raise ValueError(
-                f"batch_size and max_frames_per_batch must be >= 1, got {self.batch_size} and {self.max_frames_per_batch}"
-            )
+        _at_least(self, {"batch_size": 1, "max_frames_per_batch": 1})
 
     def outputs(self) -> list[str]:
         return [self.output] + ([self.initial_output] if self.initial_output else [])
@@ -296,7 +295,7 @@ def preflight(cfg: AutolabelConfig, uses_ray: bool) -> tuple[AutolabelConfig, Lo
     cfg = _absolute(cfg)
     listing = discover_logs(cfg.input)
     if not listing.logs and not listing.rejected:
-        raise ValueError(f"no AV2 logs in {cfg.input} (a log is a folder with {'city_SE3_egovehicle.feather'})")
+        raise ValueError(f"no AV2 logs in {cfg.input} (a log is a folder with {POSES_FILE})")
     keys = ["output"] + (["initial_output"] if cfg.initial_output else [])
     every_log = listing.logs + list(listing.rejected)
     for key, out in zip(keys, cfg.outputs()):

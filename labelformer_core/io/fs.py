@@ -17,7 +17,10 @@ from labelformer_core.io.errors import AV2FormatError
 
 def resolve(url: str) -> tuple[AbstractFileSystem, str]:
     """A URL or local path -> (filesystem, path inside it)."""
-    fs, path = fsspec.core.url_to_fs(str(url))
+    try:
+        fs, path = fsspec.core.url_to_fs(str(url))
+    except ImportError as err:  # "Install s3fs to access S3": say which URL needs it
+        raise ImportError(f"{url}: {err}") from err
     return fs, path.rstrip("/") if path not in ("/", "") else path
 
 

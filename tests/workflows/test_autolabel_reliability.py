@@ -219,7 +219,7 @@ def test_bad_checkpoints_inputs_and_labels_are_one_line_errors_naming_the_file(l
     status, err = _job(capsys, f"input={tmp_path / 'missing'}", f"output={tmp_path / 'o'}")
     _assert_refused(status, err, str(tmp_path / "missing"), "not a folder")
     status, err = _job(capsys, "input=s3://no-such-bucket/logs", f"output={tmp_path / 'o'}")
-    _assert_refused(status, err, "s3fs")
+    _assert_refused(status, err, "s3://no-such-bucket/logs", "s3fs")
     status = evaluate_job.main([f"labels={raw}", f"truth={raw}", f"report={tmp_path / 'r.json'}"])
     _assert_refused(status, capsys.readouterr().err, "no 'score' column", "s0")
 
