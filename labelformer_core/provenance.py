@@ -3,7 +3,7 @@ content fingerprint.
 
 ``input_fingerprint`` digests every byte of a log's files, so any change of content is seen, however
 small and whatever it does to the file sizes. A rerun need not read unchanged files again: the
-fingerprint comes with its ``FileDigests`` table (per file: size, modification time, BLAKE2b-256),
+fingerprint comes with its ``FileDigests`` table (per file: size, modification time, XXH3-128),
 stored in the commit record, and a file whose size and modification time are the table's is not
 re-read. A file modified within ``RACY_S`` of the moment it was hashed is always re-read (its
 timestamp cannot tell a later rewrite from the hashed version: git's "racy" case).
@@ -19,12 +19,14 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import xxhash
+
 from labelformer_core.io.av2 import AV2Log
 
 RACY_S = 2.0
 CHUNK_BYTES = 1 << 20
 
-# relative path -> [size, modification time (fsspec's marker, as text), BLAKE2b-256 hex]
+# relative path -> [size, modification time (fsspec's marker, as text), XXH3-128 hex]
 FileDigests = dict[str, list]
 
 
@@ -97,7 +99,7 @@ def input_fingerprint(log: AV2Log, cached: Fingerprint | None = None) -> Fingerp
         if entry is not None and _trusted(entry, size, modified, cached.hashed_at):
             table[rel] = entry
             continue
-        digest = hashlib.blake2b(digest_size=32)  # ~1.5x SHA-256's speed on CPUs without SHA extensions
+        digest = xxhash.xxh3_128()  # change detection, not security: ~15x BLAKE2b's speed on this CPU
         with log.fs.open(path, "rb") as f:
             for chunk in iter(lambda: f.read(CHUNK_BYTES), b""):
                 digest.update(chunk)
