@@ -178,6 +178,14 @@ def _build_partial_check(cls: type, update: dict, text: str) -> None:
             _coerce(v, tp, k, f"override '{text}'")
 
 
+def require_at_least(cfg: Any, minimum: dict[str, float]) -> None:
+    """A ``__post_init__`` check: each named field is >= its minimum (the message names the field;
+    the loader prefixes its dotted path)."""
+    for name, low in minimum.items():
+        if getattr(cfg, name) < low:
+            raise ValueError(f"{name} must be >= {low}, got {getattr(cfg, name)}")
+
+
 def from_dict(cls: type[T], data: dict, source: str = "dict") -> T:
     """Build ``cls`` from plain data (as ``to_dict`` wrote it), with the same checks as a YAML file."""
     return _build(cls, data, "", source)

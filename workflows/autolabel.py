@@ -42,7 +42,7 @@ from labelformer_core.autolabel import (
     rows_from_ipc,
     rows_to_ipc,
 )
-from labelformer_core.config import to_dict
+from labelformer_core.config import require_at_least, to_dict
 from labelformer_core.detection.infer import load_detector
 from labelformer_core.io.av2 import AV2Log, LogListing, discover_logs
 from labelformer_core.io.fs import join
@@ -101,15 +101,9 @@ class StageResources:
     threads_per_actor: int = 1
 
     def __post_init__(self) -> None:
-        _at_least(self, {"num_actors": 1, "threads_per_actor": 1, "gpus_per_actor": 0})
+        require_at_least(self, {"num_actors": 1, "threads_per_actor": 1, "gpus_per_actor": 0})
         if not self.cpus_per_actor > 0:
             raise ValueError(f"cpus_per_actor must be > 0, got {self.cpus_per_actor}")
-
-
-def _at_least(cfg: object, minimum: dict[str, float]) -> None:
-    for name, low in minimum.items():
-        if getattr(cfg, name) < low:
-            raise ValueError(f"{name} must be >= {low}, got {getattr(cfg, name)}")
 
 
 @dataclass(frozen=True)
@@ -134,7 +128,7 @@ class AutolabelConfig:
     def __post_init__(self) -> None:
         if self.domain not in DOMAINS:
             raise ValueError(f"domain must be one of {DOMAINS}, got '{self.domain}'")
-        _at_least(self, {"batch_size": 1, "max_frames_per_batch": 1})
+        require_at_least(self, {"batch_size": 1, "max_frames_per_batch": 1})
 
     def outputs(self) -> list[str]:
         return [self.output] + ([self.initial_output] if self.initial_output else [])

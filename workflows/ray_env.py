@@ -10,6 +10,8 @@ from typing import ClassVar
 
 import ray
 
+from labelformer_core.config import require_at_least
+
 logger = logging.getLogger(__name__)
 
 
@@ -28,9 +30,7 @@ class RayCluster:
     connect_timeout_s: float = 10.0  # with an address: how long the cluster may take to answer
 
     def __post_init__(self) -> None:
-        for name in ("num_cpus", "object_store_mb"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        require_at_least(self, {"num_cpus": 1, "object_store_mb": 1})
         if not self.connect_timeout_s > 0:
             raise ValueError(f"connect_timeout_s must be > 0, got {self.connect_timeout_s}")
 
@@ -45,8 +45,7 @@ class RayConfig(RayCluster):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.num_actors < 1:
-            raise ValueError(f"num_actors must be >= 1, got {self.num_actors}")
+        require_at_least(self, {"num_actors": 1})
         if not self.cpus_per_actor > 0:
             raise ValueError(f"cpus_per_actor must be > 0, got {self.cpus_per_actor}")
 

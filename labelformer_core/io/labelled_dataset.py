@@ -156,12 +156,13 @@ def finish_output(output_url: str, manifest: Sequence[dict]) -> None:
     fs, root = resolve(output_url)
     _remove_stale_temps(fs, root)  # an actor killed mid-commit in this run (its snippet was redone)
     status = {r["log_id"]: r["status"] for r in manifest}
-    for log_id in committed_logs(output_url):
+    committed = committed_logs(output_url)
+    for log_id in committed:
         if status.get(log_id) != "ok":
             fs.rm(join(root, log_id), recursive=True)
             why = "it failed in this run" if log_id in status else "its input log is gone"
             logger.warning("%s: removed the earlier labels of %s: %s", output_url, log_id, why)
-    missing = sorted(set(lid for lid, s in status.items() if s == "ok") - set(committed_logs(output_url)))
+    missing = sorted({lid for lid, s in status.items() if s == "ok"} - set(committed))
     if missing:
         raise RuntimeError(f"{output_url}: labels of {missing[:5]} were committed but are gone")
     table = pa.Table.from_pylist([{k: r[k] for k in MANIFEST.names} for r in manifest], schema=MANIFEST)
