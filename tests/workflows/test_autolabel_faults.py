@@ -5,6 +5,7 @@ labels byte-identical to a clean run, and no partial or temporary file left for 
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -81,6 +82,8 @@ def test_the_driver_killed_mid_run_then_rerun_ends_as_a_clean_run(inputs, clean,
     env = {k: v for k, v in os.environ.items() if k != ENV}
     rerun = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert rerun.returncode == 0, rerun.stderr[-3000:]
-    assert "1 already committed (skipped)" in rerun.stderr
+    # s0, and any snippet the dying pipeline still committed after the kill, is skipped
+    skipped = re.search(r"(\d+) already committed \(skipped\)", rerun.stderr)
+    assert skipped is not None and int(skipped.group(1)) >= 1, rerun.stderr[-3000:]
     assert (out / "s0" / COMMIT_RECORD_FILE).read_bytes() == record  # not redone
     _assert_same_as_clean(out, clean)
