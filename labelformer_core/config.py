@@ -84,16 +84,22 @@ def _coerce(value: Any, tp: Any, key: str, source: str) -> Any:
     raise ConfigError(f"{source}: '{key}' has an unsupported type {tp}")
 
 
+def _unknown_key(cls: type, key: str, shown: str, source: str) -> ConfigError:
+    """The error for ``key`` that ``cls`` lacks; a key it lists in its ``moved_keys`` ClassVar (old
+    key -> where it lives now) names its new place."""
+    moved = getattr(cls, "moved_keys", {})
+    if key in moved:
+        return ConfigError(f"{source}: unknown key '{shown}' in {cls.__name__}: it is {moved[key]}")
+    known = sorted(f.name for f in dataclasses.fields(cls))
+    return ConfigError(f"{source}: unknown key '{shown}' in {cls.__name__} (known: {known})")
+
+
 def _build(cls: type[T], data: dict, prefix: str, source: str) -> T:
     hints = get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
-    moved = getattr(cls, "moved_keys", {})  # a ClassVar: old key -> where it lives now
     for k in data:
         if k not in names:
-            full = f"{prefix}.{k}" if prefix else k
-            if k in moved:
-                raise ConfigError(f"{source}: '{full}' is not a key here; it is {moved[k]}")
-            raise ConfigError(f"{source}: unknown key '{full}' (known: {sorted(names)})")
+            raise _unknown_key(cls, k, f"{prefix}.{k}" if prefix else k, source)
     kwargs = {}
     for f in dataclasses.fields(cls):
         if f.name in data:
@@ -163,14 +169,9 @@ def _build_partial_check(cls: type, update: dict, text: str) -> None:
     """Reject an override whose key does not exist, naming the override."""
     hints = get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
-    moved = getattr(cls, "moved_keys", {})
     for k, v in update.items():
-        if k in moved and k not in names:
-            raise ConfigError(f"override '{text}': '{k}' is not a key of {cls.__name__}; it is {moved[k]}")
         if k not in names:
-            raise ConfigError(
-                f"override '{text}': unknown key '{k}' in {cls.__name__} (known: {sorted(names)})"
-            )
+            raise _unknown_key(cls, k, k, f"override '{text}'")
         tp = hints[k]
         if isinstance(v, dict) and dataclasses.is_dataclass(tp):
             _build_partial_check(tp, v, text)

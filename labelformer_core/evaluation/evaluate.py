@@ -129,12 +129,12 @@ def evaluate(labels_root: str, truth_root: str, cfg: EvalConfig = EvalConfig()) 
     labelled = labelled_logs(labels_root)  # an auto-labelled dataset: its manifest's ok logs
     label_logs = labelled.logs
     truth_logs = list_logs(truth_root)
-    missing = [lid for lid in label_logs if lid not in set(truth_logs)]
+    missing = sorted(set(label_logs) - set(truth_logs))
     if missing:
         raise AV2FormatError(truth_root, f"no ground truth for labelled logs {missing[:5]}")
     if not label_logs:
         raise AV2FormatError(labels_root, "no label logs found")
-    unlabelled = [lid for lid in truth_logs if lid not in set(label_logs)]
+    unlabelled = sorted(set(truth_logs) - set(label_logs))
     if unlabelled:
         logger.warning(
             "%d of %d truth logs have no labels in %s (not evaluated): %s",
