@@ -15,5 +15,15 @@ train:
   weight_decay: 0.01
   warmup_steps: 50
   frame_stride: 2
-  flip_prob: 0.5
   checkpoint_every_steps: 100
+  augment:  # labelformer_core/detection/augment.py: the OpenPCDet / mmdetection3d recipe
+    rotation_deg: 180.0
+    scale: [0.95, 1.05]
+    flip_x_prob: 0.5
+    flip_y_prob: 0.5
+    translation_std_m: [0.2, 0.2, 0.2]
+    paste_max_objects: 15
+    point_dropout: [0.0, 0.15]
+    beam_dropout_prob: 0.3
+    context_dropout_prob: 0.15
+    intensity_gain: [0.4, 1.6]

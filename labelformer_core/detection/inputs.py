@@ -41,8 +41,28 @@ class SweepCache:
             del self._sweeps[t]
 
 
-def multi_frame_points(cache: SweepCache, frame: int, cfg: DetectorConfig) -> torch.Tensor:
-    """(P, 5) x, y, z, intensity, dt of sweeps frame-past .. frame+future in frame's ego frame."""
+def roi_reach_m(cfg: DetectorConfig) -> float:
+    """The distance from the ego origin to the farthest corner of the detector's region."""
+    return float(np.hypot(np.abs(cfg.roi_x_m).max(), np.abs(cfg.roi_y_m).max()))
+
+
+def in_roi(boxes: np.ndarray, cfg: DetectorConfig) -> np.ndarray:
+    """The boxes (N, 7) whose centres lie in the detector's region."""
+    m = (
+        (boxes[:, 0] >= cfg.roi_x_m[0])
+        & (boxes[:, 0] < cfg.roi_x_m[1])
+        & (boxes[:, 1] >= cfg.roi_y_m[0])
+        & (boxes[:, 1] < cfg.roi_y_m[1])
+    )
+    return boxes[m]
+
+
+def multi_frame_points(
+    cache: SweepCache, frame: int, cfg: DetectorConfig, radius_m: float | None = None
+) -> torch.Tensor:
+    """(P, 5) x, y, z, intensity, dt of sweeps frame-past .. frame+future in frame's ego frame,
+    cropped to the detector's region, or with ``radius_m`` to a disc around the ego (training
+    samples, before a rotation brings any of it into the region)."""
     stamps = cache.log.lidar_timestamps_ns
     t0 = int(stamps[frame])
     ego_SE3_city = cache.log.poses.city_SE3_ego(t0).inverse()
@@ -59,6 +79,8 @@ def multi_frame_points(cache: SweepCache, frame: int, cfg: DetectorConfig) -> to
         part[:, 3] = pts[:, 3]
         part[:, 4] = np.float32((tj - t0) * 1e-9)
         start += len(pts)
+    if radius_m is not None:
+        return torch.from_numpy(out[np.hypot(out[:, 0], out[:, 1]) < radius_m])
     return crop_to_roi(torch.from_numpy(out), cfg)
 
 
@@ -69,19 +91,17 @@ class Targets:
     mask: torch.Tensor  # (1, h, w) 1 at box centres
 
 
-def vehicle_boxes(cuboids: Cuboids, timestamp_ns: int, cfg: DetectorConfig) -> np.ndarray:
+def vehicle_boxes(
+    cuboids: Cuboids, timestamp_ns: int, cfg: DetectorConfig, radius_m: float | None = None
+) -> np.ndarray:
     """Vehicle boxes (ego frame; ground truth or auto-labels) with at least one point, inside the
-    region of interest."""
+    region of interest (or with ``radius_m``, within that distance of the ego)."""
     at = cuboids.at(timestamp_ns)
     vehicle = np.isin(at.category, (*VEHICLE_CATEGORIES, AUTO_LABEL_CATEGORY))
     b = at.ego_boxes[vehicle & (at.num_interior_pts > 0)]
-    m = (
-        (b[:, 0] >= cfg.roi_x_m[0])
-        & (b[:, 0] < cfg.roi_x_m[1])
-        & (b[:, 1] >= cfg.roi_y_m[0])
-        & (b[:, 1] < cfg.roi_y_m[1])
-    )
-    return b[m]
+    if radius_m is not None:
+        return b[np.hypot(b[:, 0], b[:, 1]) < radius_m]
+    return in_roi(b, cfg)
 
 
 def make_targets(boxes: np.ndarray, cfg: DetectorConfig) -> Targets:

@@ -10,17 +10,21 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import torch
 
+from labelformer_core.detection.augment import DetectorAugmentConfig, ObjectDatabase, augment_sample
 from labelformer_core.detection.inputs import (
     SweepCache,
     Targets,
     detection_loss,
+    in_roi,
     make_targets,
     multi_frame_points,
+    roi_reach_m,
     vehicle_boxes,
 )
 from labelformer_core.detection.pointpillars import DetectorConfig, PointPillars, config_to_dict, crop_to_roi
@@ -40,19 +44,14 @@ class DetectorTrainConfig:
     weight_decay: float = 1e-2
     warmup_steps: int = 50
     frame_stride: int = 2  # train on every n-th frame of each log
-    flip_prob: float = 0.5  # mirror y -> -y
     grad_clip: float = 10.0
     checkpoint_every_steps: int = 200
     seed: int = 0
+    augment: DetectorAugmentConfig = field(default_factory=DetectorAugmentConfig)
+    database_size: int = 4000  # ground-truth copy-paste: vehicles kept from the samples seen so far
+    database_add_prob: float = 0.3  # the share of samples whose vehicles enter the database
 
-
-def _flip(points: torch.Tensor, boxes: np.ndarray) -> tuple[torch.Tensor, np.ndarray]:
-    p = points.clone()
-    p[:, 1] = -p[:, 1]
-    b = boxes.copy()
-    b[:, 1] = -b[:, 1]
-    b[:, 6] = -b[:, 6]
-    return p, b
+    moved_keys: ClassVar[dict[str, str]] = {"flip_prob": "augment.flip_y_prob"}
 
 
 @dataclass(frozen=True)
@@ -70,7 +69,10 @@ def iter_samples(
     det: DetectorConfig,
     cfg: DetectorTrainConfig,
     rng: np.random.Generator,
+    database: ObjectDatabase | None = None,
 ) -> Iterator[tuple[torch.Tensor, Targets]]:
+    """Augmented samples: multi-frame points (cropped to the region) and their targets. Vehicles of
+    the samples seen so far feed ``database`` (copy-paste), up to ``cfg.database_size`` of them."""
     for i in rng.permutation(len(logs)):
         src = logs[i]
         log = AV2Log.open(src.root, src.log_id)
@@ -78,14 +80,16 @@ def iter_samples(
             AV2Log.open(src.labels_root, src.log_id).annotations() if src.labels_root else log.annotations()
         )
         cache = SweepCache(log)
+        reach_m = roi_reach_m(det) + 2.0  # every point the rotated, translated region can hold
         frames = np.arange(0, len(log.lidar_timestamps_ns), cfg.frame_stride)
         for f in rng.permutation(frames):
-            points = multi_frame_points(cache, int(f), det)
-            boxes = vehicle_boxes(cuboids, int(log.lidar_timestamps_ns[f]), det)
-            if rng.uniform() < cfg.flip_prob:
-                points, boxes = _flip(points, boxes)
-                points = crop_to_roi(points, det)  # the ROI need not be symmetric in y
-            yield points, make_targets(boxes, det)
+            points = multi_frame_points(cache, int(f), det, radius_m=reach_m).numpy()
+            boxes = vehicle_boxes(cuboids, int(log.lidar_timestamps_ns[f]), det, radius_m=reach_m)
+            aug_points, aug_boxes = augment_sample(points, boxes, rng, cfg.augment, database)
+            if database is not None and rng.uniform() < cfg.database_add_prob:
+                database.add(points, boxes)
+                del database.objects[: max(0, len(database) - cfg.database_size)]
+            yield crop_to_roi(torch.from_numpy(aug_points), det), make_targets(in_roi(aug_boxes, det), det)
 
 
 def train_detector(
@@ -104,9 +108,10 @@ def train_detector(
     settings = OptimSettings.of(cfg)
     total = cfg.max_steps or cfg.epochs * frames_per_epoch // cfg.batch_size
     run = TrainingRun(model, settings, total, report, config_to_dict(det), state)
+    database = ObjectDatabase(cfg.augment.paste_min_points) if cfg.augment.paste_max_objects > 0 else None
     while run.epoch < cfg.epochs and not run.done:
         batch: list[tuple[torch.Tensor, Targets]] = []
-        for sample in iter_samples(logs, det, cfg, np.random.default_rng([cfg.seed, run.epoch])):
+        for sample in iter_samples(logs, det, cfg, np.random.default_rng([cfg.seed, run.epoch]), database):
             batch.append(sample)
             if len(batch) < cfg.batch_size:
                 continue

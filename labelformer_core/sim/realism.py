@@ -3,7 +3,9 @@
 Two comparisons, both on the same timestamps and the same cuboids:
 - per box: ``num_interior_pts`` of each REGULAR_VEHICLE cuboid, simulated vs AV2's real count,
   binned by range (median ratio per bin) and ranked (Spearman's rho over all boxes);
-- per sweep: points per sweep and the range histogram of all points, at the real sweeps' times.
+- per sweep: points per sweep and the range histogram of all points, at the real sweeps' times;
+- per sweep: the intensity distribution by surface (inside vehicle cuboids, ground, everything
+  else) and range, the same classification for both.
 """
 
 from __future__ import annotations
@@ -12,14 +14,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from labelformer_core.geometry.boxes import count_points_in_boxes_3d
-from labelformer_core.io.av2 import AV2Log, list_logs
+from labelformer_core.geometry.boxes import count_points_in_boxes_3d, points_in_box_3d
+from labelformer_core.io.av2 import AV2Log, Sweep, list_logs
+from labelformer_core.io.schemas import VEHICLE_CATEGORIES
 from labelformer_core.sim.replay import replay_scenario
 from labelformer_core.sim.scenario import Scenario, StaticWorld
 from labelformer_core.sim.sensor import LidarRig
 from labelformer_core.sim.simulate import RigRays, render_sweep
 
 RANGE_BINS_M = (0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 75.0, 100.0, np.inf)
+INTENSITY_RANGE_BINS_M = (0.0, 20.0, 40.0, np.inf)
+SURFACES = ("vehicle", "ground", "other")
+GROUND_BELOW_Z_M = -0.1  # ego frame: a point below this and outside every vehicle counts as ground
 
 
 @dataclass(frozen=True)
@@ -37,6 +43,25 @@ class SweepCounts:
     log_id: str
     sim_hist: np.ndarray  # points per RANGE_BINS_M bin
     real_hist: np.ndarray
+    sim_intensity: np.ndarray  # (surface, INTENSITY_RANGE_BINS_M bin, [median, p90]); NaN: < 20 points
+    real_intensity: np.ndarray
+
+
+def intensity_by_surface(sweep: Sweep, vehicle_boxes: np.ndarray) -> np.ndarray:
+    """Median and 90th percentile intensity per (surface, range bin) of one sweep."""
+    xyz = sweep.xyz_m.astype(np.float64)
+    vehicle = np.zeros(len(xyz), bool)
+    for box in vehicle_boxes:
+        vehicle |= points_in_box_3d(xyz, box)
+    ground = ~vehicle & (xyz[:, 2] < GROUND_BELOW_Z_M)
+    r = np.hypot(xyz[:, 0], xyz[:, 1])
+    out = np.full((len(SURFACES), len(INTENSITY_RANGE_BINS_M) - 1, 2), np.nan)
+    for i, m in enumerate((vehicle, ground, ~vehicle & ~ground)):
+        for j, (lo, hi) in enumerate(zip(INTENSITY_RANGE_BINS_M[:-1], INTENSITY_RANGE_BINS_M[1:])):
+            v = sweep.intensity[m & (r >= lo) & (r < hi)]
+            if len(v) >= 20:
+                out[i, j] = np.percentile(v, [50, 90])
+    return out
 
 
 def rankdata(x: np.ndarray) -> np.ndarray:
@@ -101,8 +126,16 @@ def compare_log(
             real_c.append(int(at.num_interior_pts[row_of[str(scenario.actors.track_uuid[present[j]])]]))
         if f in sweep_frames:
             real_sweep = log.sweep(sweep_frames[f])
+            vehicles = at.ego_boxes[np.isin(at.category, VEHICLE_CATEGORIES)]
             sweeps.append(
-                SweepCounts(ts, log.log_id, range_histogram(sweep.xyz_m), range_histogram(real_sweep.xyz_m))
+                SweepCounts(
+                    ts,
+                    log.log_id,
+                    range_histogram(sweep.xyz_m),
+                    range_histogram(real_sweep.xyz_m),
+                    intensity_by_surface(sweep, vehicles),
+                    intensity_by_surface(real_sweep, vehicles),
+                )
             )
     return BoxCounts(np.array(rng_m), np.array(sim_c), np.array(real_c)), sweeps
 
@@ -156,4 +189,26 @@ def realism_report(
         lines.append(f"| {s.log_id[:8]} {s.timestamp_ns} | {total} | {cells} |")
     lines.append("")
     lines.append("(range-histogram cells are sim/real point counts per bin)")
+    lines += ["", _intensity_table(sweeps)]
     return "\n".join(lines) + "\n"
+
+
+def _intensity_table(sweeps: list[SweepCounts]) -> str:
+    bins = [_bin_name(lo, hi) for lo, hi in zip(INTENSITY_RANGE_BINS_M[:-1], INTENSITY_RANGE_BINS_M[1:])]
+    lines = [
+        "| sweep | surface | " + " | ".join(bins) + " |",
+        "|---|---|" + "---|" * len(bins),
+    ]
+
+    def cell(v: np.ndarray) -> str:
+        return "-" if np.isnan(v).any() else f"{v[0]:.0f} / {v[1]:.0f}"
+
+    for s in sweeps:
+        for i, name in enumerate(SURFACES):
+            cells = " | ".join(
+                f"{cell(s.sim_intensity[i, j])} vs {cell(s.real_intensity[i, j])}" for j in range(len(bins))
+            )
+            lines.append(f"| {s.log_id[:8]} {s.timestamp_ns} | {name} | {cells} |")
+    lines.append("")
+    lines.append("(intensity cells: median / 90th percentile, simulated vs real)")
+    return "\n".join(lines)

@@ -2,17 +2,29 @@
 
 Same timestamps (the annotation sweep times), same ``track_uuid``s, same ego-frame cuboids
 (``EGO_VEHICLE`` rows skipped); a procedural static world is built along the real ego path,
-clear of every annotated cuboid.
+clear of every annotated cuboid. Where the log has its AV2 map (``<log>/map/``), the ground of
+every sweep comes from the map's ground-height raster, no structure stands on the drivable area
+and kerbs run along its boundary; without a map, the ground is fitted to the cuboids.
 """
 
 from __future__ import annotations
 
-import numpy as np
+import dataclasses
+import logging
 
+import numpy as np
+import shapely
+
+from labelformer_core.geometry.boxes import box_corners_bev
 from labelformer_core.geometry.transforms import transform_boxes
 from labelformer_core.io.av2 import AV2Log
-from labelformer_core.sim.scenario import Actors, Scenario
+from labelformer_core.io.av2_map import LogMap, read_log_map
+from labelformer_core.sim.raycast import KIND_SOLID
+from labelformer_core.sim.scenario import Actors, Scenario, StaticWorld
 from labelformer_core.sim.world import URBAN_STYLE, WorldStyle, build_world
+
+logger = logging.getLogger(__name__)
+KERB_PIECE_M = 3.0
 
 
 def replay_scenario(
@@ -48,5 +60,81 @@ def replay_scenario(
     keep_r = np.concatenate([keep_r, np.full(len(ego_xy), 4.0)])
     rng = np.random.default_rng([seed, 7])
     world = build_world(rng, ego_xy, style, keep_xy, keep_r)
+    log_map = read_log_map(log)
+    if log_map is not None:
+        world = fit_world_to_map(world, log_map, ego_xy, rng, keep_xy, keep_r)
     actors = Actors(uuids.astype(object), category, city_boxes, present)
     return Scenario(log_id or log.log_id, timestamps.astype(np.int64), log.poses, actors, world, seed)
+
+
+def _boundary_pieces(log_map: LogMap, area: shapely.Geometry, piece_m: float) -> np.ndarray:
+    """(N, 2, 2) the drivable-area boundary inside ``area`` cut into pieces of at most ``piece_m``."""
+    edge = shapely.intersection(log_map.drivable.boundary, area)
+    pieces = []
+    for line in shapely.get_parts(shapely.line_merge(edge) if not edge.is_empty else edge):
+        coords = shapely.get_coordinates(line)
+        for a, b in zip(coords[:-1], coords[1:]):
+            n = max(1, int(np.ceil(np.hypot(*(b - a)) / piece_m)))
+            for k in range(n):
+                pieces.append([a + (b - a) * k / n, a + (b - a) * (k + 1) / n])
+    return np.asarray(pieces, dtype=np.float64).reshape(-1, 2, 2)
+
+
+def fit_world_to_map(
+    world: StaticWorld,
+    log_map: LogMap,
+    path_xy: np.ndarray,
+    rng: np.random.Generator,
+    keepout_xy: np.ndarray,
+    keepout_r: np.ndarray,
+    reach_m: float = 150.0,
+) -> StaticWorld:
+    """The world on the real map: structure touching the drivable area removed; kerbs along the
+    drivable boundary within ``reach_m`` of the path and, behind a sidewalk, building frontages
+    with gaps (clear of the keep-out discs); the map's ground."""
+    bev = world.city_boxes[:, [0, 1, 3, 4, 6]]
+    corners = box_corners_bev(bev).reshape(-1, 2)  # (W * 4, 2)
+    on_road = log_map.in_drivable(corners).reshape(-1, 4).any(axis=1) | log_map.in_drivable(bev[:, :2])
+    line = shapely.LineString(path_xy) if len(path_xy) > 1 else shapely.Point(path_xy[0])
+    pieces = _boundary_pieces(log_map, shapely.buffer(line, reach_m), KERB_PIECE_M)  # (N, 2, 2)
+    mid = pieces.mean(axis=1)
+    d = pieces[:, 1] - pieces[:, 0]
+    length = np.hypot(d[:, 0], d[:, 1])
+    yaw = np.arctan2(d[:, 1], d[:, 0])
+    normal = np.c_[-d[:, 1], d[:, 0]] / np.maximum(length, 1e-9)[:, None]
+    outward = np.where(log_map.in_drivable(mid + 0.5 * normal)[:, None], -normal, normal)  # off the road
+    rows = [np.c_[mid + 0.15 * outward, np.full(len(mid), -0.1), length, np.full(len(mid), 0.3),
+                  np.full(len(mid), 0.15), yaw]]  # fmt: skip
+    kinds = [np.full(len(mid), KIND_SOLID)]
+    # frontages: runs along the boundary, set back by a sidewalk, built up or open per run
+    built = np.zeros(len(mid), dtype=bool)
+    setback = np.zeros(len(mid))
+    i = 0
+    while i < len(mid):
+        run = int(rng.integers(3, 12))
+        built[i : i + run] = rng.uniform() < 0.8
+        setback[i : i + run] = rng.uniform(2.5, 6.0)
+        i += run
+    centre = mid + outward * (setback + 0.5)[:, None]
+    clear = ~log_map.in_drivable(centre)
+    if len(keepout_xy):
+        for k in np.flatnonzero(built & clear):
+            clear[k] = bool((np.hypot(*(keepout_xy - centre[k]).T) > keepout_r + 1.5).all())
+    f = built & clear
+    rows.append(np.c_[centre[f], np.full(f.sum(), -0.5), length[f] + 0.2, np.ones(f.sum()),
+                      rng.uniform(6.0, 25.0, f.sum()), yaw[f]])  # fmt: skip
+    kinds.append(np.full(f.sum(), KIND_SOLID))
+    added = np.vstack(rows)
+    keep = ~on_road
+    logger.debug(
+        "map: %d of %d world elements on the drivable area removed; %d kerb pieces, %d frontage pieces",
+        (~keep).sum(), len(keep), len(mid), f.sum(),
+    )  # fmt: skip
+    return dataclasses.replace(
+        world,
+        city_boxes=np.vstack([world.city_boxes[keep], added]),
+        kind=np.r_[world.kind[keep], np.concatenate(kinds)],
+        hit_prob=np.r_[world.hit_prob[keep], np.ones(len(added))],
+        reflectivity=np.r_[world.reflectivity[keep], rng.uniform(0.05, 1.0, len(added))],
+        ground_map=log_map,
+    )

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from labelformer_core.io.av2 import EgoPoses
+from labelformer_core.io.av2_map import LogMap
 
 EGO_GROUND_Z_M = (
     -0.37
@@ -41,7 +42,8 @@ class StaticWorld:
     box bottom above the local ground; ``kind``, ``hit_prob`` and ``reflectivity`` are raycast
     primitive fields.
     The ground is ``z = city_ground[0] + city_ground[1] * x + city_ground[2] * y`` (city frame),
-    used by procedural scenes; replayed logs fit the ground per sweep from the cuboids instead.
+    used by procedural scenes; a replayed log with a map takes the ground per sweep from the map's
+    ground-height raster (``ground_map``), one without fits it to the cuboids.
     """
 
     city_boxes: np.ndarray  # (W, 7)
@@ -49,6 +51,7 @@ class StaticWorld:
     hit_prob: np.ndarray  # (W,) float
     reflectivity: np.ndarray  # (W,) in (0, 1]: how far the surface still returns (sensor.SensorNoise)
     city_ground: np.ndarray | None = None  # (3,)
+    ground_map: LogMap | None = None
 
 
 @dataclass(frozen=True)

@@ -4,8 +4,9 @@ Both are laid out along a straight road on +x of a scene frame, then rotated and
 city frame by a random heading, on gently sloped ground. Vehicles keep their lane's flow speed
 (so no two overlap), sizes come from the AV2 sample statistics (``sizes.py``).
 
-- urban: 1-2 lanes each way, a parking lane on each kerb (about half the vehicles parked),
-  cross streets at intersections with crossing traffic, pedestrians on the sidewalks, cyclists,
+- urban: 1-2 lanes each way, a parking lane on each kerb (30-80 % full), parking lots
+  (perpendicular or angled stalls) and driveways behind the kerb, cross streets at
+  intersections with crossing traffic, pedestrians on the sidewalks, cyclists,
   bollards and signs; the ego's speed varies and it may stop.
 - highway: 3-5 lanes each way, flows of 20-35 m/s, trucks, a few lane changes into clear gaps,
   rarely a vehicle stopped on the shoulder.
@@ -77,6 +78,43 @@ class _Builder:
             xs = x0 + direction * speed * self.t_s
             self.add(cat, np.c_[xs, np.full_like(xs, y)], 0.0 if direction > 0 else np.pi, size)
             x = x0 + size[0] / 2 + self.rng.uniform(*gap)
+
+
+def _parking_lot(b: _Builder, side: float, y_edge: float, x_range: tuple[float, float], mix) -> None:
+    """Rows of parked vehicles beside the road (``side`` -1: right, +1: left), ``y_edge`` m out:
+    perpendicular or angled stalls, either way in; rows back to back, aisles between the pairs."""
+    rng = b.rng
+    angle = rng.choice([np.pi / 2, rng.uniform(np.radians(40), np.radians(65))])
+    stall_w = 2.7 / max(np.sin(angle), 0.5)  # along the row
+    depth = 5.4 * np.sin(angle) + 2.0 * np.cos(angle)
+    occupancy = rng.uniform(0.4, 0.95)
+    y = y_edge
+    for row in range(int(rng.integers(1, 5))):
+        facing = 1.0 if row % 2 == 0 else -1.0  # nose away from / towards the road
+        lean = rng.choice([-1.0, 1.0])
+        x = x_range[0]
+        while x < x_range[1]:
+            if rng.uniform() < occupancy:
+                cat = b.category(mix[:2])  # cars and large vehicles park in lots
+                size = sample_size(rng, b.sizes, cat)
+                yaw = side * facing * (np.pi / 2 + lean * (np.pi / 2 - angle)) + rng.normal(0, 0.04)
+                b.add(cat, np.tile([x, side * (y + depth / 2)], (len(b.t_s), 1)), yaw, size)
+            x += stall_w
+        y += depth + (rng.uniform(6.0, 7.5) if row % 2 == 1 else 0.2)
+
+
+def _driveways(b: _Builder, side: float, y_edge: float, x_range: tuple[float, float], mix) -> None:
+    """Vehicles parked in driveways between the road and the houses, at right angles to the road."""
+    rng = b.rng
+    x = x_range[0]
+    while x < x_range[1]:
+        cat = b.category(mix[:2])
+        size = sample_size(rng, b.sizes, cat)
+        yaw = side * np.pi / 2 * rng.choice([-1.0, 1.0]) + rng.normal(0, 0.08)
+        b.add(
+            cat, np.tile([x, side * (y_edge + size[0] / 2 + rng.uniform(0, 3))], (len(b.t_s), 1)), yaw, size
+        )
+        x += rng.uniform(8.0, 20.0)
 
 
 def _ego_speed_profile(
@@ -184,17 +222,26 @@ def urban_scenario(seed: int, duration_s: float = 15.0, log_id: str | None = Non
 
     kerb = (kerb_of(-1.0) + kerb_of(1.0)) / 2
     span = (-90.0, float(ego_x[-1]) + 110.0)
+    parked_share = rng.uniform(0.3, 0.8)  # how full the kerbside parking is
     for side in (-1.0, 1.0):  # parking lanes: static vehicles, about half of all
         x = span[0]
         while x < span[1]:
             size = None
-            if rng.uniform() < 0.45:
+            if rng.uniform() < parked_share:
                 cat = b.category(_CAR_MIX)
                 size = sample_size(rng, b.sizes, cat)
                 y = side * (kerb_of(side) - 0.25 - size[1] / 2)
                 yaw = (0.0 if side < 0 else np.pi) + rng.normal(0, 0.03)
                 b.add(cat, np.tile([x + size[0] / 2, y], (len(t_s), 1)), yaw, size)
             x += (size[0] if size is not None else 5.0) + rng.uniform(0.8, 4.0)
+    for _ in range(int(rng.integers(0, 4))):  # parking lots and driveways behind the kerb
+        side = float(rng.choice([-1.0, 1.0]))
+        start = rng.uniform(span[0], span[1] - 20.0)
+        x_lot = (start, min(span[1], start + rng.uniform(20.0, 70.0)))
+        if rng.uniform() < 0.7:
+            _parking_lot(b, side, kerb_of(side) + rng.uniform(2.0, 6.0), x_lot, _CAR_MIX)
+        else:
+            _driveways(b, side, kerb_of(side) + rng.uniform(1.0, 3.0), x_lot, _CAR_MIX)
     for lane in range(lanes):
         for direction in (1.0, -1.0):
             if direction > 0 and lane == 0:

@@ -103,12 +103,36 @@ class SensorNoise:
 
 
 @dataclass(frozen=True)
+class IntensityModel:
+    """Return intensity (0-255) per surface: log-normal about a per-surface median.
+
+    The medians and spreads were read off the intensity statistics of real AV2 VLP-32C sweeps by
+    surface and range (``benchmarks/realism.py`` prints them): ground about 5-11, vehicle paint from
+    near 1 (dark) to about 60 (light) per vehicle with a few retro-reflective returns (plates,
+    lamps), structure rising with its reflectivity, vegetation dim. No model is fitted to them.
+    """
+
+    ground_median: float = 7.0
+    ground_sigma: float = 0.6
+    paint_median: tuple[float, float] = (2.0, 60.0)  # per vehicle, log-uniform
+    paint_sigma: float = 0.7
+    glass_median: float = 5.0
+    retro_share: float = 0.03  # vehicle returns from plates and lamps, and signs among structure
+    retro_range: tuple[float, float] = (100.0, 255.0)
+    structure_median: tuple[float, float] = (2.0, 30.0)  # low + span * reflectivity^1.5
+    structure_sigma: float = 0.6
+    vegetation_median: tuple[float, float] = (4.0, 20.0)  # low + span * reflectivity
+    actor_median: float = 15.0  # pedestrians, cyclists, bollards
+
+
+@dataclass(frozen=True)
 class LidarRig:
     """The sensors of a vehicle and their noise model."""
 
     name: str
     sensors: tuple[LidarSensor, ...]
     noise: SensorNoise = field(default_factory=SensorNoise)
+    intensity: IntensityModel = field(default_factory=IntensityModel)
     ego_length_m: float = 4.9  # the ego body: rays hitting it return nothing (as in real sweeps)
     ego_width_m: float = 2.0
     ego_height_m: float = 0.8  # hood/trunk line: real sweeps keep most -25 deg returns

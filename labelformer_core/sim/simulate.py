@@ -4,12 +4,14 @@
 Per sweep: the world and the actors become raycast primitives in that sweep's ego frame
 (:func:`world_parts`, :func:`actor_parts`), every sensor casts its rays (:mod:`raycast`), and the
 return model (:func:`_returns`) decides which hits become points: dropout, material- and
-range-dependent return probability, range noise.
+range-dependent return probability, range noise; :func:`intensity` gives each return its
+intensity by surface.
 """
 
 from __future__ import annotations
 
 import logging
+import zlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,10 +19,11 @@ import numpy as np
 from labelformer_core.geometry.boxes import count_points_in_boxes_3d
 from labelformer_core.geometry.transforms import SE3, transform_boxes
 from labelformer_core.io.av2 import Calibration, Cuboids, EgoPoses, LogWriter, Sweep
+from labelformer_core.io.av2_map import LogMap
 from labelformer_core.io.schemas import VEHICLE_CATEGORIES
 from labelformer_core.sim import raycast as rc
 from labelformer_core.sim.scenario import EGO_GROUND_Z_M, Scenario
-from labelformer_core.sim.sensor import LidarRig, LidarSensor, SensorNoise
+from labelformer_core.sim.sensor import IntensityModel, LidarRig, LidarSensor, SensorNoise
 
 logger = logging.getLogger(__name__)
 
@@ -100,6 +103,32 @@ def fit_ground(ego_boxes: np.ndarray, prior_weight: float = 20.0, slope_scale_m:
     return g
 
 
+def map_ground(
+    log_map: LogMap, city_SE3_ego: SE3, radius_m: float = 60.0, step_m: float = 2.0
+) -> np.ndarray | None:
+    """The ego-frame ground plane ``z = g0 + gx x + gy y`` fitted to the map's ground heights
+    within ``radius_m`` of the ego (nearer cells weigh more); None with too few mapped cells."""
+    g = np.arange(-radius_m, radius_m + step_m / 2, step_m)
+    gx, gy = np.meshgrid(g, g)
+    near = np.hypot(gx, gy) <= radius_m
+    ego_xy = np.c_[gx[near], gy[near]]  # (N, 2)
+    city_xy = transform_points_xy(city_SE3_ego, ego_xy)
+    h = log_map.ground_height_at(city_xy)
+    ok = np.isfinite(h)
+    if ok.sum() < 10:
+        return None
+    ego_pts = city_SE3_ego.inverse().transform_points(np.c_[city_xy[ok], h[ok]])  # (M, 3)
+    w = 1.0 / (1.0 + np.hypot(ego_pts[:, 0], ego_pts[:, 1]) / 20.0)
+    a = np.c_[np.ones(len(ego_pts)), ego_pts[:, 0], ego_pts[:, 1]] * w[:, None]
+    plane, *_ = np.linalg.lstsq(a, ego_pts[:, 2] * w, rcond=None)
+    return plane
+
+
+def transform_points_xy(dst_SE3_src: SE3, xy: np.ndarray) -> np.ndarray:
+    """(N, 2) xy on the source frame's z = 0 plane -> (N, 2) xy in the destination frame."""
+    return dst_SE3_src.transform_points(np.c_[xy, np.zeros(len(xy))])[:, :2]
+
+
 def _ego_ground(city_ground: np.ndarray, city_SE3_ego: SE3) -> np.ndarray:
     """A city-frame ground plane seen from the ego frame (yaw-only ego, ground under its origin)."""
     g, r, t = city_ground, city_SE3_ego.rotation, city_SE3_ego.translation
@@ -112,10 +141,14 @@ def _ego_ground(city_ground: np.ndarray, city_SE3_ego: SE3) -> np.ndarray:
     )
 
 
-def actor_parts(ego_boxes: np.ndarray, categories: np.ndarray, ego_v_xy: np.ndarray) -> np.ndarray:
+def actor_parts(
+    ego_boxes: np.ndarray, categories: np.ndarray, ego_v_xy: np.ndarray, paint: np.ndarray | None = None
+) -> np.ndarray:
     """Raycast primitives of the actors: cars as a body plus a glassy cabin, other vehicles as a
-    body with ground clearance, everything else as a slimmer solid."""
+    body with ground clearance, everything else as a slimmer solid. ``paint`` (K,) in [0, 1] is
+    each actor's reflectivity (how light it is; default 1)."""
     b = np.asarray(ego_boxes, dtype=np.float64).reshape(-1, 7)
+    refl = np.ones(len(b)) if paint is None else np.asarray(paint, dtype=np.float64)
     x, y, z, l, w, h, yaw = b.T
     vx, vy = np.asarray(ego_v_xy, dtype=np.float64).reshape(-1, 2).T
     bottom = z - h / 2
@@ -126,13 +159,13 @@ def actor_parts(ego_boxes: np.ndarray, categories: np.ndarray, ego_v_xy: np.ndar
     cab_x, cab_y = x - 0.08 * l * np.cos(yaw), y - 0.08 * l * np.sin(yaw)
     parts = [
         prim_rows(x[car], y[car], (bottom + np.minimum(0.2, 0.12 * h))[car], waist[car], l[car] / 2, w[car] / 2,
-                  yaw[car], vx[car], vy[car], 1.0, rc.KIND_VEHICLE, 1.0),
+                  yaw[car], vx[car], vy[car], 1.0, rc.KIND_VEHICLE, refl[car]),
         prim_rows(cab_x[car], cab_y[car], waist[car], (bottom + h)[car], 0.32 * l[car], 0.46 * w[car],
-                  yaw[car], vx[car], vy[car], 1.0, rc.KIND_GLASS, 1.0),
+                  yaw[car], vx[car], vy[car], 1.0, rc.KIND_GLASS, refl[car]),
         prim_rows(x[veh], y[veh], (bottom + np.minimum(0.4, 0.12 * h))[veh], (bottom + h)[veh], l[veh] / 2,
-                  w[veh] / 2, yaw[veh], vx[veh], vy[veh], 1.0, rc.KIND_VEHICLE, 1.0),
+                  w[veh] / 2, yaw[veh], vx[veh], vy[veh], 1.0, rc.KIND_VEHICLE, refl[veh]),
         prim_rows(x[other], y[other], bottom[other], (bottom + h)[other], 0.4 * l[other], 0.4 * w[other],
-                  yaw[other], vx[other], vy[other], 0.9, rc.KIND_OTHER_ACTOR, 1.0),
+                  yaw[other], vx[other], vy[other], 0.9, rc.KIND_OTHER_ACTOR, refl[other]),
     ]  # fmt: skip
     return np.concatenate([p.reshape(-1, 13) for p in parts])
 
@@ -182,6 +215,38 @@ def _returns(
     return keep & (rng.uniform(size=len(hit)) < p)
 
 
+def paint(track_uuid: np.ndarray) -> np.ndarray:
+    """(K,) a stable per-actor value in [0, 1) from its uuid: how light its paint is."""
+    return np.array([zlib.crc32(str(u).encode()) / 2**32 for u in track_uuid], dtype=np.float64)
+
+
+def intensity(
+    model: IntensityModel, rng: np.random.Generator, hit: np.ndarray, prims: np.ndarray
+) -> np.ndarray:
+    """(N,) uint8 intensities of the returns ``hit`` (primitive index or HIT_GROUND)."""
+    n = len(hit)
+    idx = np.maximum(hit, 0)
+    kind = np.where(hit >= 0, prims[idx, 11], -1.0)
+    refl = np.where(hit >= 0, prims[idx, 12], 0.0)
+    lo, hi = np.log(model.paint_median[0]), np.log(model.paint_median[1])
+    median = np.full(n, model.actor_median)
+    sigma = np.full(n, model.structure_sigma)
+    median = np.where(hit == rc.HIT_GROUND, model.ground_median, median)
+    sigma = np.where(hit == rc.HIT_GROUND, model.ground_sigma, sigma)
+    is_paint = kind == rc.KIND_VEHICLE
+    median = np.where(is_paint, np.exp(lo + (hi - lo) * refl), median)
+    sigma = np.where(is_paint | (kind == rc.KIND_GLASS), model.paint_sigma, sigma)
+    median = np.where(kind == rc.KIND_GLASS, model.glass_median, median)
+    s_lo, s_span = model.structure_median
+    median = np.where(kind == rc.KIND_SOLID, s_lo + s_span * refl**1.5, median)
+    v_lo, v_span = model.vegetation_median
+    median = np.where(kind == rc.KIND_POROUS, v_lo + v_span * refl, median)
+    value = median * np.exp(sigma * rng.standard_normal(n))
+    retro = (is_paint | (kind == rc.KIND_SOLID)) & (rng.uniform(size=n) < model.retro_share)
+    value = np.where(retro, rng.uniform(*model.retro_range, n), value)
+    return np.clip(np.rint(value), 0, 255).astype(np.uint8)
+
+
 def render_sweep(scenario: Scenario, frame: int, rig: LidarRig, rays: RigRays) -> tuple[Sweep, np.ndarray]:
     """Ray-cast one sweep. Returns it and the (K_t, 7) ego-frame boxes of the actors present."""
     ts = int(scenario.timestamps_ns[frame])
@@ -191,9 +256,12 @@ def render_sweep(scenario: Scenario, frame: int, rig: LidarRig, rays: RigRays) -
     acts = scenario.actors
     present = np.flatnonzero(acts.present[frame])
     ego_boxes = transform_boxes(ego_SE3_city, acts.city_boxes[frame, present])
+    ground = None
     if scenario.world.city_ground is not None:
         ground = _ego_ground(scenario.world.city_ground, city_SE3_ego)
-    else:  # replay: the real terrain is only known through where the vehicles stand
+    elif scenario.world.ground_map is not None:  # replay with a map: its ground-height raster
+        ground = map_ground(scenario.world.ground_map, city_SE3_ego)
+    if ground is None:  # replay without a map: the terrain is only known through where vehicles stand
         ground = fit_ground(ego_boxes[np.isin(acts.category[present], VEHICLE_CATEGORIES)])
     ego_body = prim_rows(rig.ego_center_x_m, 0.0, -1.0, rig.ego_height_m, rig.ego_length_m / 2, rig.ego_width_m / 2,
                          0.0, ego_v[0], ego_v[1], 1.0, rc.KIND_EGO, 1.0)  # fmt: skip
@@ -205,6 +273,7 @@ def render_sweep(scenario: Scenario, frame: int, rig: LidarRig, rays: RigRays) -
                     ego_boxes,
                     acts.category[present],
                     _actor_velocities(scenario, frame, present, ego_SE3_city),
+                    paint(acts.track_uuid[present]),
                 ),
                 ego_body,
             ]
@@ -224,14 +293,7 @@ def render_sweep(scenario: Scenario, frame: int, rig: LidarRig, rays: RigRays) -
         n = int(keep.sum())
         r_noisy = r_m[keep] + rng.normal(0.0, rig.noise.range_noise_m, n)
         xyz.append(origin + ego_v * t_s[keep, None] + rays.dirs[k][keep] * r_noisy[:, None])
-        porous = prims[np.maximum(hit[keep], 0), 11] == rc.KIND_POROUS
-        inten.append(
-            np.where(
-                hit[keep] == rc.HIT_GROUND,
-                rng.integers(1, 30, n),
-                np.where(porous, rng.integers(2, 40, n), rng.integers(2, 120, n)),
-            )
-        )
+        inten.append(intensity(rig.intensity, rng, hit[keep], prims))
         lasers.append(rays.lasers[k][keep])
         offsets.append(rays.offsets_ns[k][keep])
     sweep = Sweep(

@@ -2,6 +2,7 @@
 
 import numpy as np
 
+from labelformer_core.detection.augment import NO_AUGMENTATION
 from labelformer_core.detection.pointpillars import WEAK
 from labelformer_core.detection.train import DetectorTrainConfig, TrainLog, iter_samples
 from labelformer_core.first_stage import sweep_poses, write_auto_labels
@@ -28,7 +29,7 @@ def test_auto_labels_replace_the_logs_own_boxes(tmp_path):
         refiner=np.full(2 * n, "labelformer", dtype=object),
     )
     write_auto_labels(str(tmp_path / "labels"), "tiny", sweep_poses(log), labels)
-    cfg = DetectorTrainConfig(frame_stride=1, flip_prob=0.0)
+    cfg = DetectorTrainConfig(frame_stride=1, augment=NO_AUGMENTATION)
     own = list(iter_samples([TrainLog(raw, "tiny")], WEAK, cfg, np.random.default_rng(0)))
     auto = list(
         iter_samples([TrainLog(raw, "tiny", str(tmp_path / "labels"))], WEAK, cfg, np.random.default_rng(0))

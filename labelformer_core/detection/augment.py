@@ -1,0 +1,242 @@
+"""Detector training augmentations, the OpenPCDet / mmdetection3d recipe for LiDAR detectors.
+
+Applied to one multi-frame sample before it is cropped to the detector's region, in this order:
+
+1. ground-truth copy-paste (``ObjectDatabase``): vehicles cut from other training frames, each
+   turned about the ego's z axis to a new bearing (so the sensor still sees the same sides of it at
+   the same range), set on the local ground of this frame, kept only if it overlaps no box of this
+   frame, no other pasted one and no structure (points above the ground inside it); points already
+   inside a pasted box are removed;
+2. point dropout (a random share of all points) and beam dropout (elevation bands seen from the
+   roof, a stand-in for lasers that return nothing);
+3. context dropout: each past / future sweep of the sample dropped with a probability (the start
+   and end of a log, and single-sweep data, hold fewer neighbours);
+4. intensity randomisation: a per-sample log-uniform gain, then per-point noise;
+5. global transforms: flips of x and y, a rotation about z over the full circle, scaling, and a
+   small translation; boxes follow exactly.
+
+Points are (P, 5) float32 x, y, z, intensity in [0, 1], dt (s); boxes (N, 7) x, y, z, l, w, h, yaw.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from labelformer_core.geometry.boxes import points_in_box_3d
+from labelformer_core.geometry.iou import bev_iou_matrix
+from labelformer_core.geometry.rotation import wrap_angle
+
+logger = logging.getLogger(__name__)
+
+ROOF_SENSOR_XYZ_M = np.array([1.35, 0.0, 1.6])  # where beam elevations are measured from (AV2 roof LiDARs)
+
+
+@dataclass(frozen=True)
+class DetectorAugmentConfig:
+    rotation_deg: float = 180.0  # global rotation about z, uniform in [-r, r]: the full circle
+    scale: tuple[float, float] = (0.95, 1.05)  # global scaling, uniform
+    flip_x_prob: float = 0.5  # mirror x -> -x
+    flip_y_prob: float = 0.5  # mirror y -> -y
+    translation_std_m: tuple[float, float, float] = (0.2, 0.2, 0.2)
+    paste_max_objects: int = 15  # ground-truth copy-paste: up to this many vehicles per sample
+    paste_min_points: int = 10  # database objects hold at least this many points
+    point_dropout: tuple[float, float] = (0.0, 0.15)  # share of points dropped, uniform per sample
+    beam_dropout_prob: float = 0.3  # chance a sample loses some beams
+    beam_dropout_share: float = 0.2  # then each 0.5 deg elevation band is dropped with this probability
+    context_dropout_prob: float = 0.15  # each context sweep dropped with this probability
+    intensity_gain: tuple[float, float] = (0.4, 1.6)  # log-uniform per-sample gain on intensity
+    intensity_noise: float = 0.02  # per-point Gaussian noise (intensity / 255 units)
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.rotation_deg <= 180.0:
+            raise ValueError(f"rotation_deg must be in [0, 180], got {self.rotation_deg}")
+        if not 0.0 < self.scale[0] <= self.scale[1]:
+            raise ValueError(f"scale must be 0 < low <= high, got {self.scale}")
+        if not 0.0 < self.intensity_gain[0] <= self.intensity_gain[1]:
+            raise ValueError(f"intensity_gain must be 0 < low <= high, got {self.intensity_gain}")
+        for name in (
+            "flip_x_prob",
+            "flip_y_prob",
+            "beam_dropout_prob",
+            "beam_dropout_share",
+            "context_dropout_prob",
+        ):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        if not 0.0 <= self.point_dropout[0] <= self.point_dropout[1] < 1.0:
+            raise ValueError(f"point_dropout must be 0 <= low <= high < 1, got {self.point_dropout}")
+        if self.paste_max_objects < 0:
+            raise ValueError(f"paste_max_objects must be >= 0, got {self.paste_max_objects}")
+
+
+NO_AUGMENTATION = DetectorAugmentConfig(
+    rotation_deg=0.0, scale=(1.0, 1.0), flip_x_prob=0.0, flip_y_prob=0.0, translation_std_m=(0.0, 0.0, 0.0),
+    paste_max_objects=0, point_dropout=(0.0, 0.0), beam_dropout_prob=0.0, context_dropout_prob=0.0,
+    intensity_gain=(1.0, 1.0), intensity_noise=0.0,
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class DatabaseObject:
+    """One vehicle cut from a training sample: its points in its own box frame (centre at the
+    origin, yaw 0), its ego-frame box, and the ground height under it in that frame."""
+
+    points: np.ndarray  # (n, 5) x, y, z box-local; intensity; dt
+    ego_box: np.ndarray  # (7,)
+
+
+class ObjectDatabase:
+    """Vehicles for ground-truth copy-paste, gathered from training samples (``add``)."""
+
+    def __init__(self, min_points: int = 10) -> None:
+        self.min_points = min_points
+        self.objects: list[DatabaseObject] = []
+
+    def __len__(self) -> int:
+        return len(self.objects)
+
+    def add(self, points: np.ndarray, boxes: Iterable[np.ndarray]) -> None:
+        """Cut every box of one sample (points (P, 5), ego frame) with enough points."""
+        for box in boxes:
+            inside = points_in_box_3d(points[:, :3], box)
+            if inside.sum() < self.min_points:
+                continue
+            local = points[inside].copy()
+            c, s = np.cos(box[6]), np.sin(box[6])
+            d = local[:, :2] - box[:2]
+            local[:, 0], local[:, 1] = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
+            local[:, 2] -= box[2]
+            self.objects.append(DatabaseObject(local.astype(np.float32), np.asarray(box, np.float64).copy()))
+
+
+def _ground_z(points: np.ndarray, xy: np.ndarray, radius_m: float = 2.5) -> float | None:
+    """The local ground under ``xy``: a low percentile of the heights of nearby points."""
+    near = np.hypot(points[:, 0] - xy[0], points[:, 1] - xy[1]) < radius_m
+    if near.sum() < 3:
+        return None
+    return float(np.percentile(points[near, 2], 5))
+
+
+def paste_objects(
+    points: np.ndarray,
+    boxes: np.ndarray,
+    database: ObjectDatabase,
+    rng: np.random.Generator,
+    max_objects: int,
+    ego_clear_m: tuple[float, float] = (4.5, 2.5),
+) -> tuple[np.ndarray, np.ndarray]:
+    """Ground-truth copy-paste with a collision check; returns (points, boxes) with the pasted ones added."""
+    if max_objects == 0 or len(database) == 0:
+        return points, boxes
+    n = int(rng.integers(0, max_objects + 1))
+    placed = [b for b in boxes]
+    new_points, removed = [], np.zeros(len(points), dtype=bool)
+    for j in rng.integers(0, len(database), n):
+        obj = database.objects[j]
+        turn = rng.uniform(-np.pi, np.pi)
+        c, s = np.cos(turn), np.sin(turn)
+        box = obj.ego_box.copy()
+        box[:2] = [c * box[0] - s * box[1], s * box[0] + c * box[1]]
+        box[6] = wrap_angle(box[6] + turn)
+        if abs(box[0] - ROOF_SENSOR_XYZ_M[0]) < ego_clear_m[0] and abs(box[1]) < ego_clear_m[1]:
+            continue  # on the ego
+        if placed:
+            grown = np.r_[box[:3], box[3:5] + 0.5, box[5:]]
+            if (bev_iou_matrix(grown[None, [0, 1, 3, 4, 6]], np.array(placed)[:, [0, 1, 3, 4, 6]]) > 0).any():
+                continue  # overlaps a vehicle of the frame or one pasted before
+        ground = _ground_z(points, box[:2])
+        if ground is not None:
+            box[2] = ground + box[5] / 2
+        inside = points_in_box_3d(points[:, :3], box)
+        above = inside & (points[:, 2] > box[2] - box[5] / 2 + 0.3)
+        if above.sum() > 5:
+            continue  # a wall, a tree, a pedestrian: something is already standing there
+        p = obj.points.copy()
+        bc, bs = np.cos(box[6]), np.sin(box[6])
+        p[:, 0], p[:, 1] = (
+            bc * obj.points[:, 0] - bs * obj.points[:, 1] + box[0],
+            (bs * obj.points[:, 0] + bc * obj.points[:, 1] + box[1]),
+        )
+        p[:, 2] += box[2]
+        removed |= inside
+        new_points.append(p)
+        placed.append(box)
+    if not new_points:
+        return points, boxes
+    out_points = np.concatenate([points[~removed], *new_points]).astype(np.float32)
+    return out_points, np.array(placed, dtype=np.float64).reshape(-1, 7)
+
+
+def drop_points(points: np.ndarray, rng: np.random.Generator, cfg: DetectorAugmentConfig) -> np.ndarray:
+    """Point dropout, beam (elevation band) dropout and context-sweep dropout."""
+    keep = rng.uniform(size=len(points)) >= rng.uniform(*cfg.point_dropout)
+    if rng.uniform() < cfg.beam_dropout_prob:
+        d = points[:, :3] - ROOF_SENSOR_XYZ_M
+        elev_deg = np.degrees(np.arctan2(d[:, 2], np.hypot(d[:, 0], d[:, 1])))
+        band = np.floor(elev_deg / 0.5).astype(np.int64)
+        bands = np.unique(band)
+        dropped = bands[rng.uniform(size=len(bands)) < cfg.beam_dropout_share]
+        keep &= ~np.isin(band, dropped)
+    if cfg.context_dropout_prob > 0:
+        dts = np.unique(points[:, 4])
+        dropped = dts[(dts != 0) & (rng.uniform(size=len(dts)) < cfg.context_dropout_prob)]
+        keep &= ~np.isin(points[:, 4], dropped)
+    return points[keep]
+
+
+def randomize_intensity(
+    points: np.ndarray, rng: np.random.Generator, cfg: DetectorAugmentConfig
+) -> np.ndarray:
+    out = points.copy()
+    gain = np.exp(rng.uniform(np.log(cfg.intensity_gain[0]), np.log(cfg.intensity_gain[1])))
+    noise = rng.normal(0.0, cfg.intensity_noise, len(out)) if cfg.intensity_noise > 0 else 0.0
+    out[:, 3] = np.clip(out[:, 3] * gain + noise, 0.0, 1.0)
+    return out
+
+
+def global_transform(
+    points: np.ndarray, boxes: np.ndarray, rng: np.random.Generator, cfg: DetectorAugmentConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """Flips, rotation about z, scaling and translation of points and boxes alike."""
+    p = points.astype(np.float64)  # (P, 5)
+    b = boxes.astype(np.float64).copy()  # (N, 7)
+    if rng.uniform() < cfg.flip_x_prob:
+        p[:, 0] = -p[:, 0]
+        b[:, 0] = -b[:, 0]
+        b[:, 6] = np.pi - b[:, 6]
+    if rng.uniform() < cfg.flip_y_prob:
+        p[:, 1] = -p[:, 1]
+        b[:, 1] = -b[:, 1]
+        b[:, 6] = -b[:, 6]
+    angle = np.radians(rng.uniform(-cfg.rotation_deg, cfg.rotation_deg))
+    c, s = np.cos(angle), np.sin(angle)
+    rot = np.array([[c, -s], [s, c]])
+    p[:, :2] = p[:, :2] @ rot.T
+    b[:, :2] = b[:, :2] @ rot.T
+    b[:, 6] += angle
+    scale = rng.uniform(*cfg.scale)
+    shift = rng.normal(0.0, 1.0, 3) * np.asarray(cfg.translation_std_m)
+    p[:, :3] = p[:, :3] * scale + shift
+    b[:, :6] *= scale
+    b[:, :3] += shift
+    b[:, 6] = wrap_angle(b[:, 6])
+    return p.astype(np.float32), b
+
+
+def augment_sample(
+    points: np.ndarray,
+    boxes: np.ndarray,
+    rng: np.random.Generator,
+    cfg: DetectorAugmentConfig,
+    database: ObjectDatabase | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The whole recipe on one sample (points (P, 5), boxes (N, 7), ego frame, not yet cropped)."""
+    if database is not None:
+        points, boxes = paste_objects(points, boxes, database, rng, cfg.paste_max_objects)
+    points = drop_points(points, rng, cfg)
+    points = randomize_intensity(points, rng, cfg)
+    return global_transform(points, boxes, rng, cfg)

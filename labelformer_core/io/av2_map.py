@@ -1,0 +1,100 @@
+"""The AV2 map of a log (``<log>/map/``), the parts the simulator uses: drivable areas and ground height.
+
+Layout (AV2 sensor dataset): ``log_map_archive_*.json`` (vector map, city frame; its
+``drivable_areas`` each hold an ``area_boundary`` polygon of {x, y, z} vertices),
+``*_ground_height_surface____*.npy`` (ground height, metres, NaN off the map, one cell per 0.3 m)
+and ``*___img_Sim2_city.json`` (``R``, ``t``, ``s``: image xy = s * (R @ city xy + t); the raster is
+indexed [row = image y, column = image x]).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import posixpath
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from labelformer_core.io.av2 import AV2Log
+from labelformer_core.io.errors import AV2FormatError
+
+logger = logging.getLogger(__name__)
+
+MAP_DIR = "map"
+
+
+@dataclass(frozen=True)
+class LogMap:
+    drivable: shapely.Geometry  # union of the drivable-area polygons, city frame
+    ground_height_m: np.ndarray  # (H, W) float32, NaN off the map
+    img_R: np.ndarray  # (2, 2) city -> image rotation
+    img_t: np.ndarray  # (2,)
+    img_scale: float  # image cells per metre
+
+    def ground_height_at(self, city_xy: np.ndarray) -> np.ndarray:
+        """(N,) ground height (city z, m) under each city-frame xy; NaN off the raster."""
+        xy = np.asarray(city_xy, dtype=np.float64).reshape(-1, 2)
+        img = self.img_scale * (xy @ self.img_R.T + self.img_t)  # (N, 2) image x, y
+        col, row = np.round(img[:, 0]).astype(np.int64), np.round(img[:, 1]).astype(np.int64)
+        h, w = self.ground_height_m.shape
+        ok = (row >= 0) & (row < h) & (col >= 0) & (col < w)
+        out = np.full(len(xy), np.nan)
+        out[ok] = self.ground_height_m[row[ok], col[ok]]
+        return out
+
+    def in_drivable(self, city_xy: np.ndarray) -> np.ndarray:
+        """(N,) bool: the city-frame xy lies in a drivable area."""
+        xy = np.asarray(city_xy, dtype=np.float64).reshape(-1, 2)
+        return shapely.contains_xy(self.drivable, xy[:, 0], xy[:, 1])
+
+
+def _one(log: AV2Log, names: list[str], suffix: str, what: str) -> str | None:
+    found = sorted(n for n in names if n.endswith(suffix))
+    if len(found) > 1:
+        raise AV2FormatError(
+            log.fs.unstrip_protocol(posixpath.join(log.path, MAP_DIR)), f"{len(found)} {what} files"
+        )
+    return found[0] if found else None
+
+
+def read_log_map(log: AV2Log) -> LogMap | None:
+    """The log's map, or None when it has no ``map/`` folder (or not all three files)."""
+    folder = posixpath.join(log.path, MAP_DIR)
+    if not log.fs.isdir(folder):
+        return None
+    names = [posixpath.basename(p) for p in log.fs.ls(folder, detail=False)]
+    vector = _one(log, [n for n in names if n.startswith("log_map_archive_")], ".json", "vector map")
+    raster = _one(log, [n for n in names if "_ground_height_surface_" in n], ".npy", "ground height")
+    sim2 = _one(log, names, "___img_Sim2_city.json", "Sim2")
+    if not (vector and raster and sim2):
+        logger.warning("%s: incomplete map folder (%s), not used", log.url, sorted(names))
+        return None
+
+    def read_json(name: str) -> dict:
+        path = posixpath.join(folder, name)
+        try:
+            with log.fs.open(path, "rb") as f:
+                return json.load(f)
+        except (ValueError, UnicodeDecodeError) as err:
+            raise AV2FormatError(log.fs.unstrip_protocol(path), f"not valid JSON: {err}") from err
+
+    archive = read_json(vector)
+    polygons = []
+    for area_id, area in archive.get("drivable_areas", {}).items():
+        ring = np.array([[v["x"], v["y"]] for v in area["area_boundary"]], dtype=np.float64)
+        if len(ring) >= 3:
+            polygons.append(shapely.make_valid(shapely.Polygon(ring)))
+        else:
+            logger.warning("%s: drivable area %s has %d vertices, skipped", log.url, area_id, len(ring))
+    transform = read_json(sim2)
+    with log.fs.open(posixpath.join(folder, raster), "rb") as f:
+        heights = np.load(f).astype(np.float32)
+    return LogMap(
+        drivable=shapely.union_all(polygons) if polygons else shapely.Polygon(),
+        ground_height_m=heights,
+        img_R=np.asarray(transform["R"], dtype=np.float64).reshape(2, 2),
+        img_t=np.asarray(transform["t"], dtype=np.float64),
+        img_scale=float(transform["s"]),
+    )

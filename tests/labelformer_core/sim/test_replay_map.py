@@ -1,0 +1,60 @@
+"""Replay on a real map: nothing stands on the drivable area, kerbs line it, the ground follows the raster."""
+
+import numpy as np
+import shapely
+
+from labelformer_core.geometry.transforms import SE3
+from labelformer_core.io.av2_map import LogMap
+from labelformer_core.sim.raycast import KIND_SOLID
+from labelformer_core.sim.replay import fit_world_to_map
+from labelformer_core.sim.scenario import StaticWorld
+from labelformer_core.sim.simulate import map_ground
+
+
+def _square_map(heights: np.ndarray | None = None) -> LogMap:
+    road = shapely.Polygon([(-50, -5), (50, -5), (50, 5), (-50, 5)])  # a straight 10 m road along x
+    return LogMap(
+        road,
+        np.zeros((200, 200), np.float32) if heights is None else heights,
+        np.eye(2),
+        np.array([100.0, 100.0]),
+        1.0,
+    )
+
+
+def test_structure_on_the_road_goes_and_kerbs_line_it():
+    world = StaticWorld(
+        np.array(
+            [
+                [0.0, 0.0, 0.0, 4.0, 1.0, 5.0, 0.0],
+                [0.0, 20.0, 0.0, 4.0, 1.0, 5.0, 0.0],
+                [0.0, 5.5, 0, 4, 2, 5, 0],
+            ]
+        ),
+        np.array([KIND_SOLID] * 3),
+        np.ones(3),
+        np.ones(3),
+    )
+    path = np.c_[np.linspace(-30, 30, 20), np.zeros(20)]
+    out = fit_world_to_map(
+        world, _square_map(), path, np.random.default_rng(0), np.zeros((0, 2)), np.zeros(0)
+    )
+    assert out.ground_map is not None
+    xy = out.city_boxes[:, :2]
+    assert not ((np.abs(xy[:, 1]) < 5.0) & (np.abs(xy[:, 0]) < 50)).any()  # nothing on the road
+    assert [0.0, 20.0] in xy.tolist()  # the box beside the road stays
+    kerbs = out.city_boxes[np.isclose(out.city_boxes[:, 5], 0.15)]
+    along = kerbs[np.abs(kerbs[:, 0]) < 45]
+    assert len(along) > 40 and np.allclose(np.abs(along[:, 1]), 5.15)  # just outside both edges
+    frontages = out.city_boxes[(out.city_boxes[:, 5] >= 6.0) & (np.abs(out.city_boxes[:, 0]) < 45)]
+    assert len(frontages) and (np.abs(frontages[:, 1]) >= 5.0 + 2.5).all()  # behind a sidewalk
+
+
+def test_map_ground_plane_by_hand():
+    # ground rising 1 m per 10 m along city x: z = 0.1 (x_city); the ego at city (0, 0), yawed 90 deg
+    gx = np.arange(200) - 100.0  # image column -> city x = col - 100
+    heights = np.tile(0.1 * gx, (200, 1)).astype(np.float32)
+    ego = SE3.from_yaw_translation(np.pi / 2, np.array([0.0, 0.0, 0.3]))
+    g = map_ground(_square_map(heights), ego)
+    # ego x is city y (flat), ego y is city -x: z_ego = -0.3 + 0.1 * (-y_ego)
+    np.testing.assert_allclose(g, [-0.3, 0.0, -0.1], atol=2e-3)
