@@ -103,6 +103,9 @@ def fit_world_to_map(
     yaw = np.arctan2(d[:, 1], d[:, 0])
     normal = np.c_[-d[:, 1], d[:, 0]] / np.maximum(length, 1e-9)[:, None]
     outward = np.where(log_map.in_drivable(mid + 0.5 * normal)[:, None], -normal, normal)  # off the road
+    # where the map is cut off (its extent ends across a road) the boundary is no kerb
+    mapped = np.isfinite(log_map.ground_height_at(mid + 2.0 * outward))
+    mid, length, yaw, outward = mid[mapped], length[mapped], yaw[mapped], outward[mapped]
     rows = [np.c_[mid + 0.15 * outward, np.full(len(mid), -0.1), length, np.full(len(mid), 0.3),
                   np.full(len(mid), 0.15), yaw]]  # fmt: skip
     kinds = [np.full(len(mid), KIND_SOLID)]
@@ -112,7 +115,7 @@ def fit_world_to_map(
     i = 0
     while i < len(mid):
         run = int(rng.integers(3, 12))
-        built[i : i + run] = rng.uniform() < 0.8
+        built[i : i + run] = rng.uniform() < 0.7
         setback[i : i + run] = rng.uniform(2.5, 6.0)
         i += run
     centre = mid + outward * (setback + 0.5)[:, None]

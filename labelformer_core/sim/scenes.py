@@ -67,16 +67,26 @@ class _Builder:
         return size
 
     def lane_flow(
-        self, y: float, direction: float, speed: float, x_range: tuple[float, float], mix, gap=(6.0, 40.0)
+        self,
+        y: float,
+        direction: float,
+        speed: float,
+        x_range: tuple[float, float],
+        mix,
+        gap=(6.0, 40.0),
+        along_y: bool = False,
     ) -> None:
-        """Vehicles of one lane at one speed, spaced bumper to bumper by ``gap``."""
+        """Vehicles of one lane at one speed, spaced bumper to bumper by ``gap`` (a lane along x
+        at ``y``, or with ``along_y`` a lane along y at x = ``y``)."""
         x = x_range[0] + self.rng.uniform(0, gap[1])
         while x < x_range[1]:
             cat = self.category(mix)
             size = sample_size(self.rng, self.sizes, cat)
             x0 = x + size[0] / 2
             xs = x0 + direction * speed * self.t_s
-            self.add(cat, np.c_[xs, np.full_like(xs, y)], 0.0 if direction > 0 else np.pi, size)
+            xy = np.c_[np.full_like(xs, y), xs] if along_y else np.c_[xs, np.full_like(xs, y)]
+            yaw = (0.0 if direction > 0 else np.pi) + (np.pi / 2 if along_y else 0.0)
+            self.add(cat, xy, yaw, size)
             x = x0 + size[0] / 2 + self.rng.uniform(*gap)
 
 
@@ -133,7 +143,26 @@ def _ego_speed_profile(
     return v
 
 
-def _drop_collisions(b: _Builder, ego_x: np.ndarray) -> None:
+def _turning_path(
+    v: np.ndarray, t_s: np.ndarray, x_cross: float, side: float, radius_m: float, turn_speed: float = 6.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ego along +x, then a quarter circle (``side`` +1: left, -1: right) into the right-hand
+    lane of the cross street at ``x_cross`` (1.8 m off its centre line), at most ``turn_speed``
+    in the turn. Returns xy (T, 2) and yaw (T,) in the scene frame."""
+    x_a = x_cross + side * 1.8 - radius_m  # where the arc starts
+    arc = np.pi / 2 * radius_m
+    s = np.zeros(len(t_s))
+    for i in range(1, len(t_s)):
+        in_turn = x_a - 10.0 <= s[i - 1] <= x_a + arc
+        s[i] = s[i - 1] + min(v[i], turn_speed if in_turn else v[i]) * (t_s[i] - t_s[i - 1])
+    theta = np.clip((s - x_a) / radius_m, 0.0, np.pi / 2)
+    after = np.maximum(s - x_a - arc, 0.0)
+    x = np.where(s < x_a, s, x_a + radius_m * np.sin(theta))
+    y = side * (radius_m * (1 - np.cos(theta)) + after)
+    return np.c_[x, y], side * theta
+
+
+def _drop_collisions(b: _Builder, ego_xy: np.ndarray, ego_yaw: np.ndarray) -> None:
     """Remove actors that would overlap an earlier-added one (or the ego) at any time: parked
     vehicles win over lane traffic, lane traffic over crossing traffic and pedestrians."""
     n = len(b.cat)
@@ -142,7 +171,8 @@ def _drop_collisions(b: _Builder, ego_x: np.ndarray) -> None:
     for t in range(0, len(b.t_s), 2):
         idx = np.flatnonzero(keep)
         boxes = np.array([[*b.xy[j][t], *(b.lwh[j][:2] + 0.3), b.yaw[j][t]] for j in idx]).reshape(-1, 5)
-        ego = np.array([[ego_x[t] + 1.45, 0.0, *(ego_lwh + 0.3), 0.0]])
+        c, s = np.cos(ego_yaw[t]), np.sin(ego_yaw[t])
+        ego = np.array([[ego_xy[t, 0] + 1.45 * c, ego_xy[t, 1] + 1.45 * s, *(ego_lwh + 0.3), ego_yaw[t]]])
         hit_ego = bev_iou_matrix(boxes, ego)[:, 0] > 0
         keep[idx[hit_ego]] = False
         iou = bev_iou_matrix(boxes, boxes)
@@ -154,9 +184,12 @@ def _drop_collisions(b: _Builder, ego_x: np.ndarray) -> None:
         setattr(b, name, [v for v, k in zip(getattr(b, name), keep) if k])
 
 
-def _finish(rng, seed, log_id, t_s, ego_x, b: _Builder, style: WorldStyle, timestamp0_ns: int) -> Scenario:
-    """Place the scene in the city frame, build the world and the ego poses."""
-    _drop_collisions(b, ego_x)
+def _finish(
+    rng, seed, log_id, t_s, ego_xy, ego_yaw, b: _Builder, style: WorldStyle, timestamp0_ns: int
+) -> Scenario:
+    """Place the scene in the city frame, build the world and the ego poses (the ego path
+    ``ego_xy`` (T, 2), ``ego_yaw`` (T,) in the scene frame)."""
+    _drop_collisions(b, ego_xy, ego_yaw)
     heading = rng.uniform(-np.pi, np.pi)
     origin = rng.uniform(-2000, 2000, 2)
     slope = rng.uniform(-0.02, 0.02, 2)
@@ -174,10 +207,12 @@ def _finish(rng, seed, log_id, t_s, ego_x, b: _Builder, style: WorldStyle, times
         city_boxes[:, j, 2] = gz(xy) + b.lwh[j][2] / 2
         city_boxes[:, j, 3:6] = b.lwh[j]
         city_boxes[:, j, 6] = np.angle(np.exp(1j * (b.yaw[j] + heading)))
-    ego_xy = to_city(np.c_[ego_x, np.zeros(t)])
+    ego_xy = to_city(ego_xy)
     ego_z = gz(ego_xy) - EGO_GROUND_Z_M
     timestamps = timestamp0_ns + np.round(t_s * 1e9).astype(np.int64)
-    poses = EgoPoses(timestamps, yaw_to_quat(np.full(t, heading)), np.c_[ego_xy, ego_z])
+    poses = EgoPoses(
+        timestamps, yaw_to_quat(np.angle(np.exp(1j * (ego_yaw + heading)))), np.c_[ego_xy, ego_z]
+    )
     # keep-outs: every actor's footprint over time, and the carriageway around the ego path
     keep_xy = city_boxes[:, :, :2].reshape(-1, 2)[::3]
     keep_r = (np.hypot(city_boxes[:, :, 3], city_boxes[:, :, 4]).reshape(-1) / 2 + 0.3)[::3]
@@ -251,7 +286,9 @@ def urban_scenario(seed: int, duration_s: float = 15.0, log_id: str | None = Non
                 y, direction, rng.uniform(3.0, 13.0), (span[0] - 60, span[1] + 60), _CAR_MIX, gap=(8.0, 45.0)
             )
     x_cross = span[0] + rng.uniform(20, 60)
+    crossings = []
     while x_cross < span[1]:  # intersections: crossing traffic, crossing pedestrians
+        crossings.append(x_cross)
         for direction in (1.0, -1.0):
             speed = rng.uniform(3.0, 11.0)
             x0 = -direction * (kerb_of(-direction) + 30 + rng.uniform(0, 50))
@@ -284,12 +321,23 @@ def urban_scenario(seed: int, duration_s: float = 15.0, log_id: str | None = Non
         xy = np.tile([rng.uniform(*span), side * (kerb_of(side) + rng.uniform(0.2, 0.6))], (len(t_s), 1))
         b.add(str(rng.choice(["BOLLARD", "SIGN"])), xy, 0.0)
     style = URBAN_STYLE.__class__(**{**URBAN_STYLE.__dict__, "kerb_offset_m": kerb})
+    ego_xy, ego_yaw = np.c_[ego_x, np.zeros_like(ego_x)], np.zeros_like(ego_x)
+    turns = [x for x in crossings if 15.0 < x < 0.8 * ego_x[-1]]
+    if turns and rng.uniform() < 0.5:  # turn into a cross street, which then carries traffic both ways
+        x_turn, side = float(rng.choice(turns)), float(rng.choice([-1.0, 1.0]))
+        ego_xy, ego_yaw = _turning_path(
+            v, t_s, x_turn, side, rng.uniform(10.0, 14.0) if side > 0 else rng.uniform(6.0, 9.0)
+        )
+        for direction in (1.0, -1.0):
+            b.lane_flow(x_turn + direction * 1.8, direction, rng.uniform(3.0, 11.0), (-150.0, 150.0), _CAR_MIX,
+                        gap=(8.0, 45.0), along_y=True)  # fmt: skip
     return _finish(
         rng,
         seed,
         log_id or f"urban-{seed:06d}",
         t_s,
-        ego_x,
+        ego_xy,
+        ego_yaw,
         b,
         style,
         315_000_000_000_000_000 + (seed % 1_000_000) * 10**11,
@@ -338,7 +386,8 @@ def highway_scenario(seed: int, duration_s: float = 15.0, log_id: str | None = N
         seed,
         log_id or f"highway-{seed:06d}",
         t_s,
-        ego_x,
+        np.c_[ego_x, np.zeros_like(ego_x)],
+        np.zeros_like(ego_x),
         b,
         style,
         316_000_000_000_000_000 + (seed % 1_000_000) * 10**11,
