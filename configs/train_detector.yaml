@@ -26,4 +26,5 @@ train:
     point_dropout: [0.0, 0.15]
     beam_dropout_prob: 0.3
     context_dropout_prob: 0.15
+    no_context_prob: 0.1
     intensity_gain: [0.4, 1.6]

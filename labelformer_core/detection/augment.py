@@ -9,8 +9,8 @@ Applied to one multi-frame sample before it is cropped to the detector's region,
    inside a pasted box are removed;
 2. point dropout (a random share of all points) and beam dropout (elevation bands seen from the
    roof, a stand-in for lasers that return nothing);
-3. context dropout: each past / future sweep of the sample dropped with a probability (the start
-   and end of a log, and single-sweep data, hold fewer neighbours);
+3. context dropout: each past / future sweep of the sample dropped with a probability, or now and
+   then all of them (the start and end of a log, and single-sweep data, hold fewer neighbours);
 4. intensity randomisation: a per-sample log-uniform gain, then per-point noise;
 5. global transforms: flips of x and y, a rotation about z over the full circle, scaling, and a
    small translation; boxes follow exactly.
@@ -48,6 +48,7 @@ class DetectorAugmentConfig:
     beam_dropout_prob: float = 0.3  # chance a sample loses some beams
     beam_dropout_share: float = 0.2  # then each 0.5 deg elevation band is dropped with this probability
     context_dropout_prob: float = 0.15  # each context sweep dropped with this probability
+    no_context_prob: float = 0.1  # the sample keeps only its own sweep (single-sweep data, log ends)
     intensity_gain: tuple[float, float] = (0.4, 1.6)  # log-uniform per-sample gain on intensity
     intensity_noise: float = 0.02  # per-point Gaussian noise (intensity / 255 units)
 
@@ -75,7 +76,7 @@ class DetectorAugmentConfig:
 
 NO_AUGMENTATION = DetectorAugmentConfig(
     rotation_deg=0.0, scale=(1.0, 1.0), flip_x_prob=0.0, flip_y_prob=0.0, translation_std_m=(0.0, 0.0, 0.0),
-    paste_max_objects=0, point_dropout=(0.0, 0.0), beam_dropout_prob=0.0, context_dropout_prob=0.0,
+    paste_max_objects=0, point_dropout=(0.0, 0.0), beam_dropout_prob=0.0, context_dropout_prob=0.0, no_context_prob=0.0,
     intensity_gain=(1.0, 1.0), intensity_noise=0.0,
 )  # fmt: skip
 
@@ -181,7 +182,9 @@ def drop_points(points: np.ndarray, rng: np.random.Generator, cfg: DetectorAugme
         bands = np.unique(band)
         dropped = bands[rng.uniform(size=len(bands)) < cfg.beam_dropout_share]
         keep &= ~np.isin(band, dropped)
-    if cfg.context_dropout_prob > 0:
+    if rng.uniform() < cfg.no_context_prob:
+        keep &= points[:, 4] == 0
+    elif cfg.context_dropout_prob > 0:
         dts = np.unique(points[:, 4])
         dropped = dts[(dts != 0) & (rng.uniform(size=len(dts)) < cfg.context_dropout_prob)]
         keep &= ~np.isin(points[:, 4], dropped)

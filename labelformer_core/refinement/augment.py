@@ -1,5 +1,8 @@
 """Training augmentations of paper §3.3: a random sub-sequence, then an independent perturbation of
-every initial box. Ground truth is never perturbed.
+every initial box. Ground truth is never perturbed. Beyond the paper: the whole trajectory frame
+is turned by a small angle and mirrored (points, initial boxes and ground truth alike: the frame is
+only as well aligned as the first stage's middle box), and a random share of every frame's points
+is dropped (sparser scans than the training world's).
 
 A sub-sequence is re-expressed in its own trajectory frame (its middle initial box at the origin,
 yaw 0, times relative to the end of its middle sweep), as the first stage would have produced it.
@@ -26,6 +29,17 @@ class AugmentConfig:
     yaw_deg: float = 10.0
     length_m: float = 0.2  # within [max(-0.2, -l/2), min(0.2, l/2)]
     width_m: float = 0.1
+    frame_rotation_deg: float = 15.0  # the trajectory frame turned uniformly in [-r, r]
+    mirror_prob: float = 0.5  # y -> -y in the trajectory frame
+    point_dropout: tuple[float, float] = (0.0, 0.3)  # share of each frame's points dropped, uniform per track
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.frame_rotation_deg <= 180.0:
+            raise ValueError(f"frame_rotation_deg must be in [0, 180], got {self.frame_rotation_deg}")
+        if not 0.0 <= self.mirror_prob <= 1.0:
+            raise ValueError(f"mirror_prob must be in [0, 1], got {self.mirror_prob}")
+        if not 0.0 <= self.point_dropout[0] <= self.point_dropout[1] < 1.0:
+            raise ValueError(f"point_dropout must be 0 <= low <= high < 1, got {self.point_dropout}")
 
 
 @dataclass(frozen=True)
@@ -77,6 +91,33 @@ def augment(row: TrackRow, rng: np.random.Generator, cfg: AugmentConfig) -> Trai
         track = subsequence(row, start, start + length)
     else:
         track = TrainingTrack(row.traj_boxes, [row.frame_points(i) for i in range(m)], row.gt_traj_boxes)
+    track = transform_frame(track, rng, cfg)
     if cfg.perturb:
         track = TrainingTrack(perturb_boxes(track.boxes, rng, cfg), track.points, track.gt_boxes)
     return track
+
+
+def transform_frame(track: TrainingTrack, rng: np.random.Generator, cfg: AugmentConfig) -> TrainingTrack:
+    """Turn and mirror the trajectory frame, drop a share of the points (boxes follow exactly)."""
+    angle = np.radians(rng.uniform(-cfg.frame_rotation_deg, cfg.frame_rotation_deg))
+    mirror = rng.uniform() < cfg.mirror_prob
+    keep_share = 1.0 - rng.uniform(*cfg.point_dropout)
+    c, s = np.cos(angle), np.sin(angle)
+
+    def boxes(b: np.ndarray) -> np.ndarray:
+        out = b.copy()
+        if mirror:
+            out[:, 1], out[:, 6] = -out[:, 1], -out[:, 6]
+        out[:, 0], out[:, 1] = c * out[:, 0] - s * out[:, 1], s * out[:, 0] + c * out[:, 1]
+        out[:, 6] = wrap_angle(out[:, 6] + angle)
+        return out
+
+    points = []
+    for p in track.points:
+        q = p[rng.uniform(size=len(p)) < keep_share] if keep_share < 1.0 else p.copy()
+        if mirror:
+            q[:, 1] = -q[:, 1]
+        x, y = q[:, 0].copy(), q[:, 1].copy()
+        q[:, 0], q[:, 1] = c * x - s * y, s * x + c * y
+        points.append(q)
+    return TrainingTrack(boxes(track.boxes), points, boxes(track.gt_boxes))

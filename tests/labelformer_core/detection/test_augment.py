@@ -92,10 +92,14 @@ def test_drop_points_keeps_the_current_sweep_under_context_dropout():
     rng = np.random.default_rng(3)
     pts = _ground(rng, n=5000)
     pts[:, 4] = np.repeat([-0.2, -0.1, 0.0, 0.1, 0.2], 1000)
-    cfg = DetectorAugmentConfig(point_dropout=(0.0, 0.0), beam_dropout_prob=0.0, context_dropout_prob=1.0)
+    cfg = DetectorAugmentConfig(
+        point_dropout=(0.0, 0.0), beam_dropout_prob=0.0, context_dropout_prob=1.0, no_context_prob=0.0
+    )
     out = drop_points(pts, rng, cfg)
     assert len(out) == 1000 and (out[:, 4] == 0).all()
     assert len(drop_points(pts, rng, NO_AUGMENTATION)) == 5000
+    alone = DetectorAugmentConfig(point_dropout=(0.0, 0.0), beam_dropout_prob=0.0, no_context_prob=1.0)
+    assert (drop_points(pts, rng, alone)[:, 4] == 0).all()
 
 
 def test_intensity_stays_in_range():

@@ -92,3 +92,24 @@ def test_refine_keeps_order_and_false_positives_are_excluded_from_training():
         np.testing.assert_allclose(o.traj_boxes, alone.traj_boxes, atol=1e-5)
         assert o.track_id == r.track_id and o.points is r.points
     assert [r.track_id for r in true_positive_tracks([make_row(3, ""), make_row(3, "a", seed=1)])] == [1]
+
+
+def test_frame_transform_keeps_points_in_their_boxes_and_the_offsets_to_ground_truth():
+    from labelformer_core.geometry.boxes import points_in_box_3d
+    from labelformer_core.refinement.augment import TrainingTrack, transform_frame
+
+    row = make_row(5)
+    track = TrainingTrack(row.traj_boxes, [row.frame_points(i) for i in range(5)], row.gt_traj_boxes)
+    cfg = AugmentConfig(frame_rotation_deg=180.0, mirror_prob=0.5, point_dropout=(0.0, 0.0))
+    for seed in range(4):
+        out = transform_frame(track, np.random.default_rng(seed), cfg)
+        for i in range(5):
+            before = points_in_box_3d(track.points[i][:, :3].astype(np.float64), track.boxes[i])
+            after = points_in_box_3d(out.points[i][:, :3].astype(np.float64), out.boxes[i])
+            assert (before == after).all()
+            np.testing.assert_allclose(out.points[i][:, 3], track.points[i][:, 3])  # times untouched
+        # the ground truth moves with the frame: the 0.1 m offset along each box's heading stays
+        d = out.gt_boxes[:, :2] - out.boxes[:, :2]
+        np.testing.assert_allclose(np.hypot(d[:, 0], d[:, 1]), 0.1, atol=1e-9)
+    dropped = transform_frame(track, np.random.default_rng(0), AugmentConfig(point_dropout=(0.5, 0.5)))
+    assert sum(len(p) for p in dropped.points) < sum(len(p) for p in track.points)
