@@ -5,7 +5,8 @@ Two comparisons, both on the same timestamps and the same cuboids:
   binned by range (median ratio per bin) and ranked (Spearman's rho over all boxes);
 - per sweep: points per sweep and the range histogram of all points, at the real sweeps' times;
 - per sweep: the intensity distribution by surface (inside vehicle cuboids, ground, everything
-  else) and range, the same classification for both.
+  else) and range, the same classification for both;
+- per sweep: the return pattern, points per laser elevation band (both sensors pooled).
 """
 
 from __future__ import annotations
@@ -19,12 +20,13 @@ from labelformer_core.io.av2 import AV2Log, Sweep, list_logs
 from labelformer_core.io.schemas import VEHICLE_CATEGORIES
 from labelformer_core.sim.replay import replay_scenario
 from labelformer_core.sim.scenario import Scenario, StaticWorld
-from labelformer_core.sim.sensor import LidarRig
+from labelformer_core.sim.sensor import VLP32C_ELEVATION_DEG, LidarRig
 from labelformer_core.sim.simulate import RigRays, render_sweep
 
 RANGE_BINS_M = (0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 75.0, 100.0, np.inf)
 INTENSITY_RANGE_BINS_M = (0.0, 20.0, 40.0, np.inf)
 SURFACES = ("vehicle", "ground", "other")
+ELEVATION_BANDS_DEG = (-26.0, -10.0, -3.0, 0.0, 3.0, 16.0)
 GROUND_BELOW_Z_M = -0.1  # ego frame: a point below this and outside every vehicle counts as ground
 
 
@@ -45,6 +47,14 @@ class SweepCounts:
     real_hist: np.ndarray
     sim_intensity: np.ndarray  # (surface, INTENSITY_RANGE_BINS_M bin, [median, p90]); NaN: < 20 points
     real_intensity: np.ndarray
+    sim_bands: np.ndarray  # points per ELEVATION_BANDS_DEG band
+    real_bands: np.ndarray
+
+
+def elevation_bands(sweep: Sweep) -> np.ndarray:
+    """Points per laser elevation band; laser ``k`` (mod 32) has the VLP-32C elevation of ``k``."""
+    elev = np.asarray(VLP32C_ELEVATION_DEG)[sweep.laser_number.astype(np.int64) % 32]
+    return np.histogram(elev, bins=np.array(ELEVATION_BANDS_DEG))[0]
 
 
 def intensity_by_surface(sweep: Sweep, vehicle_boxes: np.ndarray) -> np.ndarray:
@@ -135,6 +145,8 @@ def compare_log(
                     range_histogram(real_sweep.xyz_m),
                     intensity_by_surface(sweep, vehicles),
                     intensity_by_surface(real_sweep, vehicles),
+                    elevation_bands(sweep),
+                    elevation_bands(real_sweep),
                 )
             )
     return BoxCounts(np.array(rng_m), np.array(sim_c), np.array(real_c)), sweeps
@@ -189,7 +201,7 @@ def realism_report(
         lines.append(f"| {s.log_id[:8]} {s.timestamp_ns} | {total} | {cells} |")
     lines.append("")
     lines.append("(range-histogram cells are sim/real point counts per bin)")
-    lines += ["", _intensity_table(sweeps)]
+    lines += ["", _intensity_table(sweeps), "", _bands_table(sweeps)]
     return "\n".join(lines) + "\n"
 
 
@@ -211,4 +223,15 @@ def _intensity_table(sweeps: list[SweepCounts]) -> str:
             lines.append(f"| {s.log_id[:8]} {s.timestamp_ns} | {name} | {cells} |")
     lines.append("")
     lines.append("(intensity cells: median / 90th percentile, simulated vs real)")
+    return "\n".join(lines)
+
+
+def _bands_table(sweeps: list[SweepCounts]) -> str:
+    bands = [f"{lo:+.0f}..{hi:+.0f} deg" for lo, hi in zip(ELEVATION_BANDS_DEG[:-1], ELEVATION_BANDS_DEG[1:])]
+    lines = ["| sweep | " + " | ".join(bands) + " |", "|---|" + "---|" * len(bands)]
+    for s in sweeps:
+        cells = " | ".join(f"{a / max(b, 1):.2f}" for a, b in zip(s.sim_bands, s.real_bands))
+        lines.append(f"| {s.log_id[:8]} {s.timestamp_ns} | {cells} |")
+    lines.append("")
+    lines.append("(return pattern: sim/real points per laser elevation band)")
     return "\n".join(lines)

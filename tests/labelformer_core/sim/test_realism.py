@@ -26,3 +26,25 @@ def test_replayed_vehicle_point_counts_match_real_av2(av2_sample):
         ratio = med_sim / max(med_real, 1.0)
         bounds = (0.67, 1.5) if 10 <= lo < 75 else (0.5, 2.0)
         assert bounds[0] <= ratio <= bounds[1], (lo, hi, n, med_sim, med_real)
+
+
+def test_elevation_bands_and_intensity_by_surface_by_hand():
+    from labelformer_core.io.av2 import Sweep
+    from labelformer_core.sim.realism import elevation_bands, intensity_by_surface
+
+    # lasers 0 (+7 deg), 4 (+15), 31 (-25), 63 (the down sensor's -25), 9 (0 deg)
+    sweep = Sweep(
+        0,
+        np.zeros((5, 3), np.float32),
+        np.zeros(5, np.uint8),
+        np.array([0, 4, 31, 63, 9], np.uint8),
+        np.zeros(5, np.int32),
+    )
+    np.testing.assert_array_equal(elevation_bands(sweep), [2, 0, 0, 1, 2])
+    # 30 ground points (z = -0.4) at 10 m with intensity 7; 30 points inside a car box at 25 m with 40
+    xyz = np.r_[np.tile([10.0, 0.0, -0.4], (30, 1)), np.tile([25.0, 0.0, 0.5], (30, 1))].astype(np.float32)
+    inten = np.r_[np.full(30, 7), np.full(30, 40)].astype(np.uint8)
+    s = Sweep(0, xyz, inten, np.zeros(60, np.uint8), np.zeros(60, np.int32))
+    stats = intensity_by_surface(s, np.array([[25.0, 0.0, 0.75, 4.5, 2.0, 1.5, 0.0]]))
+    assert tuple(stats[0, 1]) == (40.0, 40.0) and tuple(stats[1, 0]) == (7.0, 7.0)  # vehicle 20-40, ground 0-20
+    assert np.isnan(stats[2]).all() and np.isnan(stats[0, 0]).all()  # nothing else, too few points
