@@ -87,7 +87,7 @@ def multi_frame_points(
 @dataclass(frozen=True)
 class Targets:
     heatmap: torch.Tensor  # (1, h, w) in [0, 1]
-    regression: torch.Tensor  # (8, h, w)
+    regression: torch.Tensor  # (cfg.head_channels, h, w)
     mask: torch.Tensor  # (1, h, w) 1 at box centres
 
 
@@ -109,7 +109,7 @@ def make_targets(boxes: np.ndarray, cfg: DetectorConfig) -> Targets:
     h, w = (n // cfg.out_stride for n in cfg.grid_hw)
     cell = cfg.pillar_m * cfg.out_stride
     heat = np.zeros((h, w), np.float32)
-    reg = np.zeros((REG_CHANNELS, h, w), np.float32)
+    reg = np.zeros((cfg.head_channels, h, w), np.float32)
     mask = np.zeros((h, w), np.float32)
     ys, xs = np.mgrid[0:h, 0:w]
     for x, y, z, l, wd, hh, yaw in boxes:
@@ -122,7 +122,16 @@ def make_targets(boxes: np.ndarray, cfg: DetectorConfig) -> Targets:
         y0, y1, x0, x1 = max(0, cy - r), min(h, cy + r + 1), max(0, cx - r), min(w, cx + r + 1)
         g = np.exp(-((xs[y0:y1, x0:x1] - cx) ** 2 + (ys[y0:y1, x0:x1] - cy) ** 2) / (2 * sigma**2))
         heat[y0:y1, x0:x1] = np.maximum(heat[y0:y1, x0:x1], g)
-        reg[:, cy, cx] = [fx - cx, fy - cy, z, np.log(l), np.log(wd), np.log(hh), np.sin(yaw), np.cos(yaw)]
+        reg[:6, cy, cx] = [fx - cx, fy - cy, z, np.log(l), np.log(wd), np.log(hh)]
+        if cfg.yaw_head == "sincos":
+            reg[6:8, cy, cx] = [np.sin(yaw), np.cos(yaw)]
+        else:  # the axis, and which way along it the vehicle heads
+            reg[6:, cy, cx] = [
+                np.sin(2 * yaw),
+                np.cos(2 * yaw),
+                float(np.cos(yaw) > 0),
+                float(np.sin(yaw) > 0),
+            ]
         mask[cy, cx] = 1.0
     return Targets(torch.from_numpy(heat)[None], torch.from_numpy(reg), torch.from_numpy(mask)[None])
 
@@ -130,7 +139,8 @@ def make_targets(boxes: np.ndarray, cfg: DetectorConfig) -> Targets:
 def detection_loss(
     heatmap: torch.Tensor, regression: torch.Tensor, targets: list[Targets]
 ) -> tuple[torch.Tensor, dict]:
-    """CenterNet focal loss on the heatmap + L1 on the regression at box centres, per positive."""
+    """CenterNet focal loss on the heatmap + L1 on the regression at box centres, per positive, and
+    (``axis_dir`` heads) the direction logits' cross-entropy."""
     heat_t = torch.stack([t.heatmap for t in targets])  # (B, 1, h, w)
     reg_t = torch.stack([t.regression for t in targets])  # (B, 8, h, w)
     mask = torch.stack([t.mask for t in targets])  # (B, 1, h, w)
@@ -140,8 +150,19 @@ def detection_loss(
     neg_loss = -(torch.log(1 - p) * p**2 * (1 - heat_t) ** 4 * (1 - pos)).sum()
     n_pos = pos.sum().clamp(min=1.0)
     focal = (pos_loss + neg_loss) / n_pos
-    l1 = (F.l1_loss(regression, reg_t, reduction="none") * mask).sum() / (
-        mask.sum().clamp(min=1.0) * REG_CHANNELS
+    n_centres = mask.sum().clamp(min=1.0)
+    l1 = (F.l1_loss(regression[:, :REG_CHANNELS], reg_t[:, :REG_CHANNELS], reduction="none") * mask).sum() / (
+        n_centres * REG_CHANNELS
     )
     total = focal + 2.0 * l1
-    return total, {"focal": float(focal.detach()), "l1": float(l1.detach())}
+    parts = {"focal": float(focal.detach()), "l1": float(l1.detach())}
+    if regression.shape[1] > REG_CHANNELS:  # direction logits, each weighed by |cos yaw|, |sin yaw|
+        cos2 = reg_t[:, 7:8]
+        weight = torch.cat([((1 + cos2) / 2).clamp(min=0).sqrt(), ((1 - cos2) / 2).clamp(min=0).sqrt()], 1)
+        bce = F.binary_cross_entropy_with_logits(
+            regression[:, REG_CHANNELS:], reg_t[:, REG_CHANNELS:], reduction="none"
+        )
+        direction = (bce * weight * mask).sum() / n_centres
+        total = total + 0.2 * direction
+        parts["direction"] = float(direction.detach())
+    return total, parts

@@ -9,7 +9,11 @@ with its time offset ``dt`` (s) as a feature (paper supp. A), go through:
   backbone            three conv stages (stride 2, 2, 2), each a strided 3x3 conv + 3x3 convs
   neck                each stage upsampled to stride 2 and concatenated (as PointPillars' RPN)
   head                CenterPoint-style: a vehicle-centre heatmap and per-cell regression of
-                      (dx, dy, z, log l, log w, log h, sin yaw, cos yaw)
+                      (dx, dy, z, log l, log w, log h) and the heading: ``yaw_head="axis_dir"``
+                      regresses the box axis as (sin 2 yaw, cos 2 yaw), unambiguous for a
+                      front-back symmetric shape, plus two direction logits (cos yaw > 0,
+                      sin yaw > 0); ``"sincos"`` (the earlier checkpoints) regresses (sin, cos yaw),
+                      which averages to nothing when headings come from the full circle
 
 Decoding takes heatmap peaks (3x3 max-pool), then rotated NMS. The BEV grid is x forward
 (rows of W) and y left (rows of H) over ``roi_x_m`` x ``roi_y_m``.
@@ -31,7 +35,8 @@ from labelformer_core.geometry.nms import rotated_nms
 # x, y, z, intensity, dt, |dt|, dx and dy to the pillar centre. |dt| lets the max over a pillar say how
 # close to the current sweep its points are, which locates fast movers inside their 9-sweep streak.
 POINT_FEATURES = 8
-REG_CHANNELS = 8  # dx, dy, z, log l, log w, log h, sin yaw, cos yaw
+REG_CHANNELS = 8  # dx, dy, z, log l, log w, log h, and sin, cos of yaw ("sincos") or of 2 yaw ("axis_dir")
+DIRECTION_CHANNELS = 2  # "axis_dir": logits of cos yaw > 0 and sin yaw > 0
 EVAL_CHUNK_POINTS = 8192  # points per chunk of the inference pillar scatter (fits the features in L2)
 
 
@@ -51,6 +56,15 @@ class DetectorConfig:
     score_threshold: float = 0.1
     max_detections: int = 200
     nms_iou: float = 0.1
+    yaw_head: str = "sincos"  # "axis_dir" for the shipped detectors; "sincos": earlier checkpoints
+
+    def __post_init__(self) -> None:
+        if self.yaw_head not in ("sincos", "axis_dir"):
+            raise ValueError(f"yaw_head must be 'sincos' or 'axis_dir', got {self.yaw_head!r}")
+
+    @property
+    def head_channels(self) -> int:
+        return REG_CHANNELS + (DIRECTION_CHANNELS if self.yaw_head == "axis_dir" else 0)
 
     @property
     def grid_hw(self) -> tuple[int, int]:
@@ -72,6 +86,7 @@ WEAK = DetectorConfig(
     stage_depth=(1, 2, 2),
     neck_channels=32,
     context_stride=3,
+    yaw_head="axis_dir",
 )
 # Strong: finer grid, wider and deeper, denser context.
 STRONG = DetectorConfig(
@@ -81,6 +96,7 @@ STRONG = DetectorConfig(
     stage_depth=(2, 2, 2),
     neck_channels=48,
     context_stride=2,
+    yaw_head="axis_dir",
 )
 
 
@@ -215,13 +231,13 @@ class PointPillars(nn.Module):
         neck = cfg.neck_channels * len(cfg.stage_channels)
         self.shared = _conv(neck, cfg.neck_channels)
         self.heatmap = nn.Conv2d(cfg.neck_channels, 1, 1)
-        self.regression = nn.Conv2d(cfg.neck_channels, REG_CHANNELS, 1)
+        self.regression = nn.Conv2d(cfg.neck_channels, cfg.head_channels, 1)
         nn.init.constant_(self.heatmap.bias, -2.19)  # prior probability 0.1 (CenterNet)
 
     def forward(
         self, points: torch.Tensor, batch_index: torch.Tensor, batch_size: int
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """-> heatmap logits (B, 1, H/2, W/2), regression (B, 8, H/2, W/2)."""
+        """-> heatmap logits (B, 1, H/2, W/2), regression (B, cfg.head_channels, H/2, W/2)."""
         x = self.pfn(points, batch_index, batch_size)  # (B, C, H, W)
         feats = []
         for stage in self.stages:
@@ -257,6 +273,18 @@ def crop_to_roi(points: torch.Tensor, cfg: DetectorConfig) -> torch.Tensor:
     return points[m]
 
 
+def decode_yaw(r: torch.Tensor, cfg: DetectorConfig) -> torch.Tensor:
+    """(C, N) regression at the peaks -> (N,) yaw. ``axis_dir``: the axis from (sin 2 yaw, cos 2 yaw),
+    then of its two headings the one that agrees with the direction logits (each sign weighs by how
+    far from 0 the heading's cos / sin is, so neither flips near its own boundary)."""
+    if cfg.yaw_head == "sincos":
+        return torch.atan2(r[6], r[7])
+    axis = 0.5 * torch.atan2(r[6], r[7])  # (N,) in (-pi/2, pi/2]
+    vote = torch.cos(axis) * torch.tanh(r[8] / 2) + torch.sin(axis) * torch.tanh(r[9] / 2)  # 2 sigmoid - 1
+    yaw = torch.where(vote >= 0, axis, axis + torch.pi)
+    return torch.atan2(torch.sin(yaw), torch.cos(yaw))  # in (-pi, pi]
+
+
 def decode(
     heatmap: torch.Tensor, regression: torch.Tensor, cfg: DetectorConfig
 ) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -272,12 +300,12 @@ def decode(
         scores, idx = torch.topk(flat, k)
         keep = scores >= cfg.score_threshold
         scores, idx = scores[keep], idx[keep]
-        r = regression[i].reshape(REG_CHANNELS, -1)[:, idx]  # (8, N)
+        r = regression[i].reshape(cfg.head_channels, -1)[:, idx]  # (C, N)
         row, col = idx // w, idx % w
         x = cfg.roi_x_m[0] + (col.to(r.dtype) + r[0]) * cell
         y = cfg.roi_y_m[0] + (row.to(r.dtype) + r[1]) * cell
         size = torch.exp(r[3:6].clamp(-3.0, 3.5))
-        yaw = torch.atan2(r[6], r[7])
+        yaw = decode_yaw(r, cfg)
         boxes = (
             torch.stack([x, y, r[2], size[0], size[1], size[2], yaw], dim=1)
             .detach()
@@ -296,4 +324,5 @@ def config_to_dict(cfg: DetectorConfig) -> dict:
 
 
 def config_from_dict(d: dict) -> DetectorConfig:
+    """A checkpoint's config; keys it predates take their defaults (``yaw_head``: "sincos")."""
     return DetectorConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})

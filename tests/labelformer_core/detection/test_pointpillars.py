@@ -20,6 +20,7 @@ from labelformer_core.detection.pointpillars import (
     config_from_dict,
     config_to_dict,
     decode,
+    decode_yaw,
 )
 from labelformer_core.geometry.iou import bev_iou_matrix
 from labelformer_core.io import AV2Log
@@ -47,7 +48,7 @@ def test_shapes_and_batching():
     idx = torch.cat([torch.zeros(500, dtype=torch.long), torch.ones(500, dtype=torch.long)])
     heat, reg = model(pts, idx, 2)
     h, w = SMALL.grid_hw
-    assert heat.shape == (2, 1, h // 2, w // 2) and reg.shape == (2, 8, h // 2, w // 2)
+    assert heat.shape == (2, 1, h // 2, w // 2) and reg.shape == (2, SMALL.head_channels, h // 2, w // 2)
     torch.testing.assert_close(heat[0], heat[1])  # the same points in both batch items
     out = decode(heat, reg, SMALL)
     assert len(out) == 2 and out[0][0].shape[1] == 7
@@ -78,10 +79,25 @@ def test_targets_by_hand():
     assert t.heatmap[0, cy, cx] == 1.0 and t.mask.sum() == 1
     np.testing.assert_allclose(
         t.regression[:, cy, cx].numpy(),
-        [31.0 / cell - cx, 22.0 / cell - cy, 0.5, np.log(4), np.log(2), np.log(1.5), 1.0, 0.0],
+        # axis (sin 2 yaw, cos 2 yaw) = (0, -1); heading: sin yaw > 0 (cos yaw = 6e-17 > 0, weighed ~0)
+        [31.0 / cell - cx, 22.0 / cell - cy, 0.5, np.log(4), np.log(2), np.log(1.5), 0.0, -1.0, 1.0, 1.0],
         atol=1e-6,
     )
     assert make_targets(np.zeros((0, 7)), cfg).mask.sum() == 0
+    legacy = dataclasses.replace(cfg, yaw_head="sincos")  # checkpoints made before the axis head
+    np.testing.assert_allclose(
+        make_targets(box, legacy).regression[6:, cy, cx].numpy(), [1.0, 0.0], atol=1e-6
+    )
+
+
+@pytest.mark.parametrize("yaw_deg", [0, 30, 89.9, 90, 91, 135, 180, -179, -90, -45, -120])
+def test_yaw_targets_decode_back_over_the_full_circle(yaw_deg):
+    yaw = np.radians(yaw_deg)
+    t = make_targets(np.array([[10.0, 0.3, 0.0, 4.5, 2.0, 1.6, yaw]]), SMALL)
+    r = t.regression[:, t.mask[0] > 0].clone()  # (10, 1)
+    r[8:] = (2 * r[8:] - 1) * 5.0  # confident logits of the direction targets
+    got = float(decode_yaw(r, SMALL)[0])
+    assert abs(np.angle(np.exp(1j * (got - yaw)))) < 1e-5 and -np.pi <= got <= np.pi
 
 
 def test_config_and_checkpoint_roundtrip(tmp_path):
