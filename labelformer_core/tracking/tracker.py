@@ -9,7 +9,8 @@ Per frame t, in the city frame (so ego motion does not look like object motion):
    detection at most once; a tracklet whose nearest free detection is farther than 5.0 m has no match.
 4. A matched tracklet takes the detection and its score becomes ``c = (w c_prev + 1) / (w + 1)`` with
    ``w = sum_{i=1..n} 0.9^i``, ``n`` the tracklet's number of tracking steps so far (detection confidence
-   is set to 1.0 for every matched detection).
+   is set to 1.0 for every matched detection). The detection's heading is turned by pi when it points
+   more than 90 deg away from the tracklet's last one (the same footprint; beyond the paper).
 5. An unmatched tracklet is extrapolated (centre and heading at constant rate, size kept) and its
    score decays: ``c = 0.9 c_prev``.
 6. An unmatched detection starts a tracklet whose score is the detection's confidence.
@@ -18,7 +19,7 @@ Per frame t, in the city frame (so ego motion does not look like object motion):
 
 Frames a track coasted through after its last detection (step 5 until it ended) are trimmed from
 the returned track: they carry no observation. Coasted frames between detections are kept and
-marked ``observed = False``.
+marked ``observed = False``. A finished track that travels 3 m or more heads along its travel.
 """
 
 from __future__ import annotations
@@ -124,7 +125,7 @@ def track_objects(frames: Sequence[FrameDetections], cfg: TrackerConfig = Tracke
             if l >= 0:
                 w = sum(cfg.decay**i for i in range(1, trk.steps + 1))
                 trk.scores.append((w * trk.scores[-1] + 1.0) / (w + 1.0))
-                trk.boxes.append(boxes[l].copy())
+                trk.boxes.append(along(boxes[l], trk.boxes[-1][6]))
                 trk.det_scores.append(float(scores[l]))
                 trk.observed.append(True)
                 taken.add(l)
@@ -171,6 +172,29 @@ def _greedy_match(dist: np.ndarray, gate_m: float) -> np.ndarray:
     return match
 
 
+def along(box: np.ndarray, yaw_rad: float) -> np.ndarray:
+    """``box`` turned by pi if its heading is more than 90 deg from ``yaw_rad`` (the same footprint:
+    a detector's heading is surest about the axis, least about which end is the front)."""
+    out = box.copy()
+    if abs(wrap_angle(out[6] - yaw_rad)) > np.pi / 2:
+        out[6] = wrap_angle(out[6] + np.pi)
+    return out
+
+
+def orient_track(city_boxes: np.ndarray, min_travel_m: float = 3.0) -> np.ndarray:
+    """(M, 7) boxes of one track, their headings already consistent (``along``) -> all turned by pi
+    when the track travels ``min_travel_m`` or more against its heading; a static track keeps the
+    heading of its first box."""
+    travel = city_boxes[-1, :2] - city_boxes[0, :2]
+    if np.hypot(*travel) < min_travel_m:
+        return city_boxes
+    if np.mean(np.cos(city_boxes[:, 6] - np.arctan2(travel[1], travel[0]))) >= 0:
+        return city_boxes
+    out = city_boxes.copy()
+    out[:, 6] = wrap_angle(out[:, 6] + np.pi)
+    return out
+
+
 def _finish(trk: _Tracklet, frames: Sequence[FrameDetections]) -> Track:
     last_obs = max(i for i, o in enumerate(trk.observed) if o)
     n = last_obs + 1
@@ -179,7 +203,7 @@ def _finish(trk: _Tracklet, frames: Sequence[FrameDetections]) -> Track:
         track_id=trk.tid,
         frame_index=fidx,
         timestamps_ns=np.array([frames[i].timestamp_ns for i in fidx], dtype=np.int64),
-        city_boxes=np.asarray(trk.boxes[:n]),
+        city_boxes=orient_track(np.asarray(trk.boxes[:n])),
         track_scores=np.asarray(trk.scores[:n]),
         detection_scores=np.asarray(trk.det_scores[:n]),
         observed=np.asarray(trk.observed[:n]),

@@ -111,3 +111,30 @@ def test_zero_detections_and_one_frame():
 def test_nan_detection_rejected():
     with pytest.raises(ValueError):
         FrameDetections(0, np.array([[np.nan, 0, 0, 4, 2, 1.5, 0]]), np.array([0.9]))
+
+
+@pytest.mark.parametrize("flips", [(0, 1, 0, 1, 1, 0), (1, 1, 1, 1, 1, 1)])
+def test_headings_are_made_consistent_and_point_along_the_travel(flips):
+    # a car driving +x at 1 m per frame; the detector's heading is 0 or pi, per frame
+    frames = [
+        FrameDetections(
+            i * 100_000_000, np.array([[float(i), 0.0, 0.0, 4.5, 2.0, 1.6, np.pi * f]]), np.array([0.9])
+        )
+        for i, f in enumerate(flips)
+    ]
+    (track,) = track_objects(frames, TrackerConfig())
+    np.testing.assert_allclose(track.city_boxes[:, 6], 0.0, atol=1e-12)
+
+
+def test_a_static_track_keeps_its_first_heading():
+    flips = (1, 0, 0, 1, 0)
+    frames = [
+        FrameDetections(
+            i * 100_000_000,
+            np.array([[5.0, 2.0, 0.0, 4.5, 2.0, 1.6, np.pi / 2 + np.pi * f]]),
+            np.array([0.9]),
+        )
+        for i, f in enumerate(flips)
+    ]
+    (track,) = track_objects(frames, TrackerConfig())
+    np.testing.assert_allclose(np.cos(track.city_boxes[:, 6] - (-np.pi / 2)), 1.0, atol=1e-12)
