@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from labelformer_core.evaluation.metrics import average_precision
+from labelformer_core.evaluation.metrics import average_precision, greedy_match
 from labelformer_core.geometry.iou import bev_iou_matrix
 from labelformer_core.io.av2 import Cuboids
 from labelformer_core.io.schemas import VEHICLE_CATEGORIES
@@ -106,22 +106,6 @@ def in_region(boxes: np.ndarray, cfg: GeneralizationConfig) -> np.ndarray:
     """(N, 7) -> (N,) bool: the centre lies in the detector's region."""
     x, y = boxes[:, 0], boxes[:, 1]
     return (x >= cfg.region_x_m[0]) & (x <= cfg.region_x_m[1]) & (np.abs(y) <= cfg.region_abs_y_m)
-
-
-def greedy_match(iou: np.ndarray, scores: np.ndarray, threshold: float) -> np.ndarray:
-    """(D, G) IoU, (D,) scores -> (D,) matched ground-truth index or -1: detections by descending
-    score (stable) take the free ground truth of highest IoU >= threshold (as ``match_detections``)."""
-    det_gt = np.full(iou.shape[0], -1, dtype=np.int64)
-    if iou.shape[0] == 0 or iou.shape[1] == 0:
-        return det_gt
-    free = np.ones(iou.shape[1], dtype=bool)
-    for d in np.argsort(-scores, kind="stable"):
-        cand = np.where(free, iou[d], -1.0)
-        g = int(np.argmax(cand))
-        if cand[g] >= threshold:
-            det_gt[d] = g
-            free[g] = False
-    return det_gt
 
 
 def _check_detections(det_boxes: np.ndarray, det_scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -71,24 +71,31 @@ def average_precision(scores: np.ndarray, is_tp: np.ndarray, num_gt: int) -> flo
     return float(np.sum((recall - prev_recall) * precision))
 
 
+def greedy_match(iou: np.ndarray, scores: np.ndarray, threshold: float) -> np.ndarray:
+    """(D, G) IoU, (D,) scores -> (D,) matched ground-truth index or -1: detections by descending
+    score (stable) take the free ground truth of highest IoU >= threshold."""
+    det_gt = np.full(iou.shape[0], -1, dtype=np.int64)
+    if iou.shape[0] == 0 or iou.shape[1] == 0:
+        return det_gt
+    free = np.ones(iou.shape[1], dtype=bool)
+    for d in np.argsort(-np.asarray(scores), kind="stable"):
+        cand = np.where(free, iou[d], -1.0)
+        g = int(np.argmax(cand))
+        if cand[g] >= threshold:
+            det_gt[d] = g
+            free[g] = False
+    return det_gt
+
+
 def match_detections(
     det_boxes: np.ndarray, det_scores: np.ndarray, gt_boxes: np.ndarray, threshold: float
 ) -> np.ndarray:
     """One frame: (D,) true-positive flags, detections by descending score taking the best free GT."""
     det = np.asarray(det_boxes, dtype=np.float64).reshape(-1, 7)
     gt = np.asarray(gt_boxes, dtype=np.float64).reshape(-1, 7)
-    tp = np.zeros(len(det), dtype=bool)
     if len(det) == 0 or len(gt) == 0:
-        return tp
-    iou = bev_iou_matrix(det[:, _BEV], gt[:, _BEV])
-    free = np.ones(len(gt), dtype=bool)
-    for d in np.argsort(-np.asarray(det_scores), kind="stable"):
-        cand = np.where(free, iou[d], -1.0)
-        g = int(np.argmax(cand))
-        if cand[g] >= threshold:
-            tp[d] = True
-            free[g] = False
-    return tp
+        return np.zeros(len(det), dtype=bool)
+    return greedy_match(bev_iou_matrix(det[:, _BEV], gt[:, _BEV]), det_scores, threshold) >= 0
 
 
 def detection_ap(
