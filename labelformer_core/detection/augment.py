@@ -84,7 +84,7 @@ NO_AUGMENTATION = DetectorAugmentConfig(
 @dataclass(frozen=True)
 class DatabaseObject:
     """One vehicle cut from a training sample: its points in its own box frame (centre at the
-    origin, yaw 0), its ego-frame box, and the ground height under it in that frame."""
+    origin, yaw 0) and its ego-frame box."""
 
     points: np.ndarray  # (n, 5) x, y, z box-local; intensity; dt
     ego_box: np.ndarray  # (7,)
@@ -134,7 +134,7 @@ def paste_objects(
     if max_objects == 0 or len(database) == 0:
         return points, boxes
     n = int(rng.integers(0, max_objects + 1))
-    placed = [b for b in boxes]
+    placed = list(boxes)
     new_points, removed = [], np.zeros(len(points), dtype=bool)
     for j in rng.integers(0, len(database), n):
         obj = database.objects[j]
