@@ -3,8 +3,9 @@
 Same timestamps (the annotation sweep times), same ``track_uuid``s, same ego-frame cuboids
 (``EGO_VEHICLE`` rows skipped); a procedural static world is built along the real ego path,
 clear of every annotated cuboid. Where the log has its AV2 map (``<log>/map/``), the ground of
-every sweep comes from the map's ground-height raster, no structure stands on the drivable area
-and kerbs run along its boundary; without a map, the ground is fitted to the cuboids.
+every sweep comes from the map's ground-height raster, no structure stands on the drivable area,
+and kerbs and (behind a sidewalk) building frontages run along its boundary; without a map, the
+ground is fitted to the cuboids.
 """
 
 from __future__ import annotations
