@@ -93,8 +93,9 @@ class DatabaseObject:
 class ObjectDatabase:
     """Vehicles for ground-truth copy-paste, gathered from training samples (``add``)."""
 
-    def __init__(self, min_points: int = 10) -> None:
+    def __init__(self, min_points: int = 10, max_objects: int = 4000) -> None:
         self.min_points = min_points
+        self.max_objects = max_objects  # the oldest go first beyond this
         self.objects: list[DatabaseObject] = []
 
     def __len__(self) -> int:
@@ -112,6 +113,7 @@ class ObjectDatabase:
             local[:, 0], local[:, 1] = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
             local[:, 2] -= box[2]
             self.objects.append(DatabaseObject(local.astype(np.float32), np.asarray(box, np.float64).copy()))
+        del self.objects[: max(0, len(self.objects) - self.max_objects)]
 
 
 def _ground_z(points: np.ndarray, xy: np.ndarray, radius_m: float = 2.5) -> float | None:

@@ -88,7 +88,6 @@ def iter_samples(
             aug_points, aug_boxes = augment_sample(points, boxes, rng, cfg.augment, database)
             if database is not None and rng.uniform() < cfg.database_add_prob:
                 database.add(points, boxes)
-                del database.objects[: max(0, len(database) - cfg.database_size)]
             yield crop_to_roi(torch.from_numpy(aug_points), det), make_targets(in_roi(aug_boxes, det), det)
 
 
@@ -108,7 +107,11 @@ def train_detector(
     settings = OptimSettings.of(cfg)
     total = cfg.max_steps or cfg.epochs * frames_per_epoch // cfg.batch_size
     run = TrainingRun(model, settings, total, report, config_to_dict(det), state)
-    database = ObjectDatabase(cfg.augment.paste_min_points) if cfg.augment.paste_max_objects > 0 else None
+    database = (
+        ObjectDatabase(cfg.augment.paste_min_points, cfg.database_size)
+        if cfg.augment.paste_max_objects > 0
+        else None
+    )
     while run.epoch < cfg.epochs and not run.done:
         batch: list[tuple[torch.Tensor, Targets]] = []
         for sample in iter_samples(logs, det, cfg, np.random.default_rng([cfg.seed, run.epoch]), database):
