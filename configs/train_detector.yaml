@@ -23,6 +23,7 @@ train:
     flip_y_prob: 0.5
     translation_std_m: [0.2, 0.2, 0.2]
     paste_max_objects: 15
+    paste_occlusion: true
     point_dropout: [0.0, 0.15]
     beam_dropout_prob: 0.3
     context_dropout_prob: 0.15

@@ -14,6 +14,7 @@ from pathlib import Path
 import ray.train
 import torch
 
+from labelformer_core.checkpoints import read_checkpoint
 from labelformer_core.detection.pointpillars import (
     PointPillars,
     config_from_dict,
@@ -44,6 +45,9 @@ class TrainDetectorConfig:
     data: tuple[str, ...] = ()  # folders of labelled logs
     auto_labelled: tuple[AutoLabelled, ...] = ()
     detector: str = "weak"  # weak | strong
+    init_from: str = (
+        ""  # an exported detector (.pt) of that config whose weights start a new run (fine-tuning)
+    )
     out: str = "models/detector.pt"  # the exported weights (model + config only)
     name: str = "train-detector"
     storage: str = "out/ray_train"  # Ray Train run storage (checkpoints)
@@ -58,9 +62,22 @@ def _train_loop(config: dict) -> None:
     ctx = ray.train.get_context()
     logs = config["logs"][ctx.get_world_rank() :: ctx.get_world_size()]
     state = resume_state()
-    model = prepare(PointPillars(config_from_dict(config["detector"])))
+    model = PointPillars(config_from_dict(config["detector"]))
+    if state is None and config["init_from"]:  # a resumed run has its own weights
+        model.load_state_dict(initial_weights(config["init_from"], config["detector"]))
+    model = prepare(model)
     model.train()
     train_detector(model, logs, config["train"], worker_report, state)
+
+
+def initial_weights(path: str, detector: dict) -> dict:
+    """The weights of the exported detector at ``path``, which must have the ``detector`` config."""
+    state = read_checkpoint(path, "detector")
+    have = config_to_dict(config_from_dict(state["config"]))
+    if have != detector:
+        diff = {k: (have.get(k), v) for k, v in detector.items() if have.get(k) != v}
+        raise ValueError(f"init_from={path} is another detector config (theirs, ours): {diff}")
+    return state["model"]
 
 
 def run_train_detector(cfg: TrainDetectorConfig) -> Path:
@@ -71,16 +88,18 @@ def run_train_detector(cfg: TrainDetectorConfig) -> Path:
     for auto in cfg.auto_labelled:
         raw, labels = absolute_url(auto.logs), absolute_url(auto.labels)
         have = set(list_logs(raw))
-        labelled = [log_id for log_id in labelled_logs(labels).logs if log_id in have]  # the manifest's ok logs
+        labelled = [
+            log_id for log_id in labelled_logs(labels).logs if log_id in have
+        ]  # the manifest's ok logs
         if not labelled:
             raise ValueError(f"no auto-labelled logs of {auto.logs} in {auto.labels}")
         logs += [TrainLog(raw, log_id, labels) for log_id in labelled]
     if not logs:
         raise ValueError(f"no logs found in {list(cfg.data)}")
+    detector = config_to_dict(detector_config(cfg.detector))
+    if cfg.init_from:
+        initial_weights(cfg.init_from, detector)  # a bad file or config fails before Ray starts
     init_ray(cfg.ray)
-    loop_config = {
-        "logs": logs,
-        "detector": config_to_dict(detector_config(cfg.detector)),
-        "train": cfg.train,
-    }
+    init_from = absolute_url(cfg.init_from) if cfg.init_from else ""
+    loop_config = {"logs": logs, "detector": detector, "train": cfg.train, "init_from": init_from}
     return fit_and_export(_train_loop, loop_config, cfg.resources, cfg.name, cfg.storage, cfg.out)

@@ -6,7 +6,8 @@ Applied to one multi-frame sample before it is cropped to the detector's region,
    turned about the ego's z axis to a new bearing (so the sensor still sees the same sides of it at
    the same range), set on the local ground of this frame, kept only if it overlaps no box of this
    frame, no other pasted one and no structure (points above the ground inside it); points already
-   inside a pasted box are removed;
+   inside a pasted box are removed, and the sweep's occlusion is redone on a range image seen from
+   the roof: what a pasted vehicle hides goes, so does what hides the pasted vehicle;
 2. point dropout (a random share of all points) and beam dropout (elevation bands seen from the
    roof, a stand-in for lasers that return nothing);
 3. context dropout: each past / future sweep of the sample dropped with a probability, or now and
@@ -44,6 +45,7 @@ class DetectorAugmentConfig:
     translation_std_m: tuple[float, float, float] = (0.2, 0.2, 0.2)
     paste_max_objects: int = 15  # ground-truth copy-paste: up to this many vehicles per sample
     paste_min_points: int = 10  # database objects hold at least this many points
+    paste_occlusion: bool = True  # pasted vehicles cast their shadow and are hidden behind nearer returns
     point_dropout: tuple[float, float] = (0.0, 0.15)  # share of points dropped, uniform per sample
     beam_dropout_prob: float = 0.3  # chance a sample loses some beams
     beam_dropout_share: float = 0.2  # then each 0.5 deg elevation band is dropped with this probability
@@ -131,12 +133,17 @@ def paste_objects(
     rng: np.random.Generator,
     max_objects: int,
     ego_clear_m: tuple[float, float] = (4.5, 2.5),
+    occlusion: bool = True,
+    min_visible_points: int = 5,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Ground-truth copy-paste with a collision check; returns (points, boxes) with the pasted ones added."""
+    """Ground-truth copy-paste with a collision check; returns (points, boxes) with the pasted ones added.
+    With ``occlusion`` the sweep's visibility is redone (``occluded``); a pasted vehicle left with fewer
+    than ``min_visible_points`` points is taken out again."""
     if max_objects == 0 or len(database) == 0:
         return points, boxes
     n = int(rng.integers(0, max_objects + 1))
     placed = list(boxes)
+    num_frame_boxes = len(placed)
     new_points, removed = [], np.zeros(len(points), dtype=bool)
     for j in rng.integers(0, len(database), n):
         obj = database.objects[j]
@@ -171,7 +178,52 @@ def paste_objects(
     if not new_points:
         return points, boxes
     out_points = np.concatenate([points[~removed], *new_points]).astype(np.float32)
-    return out_points, np.array(placed, dtype=np.float64).reshape(-1, 7)
+    owner = np.concatenate(
+        [np.full((~removed).sum(), -1), *[np.full(len(p), k) for k, p in enumerate(new_points)]]
+    )  # (P',) the pasted object of each point, -1: the frame's own
+    out_boxes = np.array(placed, dtype=np.float64).reshape(-1, 7)
+    if not occlusion:
+        return out_points, out_boxes
+    keep = ~occluded(out_points, owner >= 0)
+    counts = np.bincount(owner[keep & (owner >= 0)], minlength=len(new_points))
+    gone = np.flatnonzero(counts < min_visible_points)
+    keep &= ~np.isin(owner, gone)
+    kept_boxes = np.ones(len(out_boxes), dtype=bool)
+    kept_boxes[num_frame_boxes + gone] = False
+    return out_points[keep], out_boxes[kept_boxes]
+
+
+def occluded(
+    points: np.ndarray,
+    pasted: np.ndarray,
+    azimuth_res_deg: float = 0.4,
+    elevation_res_deg: float = 0.4,
+    margin_m: float = 0.5,
+) -> np.ndarray:
+    """(P,) bool: the points of the sample's own sweep (dt = 0) that a z-buffer over the roof's
+    range image hides, pasted points (``pasted``, (P,) bool) against the frame's own and back:
+    a point is hidden when a point of the other kind lies in its (azimuth, elevation) cell more than
+    ``margin_m`` nearer. Every return lies on one of the rig's beams and a pasted vehicle keeps its
+    range, so both kinds fall on the same elevations: cells finer than the beam spacing are safe.
+    Context sweeps were seen from elsewhere (the ego moved) and are left alone."""
+    d = points[:, :3].astype(np.float64) - ROOF_SENSOR_XYZ_M  # (P, 3)
+    range_m = np.linalg.norm(d, axis=1)
+    az = np.floor((np.degrees(np.arctan2(d[:, 1], d[:, 0])) + 180.0) / azimuth_res_deg).astype(np.int64)
+    el = np.floor((np.degrees(np.arcsin(d[:, 2] / np.maximum(range_m, 1e-6))) + 90.0) / elevation_res_deg)
+    cell = az * (int(180.0 / elevation_res_deg) + 1) + el.astype(np.int64)  # (P,)
+    current = points[:, 4] == 0
+    hidden = np.zeros(len(points), dtype=bool)
+    for mine, theirs in ((pasted, ~pasted), (~pasted, pasted)):
+        front = current & theirs
+        cells, inverse = np.unique(cell[front], return_inverse=True)
+        nearest = np.full(len(cells), np.inf)
+        np.minimum.at(nearest, inverse, range_m[front])
+        idx = np.flatnonzero(current & mine)
+        pos = np.clip(np.searchsorted(cells, cell[idx]), 0, max(len(cells) - 1, 0))
+        if len(cells):
+            behind = (cells[pos] == cell[idx]) & (nearest[pos] + margin_m < range_m[idx])
+            hidden[idx[behind]] = True
+    return hidden
 
 
 def drop_points(points: np.ndarray, rng: np.random.Generator, cfg: DetectorAugmentConfig) -> np.ndarray:
@@ -241,7 +293,9 @@ def augment_sample(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The whole recipe on one sample (points (P, 5), boxes (N, 7), ego frame, not yet cropped)."""
     if database is not None:
-        points, boxes = paste_objects(points, boxes, database, rng, cfg.paste_max_objects)
+        points, boxes = paste_objects(
+            points, boxes, database, rng, cfg.paste_max_objects, occlusion=cfg.paste_occlusion
+        )
     points = drop_points(points, rng, cfg)
     points = randomize_intensity(points, rng, cfg)
     return global_transform(points, boxes, rng, cfg)

@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import pytest
 import torch
 
 from labelformer_core.detection.infer import load_detector
@@ -30,3 +31,25 @@ def test_train_export_and_resume(local_ray, tmp_path):
     # the same name and storage: resumes from step 2 instead of starting again
     cfg2 = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, max_steps=3))
     assert torch.load(run_train_detector(cfg2), weights_only=True)["step"] == 3
+
+
+def test_fine_tune_starts_a_new_run_from_exported_weights(local_ray, tmp_path):
+    data = tmp_path / "data"
+    simulate_snippet(str(data), "tiny", 1, duration_s=0.4)
+    train = DetectorTrainConfig(max_steps=1, batch_size=1, frame_stride=1, warmup_steps=1, lr=0.0)
+    cfg = TrainDetectorConfig(
+        data=(str(data),), out=str(tmp_path / "a.pt"), name="a", storage=str(tmp_path / "runs"), train=train
+    )
+    first = torch.load(run_train_detector(cfg), weights_only=True)
+    other_seed = dataclasses.replace(train, seed=1)  # its own initialisation would differ
+    tuned = dataclasses.replace(
+        cfg, init_from=cfg.out, out=str(tmp_path / "b.pt"), name="b", train=other_seed
+    )
+    second = torch.load(run_train_detector(tuned), weights_only=True)
+    assert second["step"] == 1  # a new run, not a resume of "a"
+    # lr 0: the weights are those it started from (BatchNorm statistics aside)
+    for key, value in first["model"].items():
+        if "running" not in key and "num_batches" not in key:
+            torch.testing.assert_close(second["model"][key], value)
+    with pytest.raises(ValueError, match="another detector config"):
+        run_train_detector(dataclasses.replace(tuned, detector="strong", name="c"))

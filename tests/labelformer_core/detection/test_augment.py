@@ -11,6 +11,7 @@ from labelformer_core.detection.augment import (
     drop_points,
     global_transform,
     paste_objects,
+    occluded,
     randomize_intensity,
 )
 from labelformer_core.geometry.boxes import points_in_box_3d
@@ -64,7 +65,9 @@ def test_paste_adds_vehicles_on_the_ground_that_overlap_nothing():
     frame = np.concatenate([_ground(rng, z=-1.0), *[_car_points(b, 200, rng) for b in frame_boxes]])
     pasted = 0
     for trial in range(20):
-        p, b = paste_objects(frame, frame_boxes, db, np.random.default_rng(trial), max_objects=6)
+        p, b = paste_objects(
+            frame, frame_boxes, db, np.random.default_rng(trial), max_objects=6, occlusion=False
+        )
         assert (b[:2] == frame_boxes).all()
         iou = bev_iou_matrix(b[:, [0, 1, 3, 4, 6]], b[:, [0, 1, 3, 4, 6]])
         assert (iou[~np.eye(len(b), dtype=bool)] == 0).all()
@@ -84,6 +87,45 @@ def test_paste_never_lands_inside_structure():
     angle = rng.uniform(-np.pi, np.pi, 40000)
     r = rng.uniform(15.0, 25.0, 40000)  # a ring of hedges at the object's range, 1 m tall
     ring = np.c_[r * np.cos(angle), r * np.sin(angle), rng.uniform(-0.3, 1.0, 40000), np.zeros((40000, 2))]
+    p, b = paste_objects(ring.astype(np.float32), np.zeros((0, 7)), db, rng, max_objects=10)
+    assert len(b) == 0 and len(p) == len(ring)
+
+
+def _ray_points(bearing_rad: float, range_m: float, n: int = 50, z: float = 1.6) -> np.ndarray:
+    """(n, 5) points on a short horizontal arc at the roof's height, ``range_m`` from the roof."""
+    a = bearing_rad + np.linspace(-0.01, 0.01, n)
+    x, y = 1.35 + range_m * np.cos(a), range_m * np.sin(a)
+    return np.c_[x, y, np.full(n, z), np.full(n, 0.3), np.zeros(n)].astype(np.float32)
+
+
+def test_occlusion_by_hand_a_pasted_car_hides_the_wall_behind_it_and_a_pole_hides_it():
+    car = _ray_points(0.0, 20.0)  # pasted, bearing 0
+    wall = _ray_points(0.0, 30.0)  # the frame's own, behind the car: in its shadow
+    side = _ray_points(0.5, 30.0)  # the frame's own, another bearing: untouched
+    pole = _ray_points(1.0, 10.0)  # the frame's own, in front of a pasted car at bearing 1 rad
+    hidden_car = _ray_points(1.0, 25.0)
+    context = _ray_points(0.0, 30.0)
+    context[:, 4] = -0.1  # a past sweep: seen from elsewhere, never touched
+    pts = np.concatenate([car, wall, side, pole, hidden_car, context])
+    pasted = np.repeat([True, False, False, False, True, False], 50)
+    hidden = occluded(pts, pasted).reshape(6, 50)
+    assert not hidden[0].any() and hidden[1].all() and not hidden[2].any()
+    assert not hidden[3].any() and hidden[4].all() and not hidden[5].any()
+
+
+def test_paste_removes_a_vehicle_that_the_frame_hides_entirely():
+    rng = np.random.default_rng(4)
+    src_box = np.array([20.0, 0.0, 1.6, 4.6, 1.9, 1.6, 0.0])
+    db = ObjectDatabase()
+    db.add(_car_points(src_box, 300, rng), [src_box])
+    # a fence 5 m out all round, a return every 0.2 deg of bearing and of elevation (-10 to 10 deg)
+    angle, elev = (
+        a.ravel()
+        for a in np.meshgrid(np.radians(np.arange(-180, 180, 0.2)), np.radians(np.arange(-10, 10, 0.2)))
+    )
+    ring = np.c_[
+        1.35 + 5 * np.cos(angle), 5 * np.sin(angle), 1.6 + 5 * np.tan(elev), np.zeros((len(angle), 2))
+    ]
     p, b = paste_objects(ring.astype(np.float32), np.zeros((0, 7)), db, rng, max_objects=10)
     assert len(b) == 0 and len(p) == len(ring)
 
