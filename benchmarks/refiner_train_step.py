@@ -6,7 +6,7 @@ ratio to LabelFormer's step, measured in one run.
         [--methods labelformer auto4d 3dal 3dal-dynamic-only]
 
 This is what sets the baselines' step counts so that every refiner of a domain trains for the same
-wall time as LabelFormer did (the budget rule of the comparison, README "Refiners compared").
+wall time as LabelFormer did (the budget rule of the comparison, `docs/design.md`).
 The first ``--warmup`` steps of each stage are not timed.
 """
 
