@@ -7,7 +7,6 @@ settings:
   - {domain: highway, detector: weak, val_tracks: out/fs/highway-val-weak, truth: data/highway-val}
   - {domain: highway, detector: strong, val_tracks: out/fs/highway-val-strong, truth: data/highway-val}
 methods: [none, auto4d, 3dal, labelformer]
-models_dir: models
 out: out/study_refiners
 report: reports/refiners.md
 timing_tracks: 40

@@ -15,11 +15,12 @@ from typing import TypeVar
 
 import yaml
 
+from labelformer_core.assets import shipped_configs_dir
 from labelformer_core.config import ConfigError, load_config, to_dict
 from labelformer_core.io.lease import OutputInUseError
 
 T = TypeVar("T")
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+CONFIG_DIR = shipped_configs_dir()
 
 
 def parse_job_args(job: str, cls: type[T], argv: Sequence[str] | None) -> T:

@@ -34,6 +34,7 @@ import numpy as np
 import ray
 import torch
 
+from labelformer_core.assets import shipped_models_dir
 from labelformer_core.autolabel import (
     commit_auto_labels,
     detect_and_group,
@@ -84,11 +85,11 @@ DOMAINS = ("urban", "highway")
 
 @dataclass(frozen=True)
 class DetectorChoice:
-    checkpoint: str = ""  # "": the shipped <models_dir>/detector_<domain>.pt
-    models_dir: str = "models"
+    checkpoint: str = ""  # "": <models_dir>/detector_<domain>.pt
+    models_dir: str = ""  # "": the shipped checkpoints (labelformer_core.assets)
 
     def path(self, domain: str) -> str:
-        return self.checkpoint or join(self.models_dir, f"detector_{domain}.pt")
+        return self.checkpoint or join(self.models_dir or str(shipped_models_dir()), f"detector_{domain}.pt")
 
 
 @dataclass(frozen=True)
@@ -317,6 +318,9 @@ def _labelling_run(cfg: AutolabelConfig, execute: Execute, uses_ray: bool) -> li
         for out in cfg.outputs():
             leases.enter_context(OutputLease.acquire(out, job="autolabel"))
         label_hash = label_config_hash(cfg)
+        refiner = cfg.refiner.path(cfg.domain) if cfg.refiner.method != "none" else "first stage kept"
+        detector = cfg.detector.path(cfg.domain)
+        logger.info("autolabel: detector %s, refiner %s (%s)", detector, cfg.refiner.method, refiner)
         for out in cfg.outputs():
             start_output(out)
         done = done_snippets(cfg, listing.logs, label_hash)

@@ -49,7 +49,7 @@ class StudyRefinersConfig:
 
     settings: tuple[Setting, ...] = ()
     methods: tuple[str, ...] = ("none", "auto4d", "3dal", "labelformer")
-    models_dir: str = "models"
+    models_dir: str = ""  # "": the shipped checkpoints
     out: str = "out/study_refiners"
     report: str = "reports/refiners.md"
     timing_tracks: int = 40  # the first tracks of the first setting of each domain, for every method
@@ -133,7 +133,7 @@ def _tables(cfg: StudyRefinersConfig, results: dict, timing: dict) -> str:
     lines = [
         "# Refiners compared (paper Table 1, supp. Table 2, Fig. 3)",
         "",
-        f"Reproduce: `labelformer study-refiners` with `configs/study_refiners.yaml` (checkpoints from `{cfg.models_dir}/`)",
+        f"Reproduce: `labelformer study-refiners` with `configs/study_refiners.yaml` (checkpoints from `{cfg.models_dir or 'the shipped models/'}`)",
         "and, where they differ from its list, these settings (`settings=[...]`):",
         "",
         *(

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from labelformer_core.assets import shipped_models_dir
 from labelformer_core.checkpoints import build_error, read_checkpoint
 from labelformer_core.refinement.batch import collate_rows
 from labelformer_core.refinement.methods import build_refiner, check_method, method_of
@@ -83,14 +84,16 @@ def for_inference(model: torch.nn.Module, device: str = "cpu") -> torch.nn.Modul
 @dataclass(frozen=True)
 class RefinerChoice:
     method: str = "labelformer"  # none | labelformer | auto4d | 3dal
-    checkpoint: str = ""  # "": the shipped <models_dir>/<method>_<domain>.pt of the job's domain
-    models_dir: str = "models"
+    checkpoint: str = ""  # "": <models_dir>/<method>_<domain>.pt of the job's domain
+    models_dir: str = ""  # "": the shipped checkpoints (labelformer_core.assets)
 
     def __post_init__(self) -> None:
         check_method(self.method)
 
     def path(self, domain: str) -> str:
-        return self.checkpoint or str(Path(self.models_dir) / f"{self.method}_{domain}.pt")
+        return self.checkpoint or str(
+            Path(self.models_dir or shipped_models_dir()) / f"{self.method}_{domain}.pt"
+        )
 
     def load(self, domain: str, device: str = "cpu") -> torch.nn.Module | None:
         """The refiner (None for ``none``); its checkpoint must hold the chosen method."""
