@@ -10,8 +10,8 @@ from labelformer_core.detection.augment import (
     augment_sample,
     drop_points,
     global_transform,
-    paste_objects,
     occluded,
+    paste_objects,
     randomize_intensity,
 )
 from labelformer_core.geometry.boxes import points_in_box_3d
