@@ -4,7 +4,8 @@ simulate   a few fresh labelled snippets (seeds never used in training)
 autolabel  the shipped CPU checkpoints of the domain on local Ray (the labels ignored),
            the first stage's boxes committed beside the refined ones
 evaluate   both against the simulator's ground truth -> the table init vs refined
-plots      BEV views of a few tracks: initial / refined / ground truth over the points
+plots      per plotted snippet one whole sweep from above (all points, ground truth, initial and
+           refined boxes) and close-ups of a few tracks; report.md shows them inline
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate, format_report
-from labelformer_core.evaluation.plots import plot_tracks_bev
+from labelformer_core.evaluation.plots import plot_scene_bev, plot_tracks_bev
 from labelformer_core.io.labelled_dataset import labelled_logs
 from labelformer_core.refinement.refine import RefinerChoice
 from workflows.autolabel import AutolabelConfig, StageResources, run_autolabel
@@ -62,11 +63,12 @@ def run_demo(cfg: DemoConfig) -> str:
         format_report(evaluate(initial, raw, EvalConfig()), "initial (first stage)"),
         format_report(evaluate(labels, raw, EvalConfig()), f"refined ({cfg.refiner.method})"),
     ]
+    sets = {"initial": initial, "refined": labels}
     for log_id in labelled_logs(labels).logs[: cfg.plots]:
-        png = plot_tracks_bev(
-            raw, {"initial": initial, "refined": labels}, log_id, out / "plots" / f"{log_id}.png"
-        )
-        report.append(f"plot: {png}")
+        scene = plot_scene_bev(raw, sets, log_id, out / "plots" / f"{log_id}_scene.png")
+        tracks = plot_tracks_bev(raw, sets, log_id, out / "plots" / f"{log_id}.png")
+        report += ["", f"## {log_id}", ""]
+        report += [f"![{png.stem}]({png.relative_to(out)})" for png in (scene, tracks)]
     text = "\n".join(report) + "\n"
     (out / "report.md").write_text(text)
     return text

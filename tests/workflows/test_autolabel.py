@@ -112,8 +112,11 @@ def test_demo_end_to_end_small(local_ray, snippets, tmp_path):
         )
     )
     assert "| initial (first stage) | overall |" in text and "| refined (labelformer) | overall |" in text
-    (png,) = (tmp_path / "demo" / "plots").iterdir()
-    assert png.suffix == ".png" and png.stat().st_size > 10_000
+    pngs = sorted((tmp_path / "demo" / "plots").iterdir())
+    assert [p.name.endswith("_scene.png") for p in pngs] == [False, True]  # close-ups, whole scene
+    assert all(p.stat().st_size > 10_000 for p in pngs)
+    report = (tmp_path / "demo" / "report.md").read_text()
+    assert all(f"](plots/{p.name})" in report for p in pngs)  # shown inline, relative to the report
 
 
 def test_rerun_skips_committed_snippets_and_redoes_the_rest(local_ray, snippets, tmp_path):
