@@ -18,7 +18,7 @@ $(STAMP): $(PY) pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(PY) -m jobs.demo out=$(DEMO_OUT)
+	$(PY) -m jobs.demo output=$(DEMO_OUT)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
@@ -39,7 +39,7 @@ LABELFORMER := $(VENV)/bin/labelformer
 data: $(STAMP)
 	@for s in $(SETS); do \
 	  IFS=: read name preset n seed <<< "$$s"; \
-	  test -f data/$$name/.made || { $(LABELFORMER) simulate out=data/$$name preset=$$preset \
+	  test -f data/$$name/.made || { $(LABELFORMER) simulate output=data/$$name preset=$$preset \
 	    num_snippets=$$n seed=$$seed && touch data/$$name/.made; } || exit 1; \
 	  for d in weak strong; do \
 	    ckpt=models/detector_$$preset$$( [ $$d = strong ] && echo _strong ).pt; \

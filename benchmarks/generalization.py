@@ -7,9 +7,9 @@ sample, and the real sweeps themselves, in one table.
 
 Columns (scoring: ``labelformer_core/evaluation/generalization.py``, the detector's region, ego frame):
 - ``procedural``: ``procedural val``, simulated urban snippets in ``--procedural`` (made when absent with
-  ``labelformer simulate out=DIR preset=urban num_snippets=2 seed=900``, validation seeds).
+  ``labelformer simulate output=DIR preset=urban num_snippets=2 seed=900``, validation seeds).
 - ``replay``: ``sample replay``, the simulator's replay of the real sample logs in ``--replay`` (made when
-  absent with ``labelformer simulate out=DIR replay_from=SAMPLE``; logs ``replay-<log_id>``).
+  absent with ``labelformer simulate output=DIR replay_from=SAMPLE``; logs ``replay-<log_id>``).
 - ``real``: ``real sweeps``, the 1-2 real LiDAR sweeps of each sample log (``--sample``, default
   ``$LABELFORMER_AV2_SAMPLE`` else ``../shared/data/av2_sample``); the multi-frame input holds only them.
 - ``real-replay``: ``same sweeps replayed``, the replay logs restricted to the real sweeps' timestamps,
@@ -94,7 +94,7 @@ def sim_digest() -> str:
 
 
 def ensure_simulated(out: Path, args: list[str]) -> str | None:
-    """``labelformer simulate out=OUT ARGS`` when ``out`` does not exist: into ``OUT.partial``, renamed
+    """``labelformer simulate output=OUT ARGS`` when ``out`` does not exist: into ``OUT.partial``, renamed
     to ``out`` when it succeeded (an interrupted run leaves no half folder behind), with a stamp of the
     simulator's sources. Returns the stamp's digest (None for a folder made otherwise); warns when the
     simulator changed since."""
@@ -111,7 +111,7 @@ def ensure_simulated(out: Path, args: list[str]) -> str | None:
         return made_by
     partial = out.with_name(out.name + ".partial")
     shutil.rmtree(partial, ignore_errors=True)
-    cmd = ["labelformer", "simulate", f"out={partial}", *args]
+    cmd = ["labelformer", "simulate", f"output={partial}", *args]
     print(f"simulating: {' '.join(cmd)}", file=sys.stderr, flush=True)
     subprocess.run(cmd, check=True, cwd=REPO)
     (partial / SIM_STAMP).write_text(json.dumps({"command": cmd, "sim_digest": now}))

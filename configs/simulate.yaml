@@ -1,5 +1,5 @@
 # labelformer simulate: defaults for a small local run. Override any key: num_snippets=8 preset=highway
-out: out/sim
+output: out/sim
 preset: urban
 num_snippets: 4
 seed: 0

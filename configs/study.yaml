@@ -3,7 +3,7 @@
 # 150 labelled snippets train the first-stage detector and every refiner; 500 unlabelled snippets are
 # auto-labelled by each labeller; 50 held-back labelled snippets evaluate every downstream detector.
 # On this 2-core machine use configs/study_small.yaml.
-out: out/study
+output: out/study
 report: reports/downstream.md
 data: {preset: urban, duration_s: 15.0, labelled_train: 150, labelled_val: 50, unlabelled: 500, seed: 0}
 detector: weak

@@ -4,7 +4,7 @@
 #   labelformer study-ablations "train_data=[out/fs/highway-train-weak]" val_tracks=out/fs/highway-val-weak truth=data/highway-val
 model: cpu
 rows: [M1, M2, M3, M4, M5, M6, M7, M8, M9, M9-seed1, MLP1, MLP3, MLP6, ABS]
-out: out/ablations
+output: out/ablations
 report: reports/ablations.md
 train:
   max_steps: 200

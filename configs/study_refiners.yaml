@@ -7,7 +7,7 @@ settings:
   - {domain: highway, detector: weak, val_tracks: out/fs/highway-val-weak, truth: data/highway-val}
   - {domain: highway, detector: strong, val_tracks: out/fs/highway-val-strong, truth: data/highway-val}
 methods: [none, auto4d, 3dal, labelformer]
-out: out/study_refiners
+output: out/study_refiners
 report: reports/refiners.md
 timing_tracks: 40
 timing_threads: 2

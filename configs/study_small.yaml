@@ -2,7 +2,7 @@
 # machine (156.6 min measured, 2026-12-14; the report lists each step's wall time). 8 labelled 15 s urban snippets
 # train the first-stage detector and every refiner, 24 unlabelled snippets (3x) are auto-labelled by
 # each labeller, 4 held-back labelled snippets evaluate the downstream detectors, 3 seeds each.
-out: out/study_small
+output: out/study_small
 report: reports/downstream.md
 data: {preset: urban, duration_s: 15.0, labelled_train: 8, labelled_val: 4, unlabelled: 24, seed: 0}
 detector: weak

@@ -1,4 +1,4 @@
-"""``labelformer demo [out=DIR] [domain=urban|highway] [num_snippets=N]``: simulate -> autolabel ->
+"""``labelformer demo [output=DIR] [domain=urban|highway] [num_snippets=N]``: simulate -> autolabel ->
 evaluate -> plots, on local Ray with the shipped checkpoints (``make demo``)."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""``labelformer simulate [--config FILE] [out=URL preset=urban|highway num_snippets=N seed=S ...]``"""
+"""``labelformer simulate [--config FILE] [output=URL preset=urban|highway num_snippets=N seed=S ...]``"""
 
 from __future__ import annotations
 

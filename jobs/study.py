@@ -1,4 +1,4 @@
-"""``labelformer study [--config configs/study_small.yaml] [seeds=[0,1,2]] [out=...] [report=...]``"""
+"""``labelformer study [--config configs/study_small.yaml] [seeds=[0,1,2]] [output=...] [report=...]``"""
 
 from __future__ import annotations
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate, format_report
 from labelformer_core.evaluation.plots import plot_scene_bev, plot_tracks_bev
@@ -29,7 +30,8 @@ logger = logging.getLogger(__name__)
 class DemoConfig:
     """Simulate fresh snippets, auto-label them with the shipped checkpoints, evaluate, plot."""
 
-    out: str = "demo_out"
+    output: str = "demo_out"
+    moved_keys: ClassVar[dict[str, str]] = {"out": "output"}
     domain: str = "urban"  # urban | highway
     num_snippets: int = 4
     duration_s: float = 15.0
@@ -41,11 +43,11 @@ class DemoConfig:
 
 
 def run_demo(cfg: DemoConfig) -> str:
-    out = Path(cfg.out).resolve()
+    out = Path(cfg.output).resolve()
     raw, labels, initial = str(out / "snippets"), str(out / "labels"), str(out / "initial")
     run_simulate(
         SimulateConfig(
-            out=raw, preset=cfg.domain, num_snippets=cfg.num_snippets, seed=cfg.seed, duration_s=cfg.duration_s, ray=cfg.ray
+            output=raw, preset=cfg.domain, num_snippets=cfg.num_snippets, seed=cfg.seed, duration_s=cfg.duration_s, ray=cfg.ray
         )
     )  # fmt: skip
     manifest = run_autolabel(

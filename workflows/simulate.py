@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 
@@ -24,7 +24,8 @@ logger = logging.getLogger(__name__)
 class SimulateConfig:
     """Simulate labelled AV2-layout snippets (procedural scenes or AV2 replay)."""
 
-    out: str = "out/sim"
+    output: str = "out/sim"
+    moved_keys: ClassVar[dict[str, str]] = {"out": "output"}
     preset: Literal["urban", "highway"] = "urban"
     sensor: Literal["av2", "highway128"] | None = (
         None  # default: av2 for urban/replay, highway128 for highway
@@ -59,7 +60,7 @@ class SimulateSnippets:
         out = {"log_id": [], "num_sweeps": [], "num_points": [], "num_actors": []}
         for log_id, source, seed in zip(batch["log_id"], batch["source_log"], batch["seed"]):
             res = simulate_snippet(
-                self.cfg.out,
+                self.cfg.output,
                 str(log_id),
                 int(seed),
                 preset=self.cfg.preset,
@@ -88,6 +89,6 @@ def run_simulate(cfg: SimulateConfig) -> list[dict]:
         len(results),
         sum(int(r["num_sweeps"]) for r in results),
         sum(int(r["num_points"]) for r in results),
-        cfg.out,
+        cfg.output,
     )
     return results

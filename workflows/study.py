@@ -29,6 +29,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -81,7 +82,8 @@ class StudyConfig:
     """The downstream study: auto-label an unlabelled set with each labeller, train the detector on
     labelled + auto-labelled data, and compare detection AP on held-back labelled data."""
 
-    out: str = "out/study"
+    output: str = "out/study"
+    moved_keys: ClassVar[dict[str, str]] = {"out": "output"}
     report: str = "reports/downstream.md"
     data: StudyData = field(default_factory=StudyData)
     detector: str = "weak"  # the first-stage and the downstream detector's config
@@ -127,7 +129,7 @@ class Study:
 
     def __init__(self, cfg: StudyConfig) -> None:
         self.cfg = cfg
-        self.out = Path(cfg.out).resolve()
+        self.out = Path(cfg.output).resolve()
         self.steps = self.out / "steps"
         self.seconds: dict[str, float | None] = {}  # step -> its wall time (when it ran, or before)
 
@@ -153,7 +155,7 @@ class Study:
 
         def make() -> dict:
             shutil.rmtree(path, ignore_errors=True)
-            cfg = SimulateConfig(out=str(path), preset=d.preset, num_snippets=count, seed=seed, duration_s=d.duration_s, ray=self.cfg.ray)  # fmt: skip
+            cfg = SimulateConfig(output=str(path), preset=d.preset, num_snippets=count, seed=seed, duration_s=d.duration_s, ray=self.cfg.ray)  # fmt: skip
             run_simulate(cfg)
             return {"path": str(path)}
 
@@ -171,7 +173,7 @@ class Study:
             run_train_detector(
                 TrainDetectorConfig(
                     data=(settings["train_set"]["path"],), auto_labelled=auto, detector=self.cfg.detector,
-                    out=str(path), name=name, storage=str(self.out / "runs"), resources=self.cfg.resources,
+                    output=str(path), name=name, storage=str(self.out / "runs"), resources=self.cfg.resources,
                     train=train, ray=self.cfg.ray,
                 )
             )  # fmt: skip
@@ -201,7 +203,7 @@ class Study:
             run_train_refiner(
                 TrainRefinerConfig(
                     data=(tracks["path"],), method=lab.method, model=self.cfg.refiner_model,
-                    dynamic_only=lab.dynamic_only, out=str(path), name=f"refiner-{lab.method}",
+                    dynamic_only=lab.dynamic_only, output=str(path), name=f"refiner-{lab.method}",
                     storage=str(self.out / "runs"), resources=self.cfg.resources, train=train, ray=self.cfg.ray,
                 )
             )  # fmt: skip

@@ -15,6 +15,7 @@ import logging
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 from labelformer_core.config import to_dict
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
@@ -76,7 +77,8 @@ class StudyAblationsConfig:
     truth: str = ""  # the validation logs
     model: str = "cpu"
     rows: tuple[str, ...] = tuple(ROWS)
-    out: str = "out/ablations"
+    output: str = "out/ablations"
+    moved_keys: ClassVar[dict[str, str]] = {"out": "output"}
     report: str = "reports/ablations.md"
     train: RefinerTrainConfig = field(default_factory=lambda: RefinerTrainConfig(max_steps=300))
     resources: TrainerResources = field(default_factory=TrainerResources)
@@ -105,7 +107,7 @@ def _run_row(cfg: StudyAblationsConfig, name: str, row: AblationRow) -> dict:
         "ablation": to_dict(row.ablation),
         "train": to_dict(train),
     }
-    row_dir = Path(cfg.out) / name
+    row_dir = Path(cfg.output) / name
     result_path = row_dir / "result.json"
     done = stored_report(result_path, settings)
     if done is not None:
@@ -114,16 +116,16 @@ def _run_row(cfg: StudyAblationsConfig, name: str, row: AblationRow) -> dict:
     if result_path.exists():
         logger.info("ablation %s: %s ran with other settings; retraining", name, result_path)
     shutil.rmtree(row_dir, ignore_errors=True)
-    shutil.rmtree(Path(cfg.out) / "runs" / f"ablation-{name}", ignore_errors=True)
+    shutil.rmtree(Path(cfg.output) / "runs" / f"ablation-{name}", ignore_errors=True)
     checkpoint = row_dir / "refiner.pt"
     run_train_refiner(
         TrainRefinerConfig(
             data=cfg.train_data,
             model=cfg.model,
             ablation=row.ablation,
-            out=str(checkpoint),
+            output=str(checkpoint),
             name=f"ablation-{name}",
-            storage=str(Path(cfg.out) / "runs"),
+            storage=str(Path(cfg.output) / "runs"),
             resources=cfg.resources,
             train=train,
             ray=cfg.ray,

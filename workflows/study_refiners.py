@@ -16,6 +16,7 @@ import logging
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import torch
 
@@ -50,7 +51,8 @@ class StudyRefinersConfig:
     settings: tuple[Setting, ...] = ()
     methods: tuple[str, ...] = ("none", "auto4d", "3dal", "labelformer")
     models_dir: str = ""  # "": the shipped checkpoints
-    out: str = "out/study_refiners"
+    output: str = "out/study_refiners"
+    moved_keys: ClassVar[dict[str, str]] = {"out": "output"}
     report: str = "reports/refiners.md"
     timing_tracks: int = 40  # the first tracks of the first setting of each domain, for every method
     timing_threads: int = 2
@@ -89,7 +91,7 @@ def _refine_and_evaluate(cfg: StudyRefinersConfig, s: Setting, method: str) -> d
         "method": method,
         "checkpoint": None if method == "none" else file_digest(refiner.path(s.domain)),
     }
-    labels = Path(cfg.out) / f"{s.domain}-{s.detector}" / method
+    labels = Path(cfg.output) / f"{s.domain}-{s.detector}" / method
     result_path = labels.parent / f"{method}.result.json"
     done = stored_report(result_path, settings)
     if done is not None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import ray.train
 import torch
@@ -48,7 +49,8 @@ class TrainDetectorConfig:
     init_from: str = (
         ""  # an exported detector (.pt) of that config whose weights start a new run (fine-tuning)
     )
-    out: str = "models/detector.pt"  # the exported weights (model + config only)
+    output: str = "models/detector.pt"  # the exported weights (model + config only)
+    moved_keys: ClassVar[dict[str, str]] = {"out": "output"}
     name: str = "train-detector"
     storage: str = "out/ray_train"  # Ray Train run storage (checkpoints)
     resources: TrainerResources = field(default_factory=TrainerResources)
@@ -81,7 +83,7 @@ def initial_weights(path: str, detector: dict) -> dict:
 
 
 def run_train_detector(cfg: TrainDetectorConfig) -> Path:
-    """Train, then export ``cfg.out`` (weights + config) from the final checkpoint."""
+    """Train, then export ``cfg.output`` (weights + config) from the final checkpoint."""
     if not cfg.data and not cfg.auto_labelled:
         raise ValueError("train-detector needs data=[<folder of labelled logs>, ...] (or auto_labelled=...)")
     logs = [TrainLog(root, log_id) for root in map(absolute_url, cfg.data) for log_id in list_logs(root)]
@@ -102,4 +104,4 @@ def run_train_detector(cfg: TrainDetectorConfig) -> Path:
     init_ray(cfg.ray)
     init_from = absolute_url(cfg.init_from) if cfg.init_from else ""
     loop_config = {"logs": logs, "detector": detector, "train": cfg.train, "init_from": init_from}
-    return fit_and_export(_train_loop, loop_config, cfg.resources, cfg.name, cfg.storage, cfg.out)
+    return fit_and_export(_train_loop, loop_config, cfg.resources, cfg.name, cfg.storage, cfg.output)

@@ -12,6 +12,7 @@ import dataclasses
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import ray.train
 import torch
@@ -59,7 +60,8 @@ class TrainRefinerConfig:
     model: str = "cpu"  # cpu | paper
     ablation: Ablation = field(default_factory=Ablation)  # labelformer only
     dynamic_only: bool = False  # 3dal: the dynamic branch alone, on every track (the paper's highway setting)
-    out: str = "models/labelformer.pt"
+    output: str = "models/labelformer.pt"
+    moved_keys: ClassVar[dict[str, str]] = {"out": "output"}
     name: str = "train-refiner"
     storage: str = "out/ray_train"
     resources: TrainerResources = field(default_factory=TrainerResources)
@@ -112,4 +114,4 @@ def run_train_refiner(cfg: TrainRefinerConfig) -> Path:
         "model": model,
         "train": cfg.train,
     }
-    return fit_and_export(_train_loop, loop_config, cfg.resources, cfg.name, cfg.storage, cfg.out)
+    return fit_and_export(_train_loop, loop_config, cfg.resources, cfg.name, cfg.storage, cfg.output)

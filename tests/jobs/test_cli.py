@@ -25,10 +25,10 @@ def test_bad_override_is_a_usage_error():
 
 def test_show_config_prints_every_key_with_the_overrides_and_runs_nothing(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_:
-        simulate(["--show-config", f"out={tmp_path / 'sim'}", "num_snippets=3"])
+        simulate(["--show-config", f"output={tmp_path / 'sim'}", "num_snippets=3"])
     assert exit_.value.code == 0
     shown = yaml.safe_load(capsys.readouterr().out)
-    assert shown["num_snippets"] == 3 and shown["out"] == str(tmp_path / "sim")
+    assert shown["num_snippets"] == 3 and shown["output"] == str(tmp_path / "sim")
     assert "ray" in shown and "address" in shown["ray"]
     assert not (tmp_path / "sim").exists()
 
@@ -45,3 +45,10 @@ def test_jobs_that_write_beside_their_input_refuse_output_equal_to_input(tmp_pat
     err = capsys.readouterr().err
     assert f"output={tmp_path} is the input folder" in err and "Traceback" not in err
     assert sorted((p.name, p.stat().st_mtime_ns) for p in (tmp_path / "s0").rglob("*")) == before
+
+
+def test_the_old_spelling_out_is_refused_naming_output():
+    proc = subprocess.run(
+        [sys.executable, "-m", "jobs.simulate", "out=somewhere"], capture_output=True, text=True, check=False
+    )
+    assert proc.returncode == 2 and "it is output" in proc.stderr

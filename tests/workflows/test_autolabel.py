@@ -102,7 +102,7 @@ def test_demo_end_to_end_small(local_ray, snippets, tmp_path):
     _, refiner = snippets
     text = run_demo(
         DemoConfig(
-            out=str(tmp_path / "demo"),
+            output=str(tmp_path / "demo"),
             num_snippets=1,
             duration_s=1.0,
             refiner=RefinerChoice(checkpoint=str(refiner)),

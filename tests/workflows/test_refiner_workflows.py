@@ -52,7 +52,7 @@ def test_train_refine_evaluate(local_ray, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # a relative data path must reach the Ray Train workers too
     cfg = TrainRefinerConfig(
         data=(rows_dir.name,),
-        out=str(tmp_path / "lf.pt"),
+        output=str(tmp_path / "lf.pt"),
         name="lf",
         storage=str(tmp_path / "runs"),
         train=RefinerTrainConfig(max_steps=2, batch_size=4, warmup_steps=1, checkpoint_every_steps=1),
@@ -83,7 +83,7 @@ def test_study_ablations_writes_the_table(local_ray, tmp_path):
         val_tracks=str(rows_dir),
         truth=str(logs),
         rows=("M3", "MLP1"),
-        out=str(tmp_path / "abl"),
+        output=str(tmp_path / "abl"),
         report=str(tmp_path / "ablations.md"),
         train=RefinerTrainConfig(max_steps=1, batch_size=4, warmup_steps=1),
         ray=RayConfig(num_actors=1),
@@ -126,7 +126,7 @@ def test_study_refiners_tables_timing_and_reuse(local_ray, tmp_path, monkeypatch
     cfg = StudyRefinersConfig(
         settings=(Setting("urban", "weak", str(rows_dir), str(logs)),),
         models_dir=str(models),
-        out=str(tmp_path / "study"),
+        output=str(tmp_path / "study"),
         report=str(tmp_path / "refiners.md"),
         timing_tracks=3,
         ray=RayConfig(num_actors=1),

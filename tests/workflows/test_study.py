@@ -16,7 +16,7 @@ from workflows.study import Labeller, StudyConfig, StudyData, run_study
 def _tiny(tmp_path, **changes) -> StudyConfig:
     steps = DetectorTrainConfig(max_steps=2, epochs=1000, batch_size=1, warmup_steps=1, frame_stride=3)
     settings = dict(
-        out=str(tmp_path / "study"),
+        output=str(tmp_path / "study"),
         report=str(tmp_path / "reports" / "downstream.md"),
         data=StudyData(duration_s=1.0, labelled_train=1, labelled_val=1, unlabelled=3, seed=7),
         first_stage_checkpoint=str(DETECTOR),  # a trained detector, so the tiny first stage finds tracks

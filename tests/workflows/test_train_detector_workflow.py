@@ -16,7 +16,7 @@ def test_train_export_and_resume(local_ray, tmp_path):
     simulate_snippet(str(data), "tiny", 1, duration_s=0.4)
     cfg = TrainDetectorConfig(
         data=(str(data),),
-        out=str(tmp_path / "det.pt"),
+        output=str(tmp_path / "det.pt"),
         name="tiny",
         storage=str(tmp_path / "runs"),
         train=DetectorTrainConfig(
@@ -38,12 +38,12 @@ def test_fine_tune_starts_a_new_run_from_exported_weights(local_ray, tmp_path):
     simulate_snippet(str(data), "tiny", 1, duration_s=0.4)
     train = DetectorTrainConfig(max_steps=1, batch_size=1, frame_stride=1, warmup_steps=1, lr=0.0)
     cfg = TrainDetectorConfig(
-        data=(str(data),), out=str(tmp_path / "a.pt"), name="a", storage=str(tmp_path / "runs"), train=train
+        data=(str(data),), output=str(tmp_path / "a.pt"), name="a", storage=str(tmp_path / "runs"), train=train
     )
     first = torch.load(run_train_detector(cfg), weights_only=True)
     other_seed = dataclasses.replace(train, seed=1)  # its own initialisation would differ
     tuned = dataclasses.replace(
-        cfg, init_from=cfg.out, out=str(tmp_path / "b.pt"), name="b", train=other_seed
+        cfg, init_from=cfg.output, output=str(tmp_path / "b.pt"), name="b", train=other_seed
     )
     second = torch.load(run_train_detector(tuned), weights_only=True)
     assert second["step"] == 1  # a new run, not a resume of "a"
