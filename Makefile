@@ -44,7 +44,7 @@ data: $(STAMP)
 	  for d in weak strong; do \
 	    ckpt=models/detector_$$preset$$( [ $$d = strong ] && echo _strong ).pt; \
 	    test -f out/fs/$$name-$$d/.made || { $(LABELFORMER) first-stage input=data/$$name \
-	      output=out/fs/$$name-$$d detector=$$ckpt track_rows=true && touch out/fs/$$name-$$d/.made; } || exit 1; \
+	      output=out/fs/$$name-$$d detector.checkpoint=$$ckpt track_rows=true && touch out/fs/$$name-$$d/.made; } || exit 1; \
 	  done; \
 	done
 

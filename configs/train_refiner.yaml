@@ -1,6 +1,6 @@
 # labelformer train-refiner: the settings the shipped CPU LabelFormer checkpoints were trained with
 # (models/labelformer_<domain>.md records the exact command). Pick the data and output per domain:
-#   labelformer train-refiner "data=[out/tracks-urban-train]" output=models/labelformer_urban.pt name=labelformer-urban
+#   labelformer train-refiner "train_data=[out/tracks-urban-train]" output=models/labelformer_urban.pt name=labelformer-urban
 method: labelformer
 model: cpu
 storage: out/ray_train

@@ -1,4 +1,4 @@
-"""``labelformer first-stage input=<dir> output=<dir> detector=models/detector_urban.pt``"""
+"""``labelformer first-stage input=<dir> output=<dir> [domain=urban|highway] [detector.checkpoint=<file.pt>]``"""
 
 from __future__ import annotations
 

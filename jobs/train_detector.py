@@ -1,4 +1,4 @@
-"""``labelformer train-detector data=[DIR,...] detector=weak|strong output=models/x.pt [train.epochs=N ...]``"""
+"""``labelformer train-detector train_data=[DIR,...] detector.config=weak|strong output=models/x.pt [train.epochs=N ...]``"""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``labelformer train-refiner "data=[DIR,...]" model=cpu|paper output=models/x.pt [train.max_steps=N ...]``"""
+"""``labelformer train-refiner "train_data=[DIR,...]" model=cpu|paper output=models/x.pt [train.max_steps=N ...]``"""
 
 from __future__ import annotations
 

@@ -58,7 +58,8 @@ def _coerce(value: Any, tp: Any, key: str, source: str) -> Any:
         if isinstance(value, tp):
             return value
         if not isinstance(value, dict):
-            raise ConfigError(f"{source}: '{key}' must be a mapping, got {value!r}")
+            keys = ", ".join(f"{key}.{f.name}" for f in dataclasses.fields(tp))
+            raise ConfigError(f"{source}: '{key}' is a group of keys ({keys}), not a value: got {value!r}")
         return _build(tp, value, key, source)
     if tp is bool:
         if not isinstance(value, bool):

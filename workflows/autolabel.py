@@ -34,7 +34,6 @@ import numpy as np
 import ray
 import torch
 
-from labelformer_core.assets import shipped_models_dir
 from labelformer_core.autolabel import (
     commit_auto_labels,
     detect_and_group,
@@ -44,9 +43,8 @@ from labelformer_core.autolabel import (
     rows_to_ipc,
 )
 from labelformer_core.config import require_at_least, to_dict
-from labelformer_core.detection.infer import load_detector
+from labelformer_core.detection.infer import DetectorChoice, load_detector
 from labelformer_core.io.av2 import AV2Log, LogListing, discover_logs
-from labelformer_core.io.fs import join
 from labelformer_core.io.labelled_dataset import (
     check_output_is_own,
     check_output_location,
@@ -81,15 +79,6 @@ from workflows.ray_env import (
 logger = logging.getLogger(__name__)
 
 DOMAINS = ("urban", "highway")
-
-
-@dataclass(frozen=True)
-class DetectorChoice:
-    checkpoint: str = ""  # "": <models_dir>/detector_<domain>.pt
-    models_dir: str = ""  # "": the shipped checkpoints (labelformer_core.assets)
-
-    def path(self, domain: str) -> str:
-        return self.checkpoint or join(self.models_dir or str(shipped_models_dir()), f"detector_{domain}.pt")
 
 
 @dataclass(frozen=True)

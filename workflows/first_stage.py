@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 import torch
 
-from labelformer_core.detection.infer import load_detector
+from labelformer_core.detection.infer import DetectorChoice
 from labelformer_core.detection.inputs import SweepCache
 from labelformer_core.first_stage import first_stage_tracks, sweep_poses, tracks_to_cuboids, write_auto_labels
 from labelformer_core.io.av2 import AV2Log, list_logs
@@ -35,7 +36,8 @@ class FirstStageConfig:
 
     input: str = ""
     output: str = ""
-    detector: str = "models/detector_urban.pt"
+    domain: Literal["urban", "highway"] = "urban"  # picks the shipped detector_<domain>.pt
+    detector: DetectorChoice = field(default_factory=DetectorChoice)
     threads_per_actor: int = 1
     track_rows: bool = False  # also write <output>/<log_id>/track_rows.feather
     associate: bool = True  # track rows of labelled logs carry their associated ground truth
@@ -49,7 +51,7 @@ class DetectAndTrack:
     def __init__(self, cfg: FirstStageConfig) -> None:
         torch.set_num_threads(cfg.threads_per_actor)
         self.cfg = cfg
-        self.model = load_detector(cfg.detector)
+        self.model = cfg.detector.load(cfg.domain)
 
     def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         n_tracks, n_boxes = [], []
@@ -75,7 +77,7 @@ def run_first_stage(cfg: FirstStageConfig) -> list[dict]:
     if not logs:
         raise ValueError(f"no AV2 logs in {cfg.input}")
     check_output_location(cfg.output, cfg.input, logs)  # it writes logs of the same ids
-    load_detector(cfg.detector)  # fail here, clearly, rather than in every actor
+    cfg.detector.load(cfg.domain)  # fail here, clearly, rather than in every actor
     rows = map_rows_with_actors([{"log_id": lid} for lid in logs], DetectAndTrack, {"cfg": cfg}, cfg.ray)
     logger.info("first stage: %d logs, %d tracks", len(rows), sum(int(r["n_tracks"]) for r in rows))
     return rows

@@ -34,7 +34,7 @@ from typing import ClassVar
 import numpy as np
 
 from labelformer_core.config import to_dict
-from labelformer_core.detection.infer import load_detector
+from labelformer_core.detection.infer import DetectorChoice, load_detector
 from labelformer_core.detection.train import DetectorTrainConfig
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate, evaluate_detector
 from labelformer_core.io.fs import write_text_atomic
@@ -47,7 +47,7 @@ from workflows.ray_train import TrainerResources
 from workflows.refine import RefineConfig, run_refine
 from workflows.simulate import SimulateConfig, run_simulate
 from workflows.study_results import store_report, stored_report, stored_seconds
-from workflows.train_detector import AutoLabelled, TrainDetectorConfig, run_train_detector
+from workflows.train_detector import AutoLabelled, DetectorSetup, TrainDetectorConfig, run_train_detector
 from workflows.train_refiner import TrainRefinerConfig, run_train_refiner
 
 logger = logging.getLogger(__name__)
@@ -83,11 +83,12 @@ class StudyConfig:
     labelled + auto-labelled data, and compare detection AP on held-back labelled data."""
 
     output: str = "out/study"
-    moved_keys: ClassVar[dict[str, str]] = {"out": "output"}
+    moved_keys: ClassVar[dict[str, str]] = {"out": "output", "first_stage_checkpoint": "detector.checkpoint"}
     report: str = "reports/downstream.md"
     data: StudyData = field(default_factory=StudyData)
-    detector: str = "weak"  # the first-stage and the downstream detector's config
-    first_stage_checkpoint: str = ""  # "": train the first-stage detector on the labelled train set
+    # detector.config: the first-stage and the downstream detector's config; detector.checkpoint: a
+    # first-stage detector of that config to use instead of training one on the labelled train set
+    detector: DetectorSetup = field(default_factory=DetectorSetup)
     first_stage_train: DetectorTrainConfig = field(
         default_factory=lambda: DetectorTrainConfig(max_steps=1000)
     )
@@ -164,7 +165,7 @@ class Study:
     def train_detector(self, name: str, settings: dict, train: DetectorTrainConfig, auto: tuple = ()) -> dict:
         """A detector on the labelled train set (+ ``auto``: AutoLabelled sets), exported to models/."""
         path = self.out / "models" / f"{name}.pt"
-        settings = {**settings, "detector": self.cfg.detector, "train": to_dict(train)}
+        settings = {**settings, "detector": self.cfg.detector.config, "train": to_dict(train)}
 
         def make() -> dict:
             shutil.rmtree(
@@ -172,7 +173,7 @@ class Study:
             )  # never resume another run's checkpoint
             run_train_detector(
                 TrainDetectorConfig(
-                    data=(settings["train_set"]["path"],), auto_labelled=auto, detector=self.cfg.detector,
+                    train_data=(settings["train_set"]["path"],), auto_labelled=auto, detector=DetectorSetup(self.cfg.detector.config),
                     output=str(path), name=name, storage=str(self.out / "runs"), resources=self.cfg.resources,
                     train=train, ray=self.cfg.ray,
                 )
@@ -188,7 +189,7 @@ class Study:
 
         def make() -> dict:
             shutil.rmtree(path, ignore_errors=True)
-            run_first_stage(FirstStageConfig(input=data["path"], output=str(path), detector=detector["path"], track_rows=True, associate=labelled, ray=self.cfg.ray))  # fmt: skip
+            run_first_stage(FirstStageConfig(input=data["path"], output=str(path), detector=DetectorChoice(checkpoint=detector["path"]), track_rows=True, associate=labelled, ray=self.cfg.ray))  # fmt: skip
             return {"path": str(path)}
 
         return {"settings": settings, **self._once(f"first-stage-{name}", settings, make)}
@@ -202,7 +203,7 @@ class Study:
             shutil.rmtree(self.out / "runs" / f"refiner-{lab.method}", ignore_errors=True)
             run_train_refiner(
                 TrainRefinerConfig(
-                    data=(tracks["path"],), method=lab.method, model=self.cfg.refiner_model,
+                    train_data=(tracks["path"],), method=lab.method, model=self.cfg.refiner_model,
                     dynamic_only=lab.dynamic_only, output=str(path), name=f"refiner-{lab.method}",
                     storage=str(self.out / "runs"), resources=self.cfg.resources, train=train, ray=self.cfg.ray,
                 )
@@ -246,8 +247,8 @@ def run_study(cfg: StudyConfig) -> Path:
     val = study.simulate("labelled-val", d.labelled_val, d.seed + 10_000)
     unlabelled = study.simulate("unlabelled", d.unlabelled, d.seed + 20_000)
     base = {"train_set": {"path": train_set["path"], **train_set["settings"]}}
-    if cfg.first_stage_checkpoint:  # absolute: Ray workers run in another directory
-        path = absolute_url(cfg.first_stage_checkpoint)
+    if cfg.detector.checkpoint:  # absolute: Ray workers run in another directory
+        path = absolute_url(cfg.detector.checkpoint)
         detector = {"path": path, "digest": file_digest(path)}
     else:
         detector = study.train_detector("first-stage-detector", base, cfg.first_stage_train)
@@ -299,7 +300,7 @@ def write_report(
         f"Reproduce: `labelformer study` with this config (the JSON beside this file holds it whole). "
         f"{d.labelled_train} labelled {d.preset} snippets for training (and for every refiner), "
         f"{d.unlabelled} unlabelled snippets auto-labelled by each labeller, {d.labelled_val} held-back "
-        f"labelled snippets for evaluation, {d.duration_s:g} s each. The `{cfg.detector}` detector, "
+        f"labelled snippets for evaluation, {d.duration_s:g} s each. The `{cfg.detector.config}` detector, "
         f"{cfg.downstream_train.max_steps} steps, seeds {list(cfg.seeds)}: mean +- std (sample) over "
         f"seeds. AP at BEV IoU, percent, in the detector's region {list(cfg.eval.roi_x_m)} x "
         f"{list(cfg.eval.roi_y_m)} m"

@@ -3,7 +3,7 @@ validation logs: for each domain x first-stage detector, the initialisation and 
 (refined with ``labelformer refine``, scored with ``labelformer evaluate``), and each refiner's
 time per track measured in this process, one track at a time, on the same tracks for every method.
 
-Each finished (setting, method) leaves ``<out>/<domain>-<detector>/<method>.result.json`` with its
+Each finished (setting, method) leaves ``<out>/<domain>-<first_stage>/<method>.result.json`` with its
 report and the settings it ran with (the checkpoint's digest among them); a rerun with the same
 settings reuses it, so adding a method or retraining one checkpoint redoes only what changed.
 The timing is always remeasured (it is meaningful only within one run).
@@ -16,7 +16,7 @@ import logging
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import torch
 
@@ -38,10 +38,11 @@ THRESHOLDS = (0.5, 0.6, 0.7, 0.8)
 class Setting:
     """One validation setting: a domain's validation logs refined from one first stage."""
 
-    domain: str = "urban"  # picks the shipped checkpoints models/<method>_<domain>.pt
-    detector: str = "weak"
+    domain: Literal["urban", "highway"] = "urban"  # picks the shipped checkpoints <method>_<domain>.pt
+    first_stage: str = "weak"  # a name for the first stage (detector) that made val_tracks
     val_tracks: str = ""  # `labelformer first-stage track_rows=true` output of the validation logs
     truth: str = ""  # the validation logs
+    moved_keys: ClassVar[dict[str, str]] = {"detector": "first_stage"}
 
 
 @dataclass(frozen=True)
@@ -91,11 +92,11 @@ def _refine_and_evaluate(cfg: StudyRefinersConfig, s: Setting, method: str) -> d
         "method": method,
         "checkpoint": None if method == "none" else file_digest(refiner.path(s.domain)),
     }
-    labels = Path(cfg.output) / f"{s.domain}-{s.detector}" / method
+    labels = Path(cfg.output) / f"{s.domain}-{s.first_stage}" / method
     result_path = labels.parent / f"{method}.result.json"
     done = stored_report(result_path, settings)
     if done is not None:
-        logger.info("%s / %s %s: reusing %s", s.domain, s.detector, method, result_path)
+        logger.info("%s / %s %s: reusing %s", s.domain, s.first_stage, method, result_path)
         return done
     shutil.rmtree(labels, ignore_errors=True)
     run_refine(
@@ -103,18 +104,18 @@ def _refine_and_evaluate(cfg: StudyRefinersConfig, s: Setting, method: str) -> d
     )
     report = evaluate(str(labels), s.truth, EvalConfig())
     store_report(result_path, settings, report)
-    logger.info("%s / %s %s: mean IoU %.4f", s.domain, s.detector, method, report["overall"]["mean_iou"])
+    logger.info("%s / %s %s: mean IoU %.4f", s.domain, s.first_stage, method, report["overall"]["mean_iou"])
     return report
 
 
 def run_study_refiners(cfg: StudyRefinersConfig) -> Path:
     if not cfg.settings:
-        raise ValueError("study-refiners needs settings=[{domain, detector, val_tracks, truth}, ...]")
+        raise ValueError("study-refiners needs settings=[{domain, first_stage, val_tracks, truth}, ...]")
     for method in cfg.methods:
         RefinerChoice(method)  # an unknown method fails before any work
     results: dict[str, dict[str, dict]] = {}
     for s in cfg.settings:
-        key = f"{s.domain} / {s.detector}"
+        key = f"{s.domain} / {s.first_stage}"
         results[key] = {m: _refine_and_evaluate(cfg, s, m) for m in cfg.methods}
     timing = {}
     for s in cfg.settings:
@@ -139,7 +140,7 @@ def _tables(cfg: StudyRefinersConfig, results: dict, timing: dict) -> str:
         "and, where they differ from its list, these settings (`settings=[...]`):",
         "",
         *(
-            f"- `{{domain: {s.domain}, detector: {s.detector}, val_tracks: {s.val_tracks}, truth: {s.truth}}}`"
+            f"- `{{domain: {s.domain}, first_stage: {s.first_stage}, val_tracks: {s.val_tracks}, truth: {s.truth}}}`"
             for s in cfg.settings
         ),
         "",

@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import ray.train
 import torch
@@ -40,17 +40,27 @@ class AutoLabelled:
 
 
 @dataclass(frozen=True)
+class DetectorSetup:
+    """The detector a run trains: its config, and optionally an exported detector of that config whose
+    weights start the run (fine-tuning; a resumed run keeps its own)."""
+
+    config: Literal["weak", "strong"] = "weak"
+    checkpoint: str = ""
+
+
+@dataclass(frozen=True)
 class TrainDetectorConfig:
     """Train the multi-frame PointPillars detector on labelled AV2-layout logs (and auto-labelled ones)."""
 
-    data: tuple[str, ...] = ()  # folders of labelled logs
+    train_data: tuple[str, ...] = ()  # folders of labelled logs
     auto_labelled: tuple[AutoLabelled, ...] = ()
-    detector: str = "weak"  # weak | strong
-    init_from: str = (
-        ""  # an exported detector (.pt) of that config whose weights start a new run (fine-tuning)
-    )
+    detector: DetectorSetup = field(default_factory=DetectorSetup)
     output: str = "models/detector.pt"  # the exported weights (model + config only)
-    moved_keys: ClassVar[dict[str, str]] = {"out": "output"}
+    moved_keys: ClassVar[dict[str, str]] = {
+        "out": "output",
+        "data": "train_data",
+        "init_from": "detector.checkpoint",
+    }
     name: str = "train-detector"
     storage: str = "out/ray_train"  # Ray Train run storage (checkpoints)
     resources: TrainerResources = field(default_factory=TrainerResources)
@@ -78,15 +88,19 @@ def initial_weights(path: str, detector: dict) -> dict:
     have = config_to_dict(config_from_dict(state["config"]))
     if have != detector:
         diff = {k: (have.get(k), v) for k, v in detector.items() if have.get(k) != v}
-        raise ValueError(f"init_from={path} is another detector config (theirs, ours): {diff}")
+        raise ValueError(f"detector.checkpoint={path} is another detector config (theirs, ours): {diff}")
     return state["model"]
 
 
 def run_train_detector(cfg: TrainDetectorConfig) -> Path:
     """Train, then export ``cfg.output`` (weights + config) from the final checkpoint."""
-    if not cfg.data and not cfg.auto_labelled:
-        raise ValueError("train-detector needs data=[<folder of labelled logs>, ...] (or auto_labelled=...)")
-    logs = [TrainLog(root, log_id) for root in map(absolute_url, cfg.data) for log_id in list_logs(root)]
+    if not cfg.train_data and not cfg.auto_labelled:
+        raise ValueError(
+            "train-detector needs train_data=[<folder of labelled logs>, ...] (or auto_labelled=...)"
+        )
+    logs = [
+        TrainLog(root, log_id) for root in map(absolute_url, cfg.train_data) for log_id in list_logs(root)
+    ]
     for auto in cfg.auto_labelled:
         raw, labels = absolute_url(auto.logs), absolute_url(auto.labels)
         have = set(list_logs(raw))
@@ -97,11 +111,11 @@ def run_train_detector(cfg: TrainDetectorConfig) -> Path:
             raise ValueError(f"no auto-labelled logs of {auto.logs} in {auto.labels}")
         logs += [TrainLog(raw, log_id, labels) for log_id in labelled]
     if not logs:
-        raise ValueError(f"no logs found in {list(cfg.data)}")
-    detector = config_to_dict(detector_config(cfg.detector))
-    if cfg.init_from:
-        initial_weights(cfg.init_from, detector)  # a bad file or config fails before Ray starts
+        raise ValueError(f"no logs found in {list(cfg.train_data)}")
+    detector = config_to_dict(detector_config(cfg.detector.config))
+    init_from = absolute_url(cfg.detector.checkpoint) if cfg.detector.checkpoint else ""
+    if init_from:
+        initial_weights(init_from, detector)  # a bad file or config fails before Ray starts
     init_ray(cfg.ray)
-    init_from = absolute_url(cfg.init_from) if cfg.init_from else ""
     loop_config = {"logs": logs, "detector": detector, "train": cfg.train, "init_from": init_from}
     return fit_and_export(_train_loop, loop_config, cfg.resources, cfg.name, cfg.storage, cfg.output)

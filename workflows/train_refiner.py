@@ -55,13 +55,13 @@ class Ablation:
 class TrainRefinerConfig:
     """Train a trajectory refiner on first-stage track rows of labelled logs."""
 
-    data: tuple[str, ...] = ()  # folders written by `labelformer first-stage track_rows=true`
+    train_data: tuple[str, ...] = ()  # folders written by `labelformer first-stage track_rows=true`
     method: str = "labelformer"  # labelformer | auto4d | 3dal
     model: str = "cpu"  # cpu | paper
     ablation: Ablation = field(default_factory=Ablation)  # labelformer only
     dynamic_only: bool = False  # 3dal: the dynamic branch alone, on every track (the paper's highway setting)
     output: str = "models/labelformer.pt"
-    moved_keys: ClassVar[dict[str, str]] = {"out": "output"}
+    moved_keys: ClassVar[dict[str, str]] = {"out": "output", "data": "train_data"}
     name: str = "train-refiner"
     storage: str = "out/ray_train"
     resources: TrainerResources = field(default_factory=TrainerResources)
@@ -101,12 +101,12 @@ def model_config(cfg: TrainRefinerConfig) -> dict:
 
 def run_train_refiner(cfg: TrainRefinerConfig) -> Path:
     model = model_config(cfg)
-    if not cfg.data:
-        raise ValueError("train-refiner needs data=[<folder of first-stage track rows>, ...]")
-    logs = [(root, log_id) for root in map(absolute_url, cfg.data) for log_id in list_track_logs(root)]
+    if not cfg.train_data:
+        raise ValueError("train-refiner needs train_data=[<folder of first-stage track rows>, ...]")
+    logs = [(root, log_id) for root in map(absolute_url, cfg.train_data) for log_id in list_track_logs(root)]
     if not logs:
         raise ValueError(
-            f"no track_rows.feather under {list(cfg.data)} (run `labelformer first-stage track_rows=true`)"
+            f"no track_rows.feather under {list(cfg.train_data)} (run `labelformer first-stage track_rows=true`)"
         )
     init_ray(cfg.ray)
     loop_config = {

@@ -3,17 +3,35 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from labelformer_core.assets import shipped_models_dir
 from labelformer_core.checkpoints import build_error, read_checkpoint
 from labelformer_core.detection.inputs import SweepCache, multi_frame_points
 from labelformer_core.detection.pointpillars import PointPillars, config_from_dict, decode
 from labelformer_core.geometry.transforms import transform_boxes
 from labelformer_core.io.av2 import AV2Log
+from labelformer_core.io.fs import join
 from labelformer_core.tracking.tracker import FrameDetections
+
+
+@dataclass(frozen=True)
+class DetectorChoice:
+    """Which detector a job runs: ``checkpoint``, or (empty) ``detector_<domain>.pt`` of ``models_dir``
+    (empty: the shipped checkpoints)."""
+
+    checkpoint: str = ""
+    models_dir: str = ""
+
+    def path(self, domain: str) -> str:
+        return self.checkpoint or join(self.models_dir or str(shipped_models_dir()), f"detector_{domain}.pt")
+
+    def load(self, domain: str) -> PointPillars:
+        return load_detector(self.path(domain))
 
 
 def load_detector(path: str | Path) -> PointPillars:

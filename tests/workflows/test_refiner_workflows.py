@@ -51,7 +51,7 @@ def test_train_refine_evaluate(local_ray, tmp_path, monkeypatch):
     logs, rows_dir, tracks = stand_in_first_stage(tmp_path)
     monkeypatch.chdir(tmp_path)  # a relative data path must reach the Ray Train workers too
     cfg = TrainRefinerConfig(
-        data=(rows_dir.name,),
+        train_data=(rows_dir.name,),
         output=str(tmp_path / "lf.pt"),
         name="lf",
         storage=str(tmp_path / "runs"),

@@ -11,6 +11,7 @@ from labelformer_core.refinement.train import RefinerTrainConfig
 from tests.workflows.autolabel_inputs import DETECTOR
 from workflows.ray_train import TrainerResources
 from workflows.study import Labeller, StudyConfig, StudyData, run_study
+from workflows.train_detector import DetectorSetup
 
 
 def _tiny(tmp_path, **changes) -> StudyConfig:
@@ -19,7 +20,7 @@ def _tiny(tmp_path, **changes) -> StudyConfig:
         output=str(tmp_path / "study"),
         report=str(tmp_path / "reports" / "downstream.md"),
         data=StudyData(duration_s=1.0, labelled_train=1, labelled_val=1, unlabelled=3, seed=7),
-        first_stage_checkpoint=str(DETECTOR),  # a trained detector, so the tiny first stage finds tracks
+        detector=DetectorSetup(checkpoint=str(DETECTOR)),  # a trained detector: the tiny first stage finds tracks
         labellers=(Labeller("none"), Labeller("labelformer", 2)),
         refiner_train=RefinerTrainConfig(max_steps=2, warmup_steps=1, batch_size=4),
         downstream_train=steps,

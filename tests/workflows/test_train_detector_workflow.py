@@ -8,14 +8,14 @@ import torch
 from labelformer_core.detection.infer import load_detector
 from labelformer_core.detection.train import DetectorTrainConfig
 from labelformer_core.sim import simulate_snippet
-from workflows.train_detector import TrainDetectorConfig, run_train_detector
+from workflows.train_detector import DetectorSetup, TrainDetectorConfig, run_train_detector
 
 
 def test_train_export_and_resume(local_ray, tmp_path):
     data = tmp_path / "data"
     simulate_snippet(str(data), "tiny", 1, duration_s=0.4)
     cfg = TrainDetectorConfig(
-        data=(str(data),),
+        train_data=(str(data),),
         output=str(tmp_path / "det.pt"),
         name="tiny",
         storage=str(tmp_path / "runs"),
@@ -38,12 +38,20 @@ def test_fine_tune_starts_a_new_run_from_exported_weights(local_ray, tmp_path):
     simulate_snippet(str(data), "tiny", 1, duration_s=0.4)
     train = DetectorTrainConfig(max_steps=1, batch_size=1, frame_stride=1, warmup_steps=1, lr=0.0)
     cfg = TrainDetectorConfig(
-        data=(str(data),), output=str(tmp_path / "a.pt"), name="a", storage=str(tmp_path / "runs"), train=train
+        train_data=(str(data),),
+        output=str(tmp_path / "a.pt"),
+        name="a",
+        storage=str(tmp_path / "runs"),
+        train=train,
     )
     first = torch.load(run_train_detector(cfg), weights_only=True)
     other_seed = dataclasses.replace(train, seed=1)  # its own initialisation would differ
     tuned = dataclasses.replace(
-        cfg, init_from=cfg.output, output=str(tmp_path / "b.pt"), name="b", train=other_seed
+        cfg,
+        detector=DetectorSetup(checkpoint=cfg.output),
+        output=str(tmp_path / "b.pt"),
+        name="b",
+        train=other_seed,
     )
     second = torch.load(run_train_detector(tuned), weights_only=True)
     assert second["step"] == 1  # a new run, not a resume of "a"
@@ -52,4 +60,4 @@ def test_fine_tune_starts_a_new_run_from_exported_weights(local_ray, tmp_path):
         if "running" not in key and "num_batches" not in key:
             torch.testing.assert_close(second["model"][key], value)
     with pytest.raises(ValueError, match="another detector config"):
-        run_train_detector(dataclasses.replace(tuned, detector="strong", name="c"))
+        run_train_detector(dataclasses.replace(tuned, detector=DetectorSetup("strong", cfg.output), name="c"))
