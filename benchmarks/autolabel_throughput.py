@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from labelformer_core.io import list_logs
-from workflows.autolabel import AutolabelConfig, StageResources, autolabel_in_process, run_autolabel
-from workflows.ray_env import RayConfig, init_ray
+from workflows.autolabel import AutolabelConfig, autolabel_in_process, run_autolabel
+from workflows.ray_env import RayConfig, StageResources, init_ray
 from workflows.simulate import SimulateConfig, run_simulate
 
 
@@ -57,7 +57,7 @@ def main() -> None:
         input=args.data,
         detect=StageResources(num_actors=args.detect_actors, threads_per_actor=args.threads),
         refine=StageResources(num_actors=args.refine_actors, threads_per_actor=args.threads),
-        ray=ray_cfg.cluster(),
+        ray=ray_cfg,
     )
     for run in ("in_process", "ray"):  # fresh outputs: a rerun must not skip committed snippets
         shutil.rmtree(f"{args.out}/{run}", ignore_errors=True)

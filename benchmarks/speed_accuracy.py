@@ -23,10 +23,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from labelformer_core.detection.infer import DetectorChoice
 from labelformer_core.evaluation.evaluate import evaluate
 from labelformer_core.io import list_logs
 from labelformer_core.refinement.refine import RefinerChoice
-from workflows.autolabel import AutolabelConfig, DetectorChoice, StageResources, autolabel_in_process
+from workflows.autolabel import AutolabelConfig, autolabel_in_process
+from workflows.ray_env import StageResources
 
 DEFAULT_SETUPS = [
     ["default (weak detector + LabelFormer cpu)", "models/detector_urban.pt", "labelformer", "models/labelformer_urban.pt"],

@@ -1,11 +1,4 @@
-# labelformer simulate: defaults for a small local run. Override any key: num_snippets=8 preset=highway
-output: out/sim
-preset: urban
-num_snippets: 4
-seed: 0
-duration_s: 15.0
-ray:
-  num_cpus: 2
-  object_store_mb: 512
-  num_actors: 2
-  cpus_per_actor: 0.5
+# labelformer simulate output=<folder or URL> [preset=urban|highway] [num_snippets=N] [seed=S]
+#   [replay_from=<AV2 logs>: re-sense their real trajectories instead]
+# Only what differs from the defaults lives here (`labelformer simulate --show-config` prints them all):
+# 4 urban snippets of 15 s at seed 0, 2 simulator actors on a local Ray of 2 CPUs.

@@ -69,8 +69,10 @@ from labelformer_core.tracking.tracker import TrackerConfig
 from workflows import faults
 from workflows.faults import FaultPlan
 from workflows.ray_env import (
-    RayCluster,
+    RayConfig,
+    StageResources,
     absolute_url,
+    actor_pool,
     check_ray_address,
     init_ray,
     tolerate_actor_init_failures,
@@ -79,21 +81,6 @@ from workflows.ray_env import (
 logger = logging.getLogger(__name__)
 
 DOMAINS = ("urban", "highway")
-
-
-@dataclass(frozen=True)
-class StageResources:
-    """One actor pool: its size and each actor's share of a node."""
-
-    num_actors: int = 1
-    cpus_per_actor: float = 0.5  # fractional: two pools and Ray Data's own tasks fit on 2 cores
-    gpus_per_actor: float = 0.0  # > 0 on a GPU cluster (the refiner)
-    threads_per_actor: int = 1
-
-    def __post_init__(self) -> None:
-        require_at_least(self, {"num_actors": 1, "threads_per_actor": 1, "gpus_per_actor": 0})
-        if not self.cpus_per_actor > 0:
-            raise ValueError(f"cpus_per_actor must be > 0, got {self.cpus_per_actor}")
 
 
 @dataclass(frozen=True)
@@ -113,7 +100,7 @@ class AutolabelConfig:
     initial_output: str = ""  # also commit the unrefined first-stage labels here (for comparison)
     batch_size: int = 16  # tracks per refiner batch
     max_frames_per_batch: int = 1200  # padded frames per refiner batch
-    ray: RayCluster = field(default_factory=RayCluster)
+    ray: RayConfig = field(default_factory=RayConfig)
 
     def __post_init__(self) -> None:
         if self.domain not in DOMAINS:
@@ -333,28 +320,15 @@ def _rejected_row(log_id: str, why: str, label_hash: str) -> dict:
     return {**row, "log_id": log_id, "status": "failed", "error": f"open: {why}", "n_tracks": 0, "n_boxes": 0, "config_hash": label_hash}  # fmt: skip
 
 
-def _actor_pool(
-    ds: ray.data.Dataset, udf: type, kwargs: dict, stage: StageResources, n: int
-) -> ray.data.Dataset:
-    return ds.map_batches(
-        udf,
-        fn_constructor_kwargs=kwargs,
-        batch_size=1,
-        compute=ray.data.ActorPoolStrategy(size=max(1, min(stage.num_actors, n))),
-        num_cpus=stage.cpus_per_actor,
-        num_gpus=stage.gpus_per_actor,
-    )
-
-
 def _on_ray(cfg: AutolabelConfig, label_hash: str, todo: list[str]) -> list[dict]:
     plan = FaultPlan.from_env()  # None unless a fault-injection test set it
     plan = dataclasses.replace(plan, driver_pid=os.getpid()) if plan is not None else None
     init_ray(cfg.ray)
     tolerate_actor_init_failures()
     ds = ray.data.from_items([{"log_id": lid} for lid in todo], override_num_blocks=len(todo))
-    ds = _actor_pool(ds, DetectAndGroup, {"cfg": cfg, "fault_plan": plan}, cfg.detect, len(todo))
+    ds = actor_pool(ds, DetectAndGroup, {"cfg": cfg, "fault_plan": plan}, cfg.detect, len(todo))
     refine_kwargs = {"cfg": cfg, "label_hash": label_hash, "fault_plan": plan}
-    ds = _actor_pool(ds, RefineAndCommit, refine_kwargs, cfg.refine, len(todo))
+    ds = actor_pool(ds, RefineAndCommit, refine_kwargs, cfg.refine, len(todo))
     return ds.take_all()
 
 

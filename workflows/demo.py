@@ -19,8 +19,8 @@ from labelformer_core.evaluation.evaluate import EvalConfig, evaluate, format_re
 from labelformer_core.evaluation.plots import plot_scene_bev, plot_tracks_bev
 from labelformer_core.io.labelled_dataset import labelled_logs
 from labelformer_core.refinement.refine import RefinerChoice
-from workflows.autolabel import AutolabelConfig, StageResources, run_autolabel
-from workflows.ray_env import RayConfig
+from workflows.autolabel import AutolabelConfig, run_autolabel
+from workflows.ray_env import RayConfig, StageResources
 from workflows.simulate import SimulateConfig, run_simulate
 
 logger = logging.getLogger(__name__)
@@ -52,7 +52,7 @@ def run_demo(cfg: DemoConfig) -> str:
     )  # fmt: skip
     manifest = run_autolabel(
         AutolabelConfig(
-            input=raw, output=labels, initial_output=initial, domain=cfg.domain, refiner=cfg.refiner, detect=cfg.detect, ray=cfg.ray.cluster()
+            input=raw, output=labels, initial_output=initial, domain=cfg.domain, refiner=cfg.refiner, detect=cfg.detect, ray=cfg.ray
         )
     )  # fmt: skip
     failed = [r["log_id"] for r in manifest if r["status"] != "ok"]

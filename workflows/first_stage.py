@@ -25,7 +25,7 @@ from labelformer_core.io.labelled_dataset import check_output_location
 from labelformer_core.io.schemas import VEHICLE_CATEGORIES
 from labelformer_core.tracking.tracker import TrackerConfig
 from labelformer_core.tracks import build_track_rows, city_ground_truth, write_track_rows
-from workflows.ray_env import RayConfig, map_rows_with_actors
+from workflows.ray_env import RayConfig, StageResources, map_rows_with_actors
 
 logger = logging.getLogger(__name__)
 
@@ -38,7 +38,7 @@ class FirstStageConfig:
     output: str = ""
     domain: Literal["urban", "highway"] = "urban"  # picks the shipped detector_<domain>.pt
     detector: DetectorChoice = field(default_factory=DetectorChoice)
-    threads_per_actor: int = 1
+    detect: StageResources = field(default_factory=lambda: StageResources(num_actors=2))
     track_rows: bool = False  # also write <output>/<log_id>/track_rows.feather
     associate: bool = True  # track rows of labelled logs carry their associated ground truth
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
@@ -49,7 +49,7 @@ class DetectAndTrack:
     """Ray Data UDF: the detector is loaded once; one core call per log."""
 
     def __init__(self, cfg: FirstStageConfig) -> None:
-        torch.set_num_threads(cfg.threads_per_actor)
+        torch.set_num_threads(cfg.detect.threads_per_actor)
         self.cfg = cfg
         self.model = cfg.detector.load(cfg.domain)
 
@@ -78,6 +78,6 @@ def run_first_stage(cfg: FirstStageConfig) -> list[dict]:
         raise ValueError(f"no AV2 logs in {cfg.input}")
     check_output_location(cfg.output, cfg.input, logs)  # it writes logs of the same ids
     cfg.detector.load(cfg.domain)  # fail here, clearly, rather than in every actor
-    rows = map_rows_with_actors([{"log_id": lid} for lid in logs], DetectAndTrack, {"cfg": cfg}, cfg.ray)
+    rows = map_rows_with_actors([{"log_id": lid} for lid in logs], DetectAndTrack, {"cfg": cfg}, cfg.ray, cfg.detect)
     logger.info("first stage: %d logs, %d tracks", len(rows), sum(int(r["n_tracks"]) for r in rows))
     return rows

@@ -16,13 +16,13 @@ logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
-class RayCluster:
-    """Where a job's Ray runs."""
+class RayConfig:
+    """Where a job's Ray runs (its actor pools are the job's own keys: ``StageResources``)."""
 
     # keys that belong to the job's actor pools, not here (named in the error for the old spelling)
     moved_keys: ClassVar[dict[str, str]] = {
-        "num_actors": "the job's pool: detect.num_actors / refine.num_actors",
-        "cpus_per_actor": "the job's pool: detect.cpus_per_actor / refine.cpus_per_actor",
+        "num_actors": "a pool's: detect.num_actors, refine.num_actors or simulate.num_actors",
+        "cpus_per_actor": "a pool's: detect.cpus_per_actor, refine.cpus_per_actor or simulate.cpus_per_actor",
     }
     address: str | None = None  # None: start a local Ray; "auto" or "ray://host:10001": join a cluster
     num_cpus: int = 2  # local Ray only
@@ -36,21 +36,18 @@ class RayCluster:
 
 
 @dataclass(frozen=True)
-class RayConfig(RayCluster):
-    """Where a job's Ray runs, and its one actor pool (``map_rows_with_actors``)."""
+class StageResources:
+    """One actor pool: its size and each actor's share of a node."""
 
-    moved_keys: ClassVar[dict[str, str]] = {}
-    num_actors: int = 2
-    cpus_per_actor: float = 0.5  # fractional, so two actors and the driver's tasks never deadlock on 2 cores
+    num_actors: int = 1
+    cpus_per_actor: float = 0.5  # fractional: two pools and Ray Data's own tasks fit on 2 cores
+    gpus_per_actor: float = 0.0  # > 0 on a GPU cluster (the refiner)
+    threads_per_actor: int = 1
 
     def __post_init__(self) -> None:
-        super().__post_init__()
-        require_at_least(self, {"num_actors": 1})
+        require_at_least(self, {"num_actors": 1, "threads_per_actor": 1, "gpus_per_actor": 0})
         if not self.cpus_per_actor > 0:
             raise ValueError(f"cpus_per_actor must be > 0, got {self.cpus_per_actor}")
-
-    def cluster(self) -> RayCluster:
-        return RayCluster(self.address, self.num_cpus, self.object_store_mb, self.connect_timeout_s)
 
 
 def absolute_url(url: str) -> str:
@@ -58,7 +55,7 @@ def absolute_url(url: str) -> str:
     return url if "://" in url else os.path.abspath(url)
 
 
-def check_ray_address(cfg: RayCluster) -> None:
+def check_ray_address(cfg: RayConfig) -> None:
     """Refuse an address where no cluster answers, before any work (``ray.init`` would retry for
     minutes). ``auto`` is left to ``ray.init``, which fails at once when no cluster runs here."""
     if cfg.address is None or cfg.address in ("auto", "local"):
@@ -75,7 +72,7 @@ def check_ray_address(cfg: RayCluster) -> None:
         ) from err
 
 
-def init_ray(cfg: RayCluster) -> None:
+def init_ray(cfg: RayConfig) -> None:
     if ray.is_initialized():
         return
     if cfg.address is None:
@@ -103,18 +100,25 @@ def tolerate_actor_init_failures(retries: int = 2) -> None:
     ctx.max_consecutive_actor_init_deaths = retries
 
 
-def map_rows_with_actors(
-    rows: list[dict], udf: type, udf_kwargs: dict, cfg: RayConfig, key: str = "log_id"
-) -> list[dict]:
-    """One Ray Data row per item through an actor pool of ``udf`` (constructed once per actor with
-    ``udf_kwargs``), one item per call; returns the output rows sorted by ``key``."""
-    init_ray(cfg)
-    ds = ray.data.from_items(rows, override_num_blocks=len(rows))
-    ds = ds.map_batches(
+def actor_pool(
+    ds: ray.data.Dataset, udf: type, udf_kwargs: dict, stage: StageResources, n: int
+) -> ray.data.Dataset:
+    """``ds`` through a pool of ``udf`` actors (constructed once per actor with ``udf_kwargs``), one row
+    per call; at most ``n`` actors (the number of rows)."""
+    return ds.map_batches(
         udf,
         fn_constructor_kwargs=udf_kwargs,
         batch_size=1,
-        compute=ray.data.ActorPoolStrategy(size=max(1, min(cfg.num_actors, len(rows)))),
-        num_cpus=cfg.cpus_per_actor,
+        compute=ray.data.ActorPoolStrategy(size=max(1, min(stage.num_actors, n))),
+        num_cpus=stage.cpus_per_actor,
+        num_gpus=stage.gpus_per_actor,
     )
-    return sorted(ds.take_all(), key=lambda r: r[key])
+
+
+def map_rows_with_actors(
+    rows: list[dict], udf: type, udf_kwargs: dict, cfg: RayConfig, stage: StageResources, key: str = "log_id"
+) -> list[dict]:
+    """One Ray Data row per item through ``actor_pool``; returns the output rows sorted by ``key``."""
+    init_ray(cfg)
+    ds = ray.data.from_items(rows, override_num_blocks=len(rows))
+    return sorted(actor_pool(ds, udf, udf_kwargs, stage, len(rows)).take_all(), key=lambda r: r[key])

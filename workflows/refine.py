@@ -17,7 +17,7 @@ from labelformer_core.io.av2 import AV2Log
 from labelformer_core.io.labelled_dataset import check_output_location
 from labelformer_core.refinement.refine import RefinerChoice, refine_or_keep
 from labelformer_core.tracks import list_track_logs, read_track_rows
-from workflows.ray_env import RayConfig, map_rows_with_actors
+from workflows.ray_env import RayConfig, StageResources, map_rows_with_actors
 
 logger = logging.getLogger(__name__)
 
@@ -32,7 +32,7 @@ class RefineConfig:
     refiner: RefinerChoice = field(default_factory=RefinerChoice)
     batch_size: int = 16
     max_frames_per_batch: int = 1200
-    threads_per_actor: int = 1
+    refine: StageResources = field(default_factory=lambda: StageResources(num_actors=2))
     ray: RayConfig = field(default_factory=RayConfig)
 
 
@@ -40,7 +40,7 @@ class RefineLogs:
     """Ray Data UDF: the refiner is loaded once; one core call per log."""
 
     def __init__(self, cfg: RefineConfig) -> None:
-        torch.set_num_threads(cfg.threads_per_actor)
+        torch.set_num_threads(cfg.refine.threads_per_actor)
         self.cfg = cfg
         self.model = cfg.refiner.load(cfg.domain)
 
@@ -73,6 +73,6 @@ def run_refine(cfg: RefineConfig) -> list[dict]:
         )
     check_output_location(cfg.output, cfg.input, logs)  # it writes logs of the same ids
     cfg.refiner.load(cfg.domain)  # fail here, clearly, rather than in every actor
-    rows = map_rows_with_actors([{"log_id": lid} for lid in logs], RefineLogs, {"cfg": cfg}, cfg.ray)
+    rows = map_rows_with_actors([{"log_id": lid} for lid in logs], RefineLogs, {"cfg": cfg}, cfg.ray, cfg.refine)
     logger.info("refine: %d logs, %d tracks", len(rows), sum(int(r["n_tracks"]) for r in rows))
     return rows

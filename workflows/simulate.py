@@ -15,7 +15,7 @@ import numpy as np
 
 from labelformer_core.io.av2 import list_logs
 from labelformer_core.sim import simulate_snippet
-from workflows.ray_env import RayConfig, map_rows_with_actors
+from workflows.ray_env import RayConfig, StageResources, map_rows_with_actors
 
 logger = logging.getLogger(__name__)
 
@@ -34,6 +34,7 @@ class SimulateConfig:
     seed: int = 0
     duration_s: float = 15.0
     replay_from: str | None = None  # a folder of AV2 logs: re-sense each of them instead
+    simulate: StageResources = field(default_factory=lambda: StageResources(num_actors=2))
     ray: RayConfig = field(default_factory=RayConfig)
 
 
@@ -83,7 +84,7 @@ def run_simulate(cfg: SimulateConfig) -> list[dict]:
         raise ValueError(
             f"nothing to simulate (num_snippets={cfg.num_snippets}, replay_from={cfg.replay_from})"
         )
-    results = map_rows_with_actors(rows, SimulateSnippets, {"cfg": cfg}, cfg.ray)
+    results = map_rows_with_actors(rows, SimulateSnippets, {"cfg": cfg}, cfg.ray, cfg.simulate)
     logger.info(
         "simulated %d snippets, %d sweeps, %d points into %s",
         len(results),

@@ -71,7 +71,7 @@ def test_autolabel_submitted_as_a_ray_job(ray_head, tmp_path):
     submitted = _ray(
         "job", "submit", f"--address={address}", "--working-dir", ".", "--",
         "python", "-m", "jobs.autolabel", f"input={raw}", f"output={out}", "ray.address=auto",
-        "ray.num_actors=1",
+        "detect.num_actors=1",
         env=env, timeout=600,
     )  # fmt: skip
     assert submitted.returncode == 0, f"{submitted.stdout[-4000:]}\n{submitted.stderr[-4000:]}"

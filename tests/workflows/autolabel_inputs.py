@@ -4,12 +4,13 @@ from pathlib import Path
 
 import torch
 
+from labelformer_core.detection.infer import DetectorChoice
 from labelformer_core.refinement.labelformer import LabelFormer
 from labelformer_core.refinement.methods import model_config_dict
 from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.sim import simulate_snippet
 from tests.labelformer_core.refinement.test_labelformer import TINY
-from workflows.autolabel import AutolabelConfig, DetectorChoice
+from workflows.autolabel import AutolabelConfig
 
 DETECTOR = Path(__file__).resolve().parents[2] / "models" / "detector_urban.pt"
 

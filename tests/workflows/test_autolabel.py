@@ -8,18 +8,13 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from labelformer_core.detection.infer import DetectorChoice
 from labelformer_core.io import AV2Log
 from labelformer_core.io.schemas import MANIFEST as MANIFEST_SCHEMA
 from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.sim import simulate_snippet
 from tests.workflows.autolabel_inputs import DETECTOR, simulated_inputs, tiny_config
-from workflows.autolabel import (
-    AutolabelConfig,
-    DetectorChoice,
-    autolabel_in_process,
-    run_autolabel,
-)
-from workflows.ray_env import RayConfig
+from workflows.autolabel import AutolabelConfig, autolabel_in_process, run_autolabel
 
 
 @pytest.fixture(scope="module")
@@ -96,8 +91,8 @@ def test_bad_input_is_a_clear_error(tmp_path):
 
 
 def test_demo_end_to_end_small(local_ray, snippets, tmp_path):
-    from workflows.autolabel import StageResources
     from workflows.demo import DemoConfig, run_demo
+    from workflows.ray_env import StageResources
 
     _, refiner = snippets
     text = run_demo(
@@ -108,7 +103,6 @@ def test_demo_end_to_end_small(local_ray, snippets, tmp_path):
             refiner=RefinerChoice(checkpoint=str(refiner)),
             detect=StageResources(num_actors=1),
             plots=1,
-            ray=RayConfig(num_actors=1),
         )
     )
     assert "| initial (first stage) | overall |" in text and "| refined (labelformer) | overall |" in text

@@ -14,7 +14,7 @@ from labelformer_core.refinement.train import RefinerTrainConfig
 from labelformer_core.sim import simulate_snippet
 from labelformer_core.tracking.tracker import Track
 from labelformer_core.tracks import build_track_rows, city_ground_truth, write_track_rows
-from workflows.ray_env import RayConfig
+from workflows.ray_env import StageResources
 from workflows.refine import RefineConfig, run_refine
 from workflows.study_ablations import StudyAblationsConfig, run_study_ablations
 from workflows.train_refiner import TrainRefinerConfig, run_train_refiner
@@ -66,7 +66,7 @@ def test_train_refine_evaluate(local_ray, tmp_path, monkeypatch):
             input=str(rows_dir),
             output=str(labels),
             refiner=RefinerChoice(checkpoint=str(out)),
-            ray=RayConfig(num_actors=1),
+            refine=StageResources(num_actors=1),
         )
     )
     assert row["n_tracks"] == len(tracks)
@@ -86,7 +86,6 @@ def test_study_ablations_writes_the_table(local_ray, tmp_path):
         output=str(tmp_path / "abl"),
         report=str(tmp_path / "ablations.md"),
         train=RefinerTrainConfig(max_steps=1, batch_size=4, warmup_steps=1),
-        ray=RayConfig(num_actors=1),
     )
     table = run_study_ablations(cfg).read_text().splitlines()
     assert [line.split(" | ")[0] for line in table if line.startswith("| ") and "---" not in line][1:] == [
@@ -129,7 +128,6 @@ def test_study_refiners_tables_timing_and_reuse(local_ray, tmp_path, monkeypatch
         output=str(tmp_path / "study"),
         report=str(tmp_path / "refiners.md"),
         timing_tracks=3,
-        ray=RayConfig(num_actors=1),
     )
     text = run_study_refiners(cfg).read_text()
     for method in ("none", "auto4d", "3dal", "labelformer"):
