@@ -29,6 +29,7 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 import ray
@@ -89,7 +90,7 @@ class AutolabelConfig:
 
     input: str = ""
     output: str = ""
-    domain: str = "urban"  # urban | highway: picks the shipped checkpoints
+    domain: Literal["urban", "highway"] = "urban"  # picks the shipped checkpoints
     detector: DetectorChoice = field(default_factory=DetectorChoice)
     refiner: RefinerChoice = field(default_factory=RefinerChoice)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)

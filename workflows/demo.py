@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate, format_report
 from labelformer_core.evaluation.plots import plot_scene_bev, plot_tracks_bev
@@ -32,7 +32,7 @@ class DemoConfig:
 
     output: str = "demo_out"
     moved_keys: ClassVar[dict[str, str]] = {"out": "output"}
-    domain: str = "urban"  # urban | highway
+    domain: Literal["urban", "highway"] = "urban"
     num_snippets: int = 4
     duration_s: float = 15.0
     seed: int = 7000  # training used 100-119, validation 900-905

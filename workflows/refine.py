@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 import torch
@@ -28,7 +29,7 @@ class RefineConfig:
 
     input: str = ""  # a folder written by `labelformer first-stage track_rows=true`
     output: str = ""
-    domain: str = "urban"  # urban | highway: the shipped checkpoint when refiner.checkpoint is empty
+    domain: Literal["urban", "highway"] = "urban"  # the shipped checkpoint when refiner.checkpoint is empty
     refiner: RefinerChoice = field(default_factory=RefinerChoice)
     batch_size: int = 16
     max_frames_per_batch: int = 1200

@@ -29,7 +29,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import numpy as np
 
@@ -60,7 +60,7 @@ LABELLED_ONLY = "labelled only"
 class StudyData:
     """The simulated sets (``preset`` scenes, ``duration_s`` each); seeds never shared between sets."""
 
-    preset: str = "urban"
+    preset: Literal["urban", "highway"] = "urban"
     duration_s: float = 15.0
     labelled_train: int = 20
     labelled_val: int = 6
@@ -72,7 +72,7 @@ class StudyData:
 class Labeller:
     """One way to label the unlabelled set: ``none`` (the first stage) or a refiner trained here."""
 
-    method: str = "labelformer"  # none | auto4d | 3dal | labelformer
+    method: Literal["none", "auto4d", "3dal", "labelformer"] = "labelformer"
     max_steps: int = 0  # the refiner's training steps (the same training time for every refiner)
     dynamic_only: bool = False  # 3dal: the dynamic branch alone (the paper's highway setting)
 
@@ -98,7 +98,7 @@ class StudyConfig:
         Labeller("3dal", 500),
         Labeller("labelformer", 1000),
     )
-    refiner_model: str = "cpu"
+    refiner_model: Literal["cpu", "paper"] = "cpu"
     refiner_train: RefinerTrainConfig = field(default_factory=lambda: RefinerTrainConfig(lr=5e-4))
     downstream_train: DetectorTrainConfig = field(
         default_factory=lambda: DetectorTrainConfig(max_steps=1000, epochs=1000)

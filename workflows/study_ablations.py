@@ -15,7 +15,7 @@ import logging
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 from labelformer_core.config import to_dict
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
@@ -75,7 +75,7 @@ class StudyAblationsConfig:
     train_data: tuple[str, ...] = ()  # first-stage track rows of labelled training logs
     val_tracks: str = ""  # first-stage output (track_rows=true) of the validation logs
     truth: str = ""  # the validation logs
-    model: str = "cpu"
+    model: Literal["cpu", "paper"] = "cpu"
     rows: tuple[str, ...] = tuple(ROWS)
     output: str = "out/ablations"
     moved_keys: ClassVar[dict[str, str]] = {"out": "output"}

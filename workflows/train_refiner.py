@@ -12,7 +12,7 @@ import dataclasses
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import ray.train
 import torch
@@ -56,8 +56,8 @@ class TrainRefinerConfig:
     """Train a trajectory refiner on first-stage track rows of labelled logs."""
 
     train_data: tuple[str, ...] = ()  # folders written by `labelformer first-stage track_rows=true`
-    method: str = "labelformer"  # labelformer | auto4d | 3dal
-    model: str = "cpu"  # cpu | paper
+    method: Literal["labelformer", "auto4d", "3dal"] = "labelformer"
+    model: Literal["cpu", "paper"] = "cpu"
     ablation: Ablation = field(default_factory=Ablation)  # labelformer only
     dynamic_only: bool = False  # 3dal: the dynamic branch alone, on every track (the paper's highway setting)
     output: str = "models/labelformer.pt"
