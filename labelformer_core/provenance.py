@@ -22,6 +22,7 @@ from pathlib import Path
 import xxhash
 
 from labelformer_core.io.av2 import AV2Log
+from labelformer_core.io.fs import resolve
 
 RACY_S = 2.0
 CHUNK_BYTES = 1 << 20
@@ -78,6 +79,18 @@ def _trusted(entry: list, size: int, modified: str, hashed_at: float) -> bool:
         return float(modified) < hashed_at - RACY_S  # numeric (local) timestamps only
     except ValueError:
         return True
+
+
+def listing_digest(root_url: str) -> str:
+    """16 hex digits over every file under ``root_url``: its relative path, size and modification
+    marker (metadata only, nothing read: cheap on a large set; an edit that keeps both size and time
+    goes unseen)."""
+    fs, root = resolve(root_url)
+    entries = sorted(
+        (posixpath.relpath(path, root), int(info.get("size") or 0), _modified(info))
+        for path, info in fs.find(root, detail=True).items()
+    )
+    return hashlib.sha256(json.dumps(entries).encode()).hexdigest()[:16]
 
 
 @dataclass(frozen=True)

@@ -2,12 +2,13 @@
 
 Every step is one of the project's own jobs, run in order, each on the previous one's output:
 
-    simulate     a labelled train set, a held-back labelled validation set, an unlabelled set
+    data         a labelled train set, a held-back labelled validation set, an unlabelled set: each a
+                 folder / URL of AV2 logs (your own) or simulated here
     train        the first-stage detector, then every refiner, on the labelled train set only
     label        the unlabelled set: the first stage once (detect + track + group, as `labelformer
                  autolabel` does), then each labeller refines its track rows ("none": the first
-                 stage's boxes). The annotations the simulator wrote for the unlabelled set are never
-                 read to label it; they only score the labels (the label-quality table)
+                 stage's boxes). Annotations of the unlabelled set (the simulator always writes them) are
+                 never read to label it; where they exist they only score the labels
     downstream   the same detector architecture and schedule, for each seed, on the labelled set
                  alone and on the labelled set + each labeller's auto-labelled set
     evaluate     each downstream detector on the validation set: AP at BEV IoU 0.5 / 0.7 / 0.8, mean
@@ -37,8 +38,9 @@ from labelformer_core.config import to_dict
 from labelformer_core.detection.infer import DetectorChoice, load_detector
 from labelformer_core.detection.train import DetectorTrainConfig
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate, evaluate_detector
+from labelformer_core.io.av2 import AV2Log, list_logs
 from labelformer_core.io.fs import write_text_atomic
-from labelformer_core.provenance import file_digest
+from labelformer_core.provenance import file_digest, listing_digest
 from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.refinement.train import RefinerTrainConfig
 from workflows.first_stage import FirstStageConfig, run_first_stage
@@ -58,14 +60,26 @@ LABELLED_ONLY = "labelled only"
 
 @dataclass(frozen=True)
 class StudyData:
-    """The simulated sets (``preset`` scenes, ``duration_s`` each); seeds never shared between sets."""
+    """The study's three sets, each a folder or fsspec URL of AV2 logs (your own data: the labelled
+    ones with ``annotations.feather``) or a number of snippets to simulate (``preset`` scenes,
+    ``duration_s`` each; seeds never shared between sets)."""
 
-    preset: Literal["urban", "highway"] = "urban"
-    duration_s: float = 15.0
-    labelled_train: int = 20
-    labelled_val: int = 6
-    unlabelled: int = 60  # the paper: 150 labelled, 500 auto-labelled
-    seed: int = 0  # train: seed.., validation: seed + 10000.., unlabelled: seed + 20000..
+    labelled_train: int | str = 20
+    labelled_val: int | str = 6
+    unlabelled: int | str = 60  # the paper: 150 labelled, 500 auto-labelled
+    preset: Literal["urban", "highway"] = "urban"  # simulated sets only
+    duration_s: float = 15.0  # simulated sets only
+    seed: int = 0  # simulated sets: train seed.., validation seed + 10000.., unlabelled seed + 20000..
+
+    def __post_init__(self) -> None:
+        for name in ("labelled_train", "labelled_val", "unlabelled"):
+            value = getattr(self, name)
+            if isinstance(value, int) and value < 1:
+                raise ValueError(
+                    f"{name} must be a folder of AV2 logs or a number of snippets >= 1, got {value}"
+                )
+            if isinstance(value, str) and not value:
+                raise ValueError(f"{name} must be a folder of AV2 logs or a number of snippets >= 1")
 
 
 @dataclass(frozen=True)
@@ -149,6 +163,11 @@ class Study:
         logger.info("study: %s took %.0f s", name, self.seconds[name])
         return result
 
+    def data_set(self, name: str, spec: int | str, seed: int, labelled: bool) -> dict:
+        """One of the study's sets: ``spec`` a folder / URL of AV2 logs (used as it is) or a number of
+        snippets to simulate."""
+        return self.simulate(name, spec, seed) if isinstance(spec, int) else folder_set(spec, name, labelled)
+
     def simulate(self, name: str, count: int, seed: int) -> dict:
         d = self.cfg.data
         path = self.out / "data" / name
@@ -160,7 +179,7 @@ class Study:
             run_simulate(cfg)
             return {"path": str(path)}
 
-        return {"settings": settings, **self._once(f"simulate-{name}", settings, make)}
+        return {"settings": settings, "has_truth": True, **self._once(f"simulate-{name}", settings, make)}
 
     def train_detector(self, name: str, settings: dict, train: DetectorTrainConfig, auto: tuple = ()) -> dict:
         """A detector on the labelled train set (+ ``auto``: AutoLabelled sets), exported to models/."""
@@ -213,7 +232,7 @@ class Study:
         return {"settings": settings, **self._once(f"train-refiner-{lab.method}", settings, make)}
 
     def label(self, lab: Labeller, tracks: dict, refiner: dict | None, unlabelled: dict) -> dict:
-        """The unlabelled set's auto-labels by ``lab``, and their quality against the simulator's truth."""
+        """The unlabelled set's auto-labels by ``lab``, and their quality against its truth (when it has one)."""
         path = self.out / "labels" / lab.method
         settings = {"tracks": tracks["settings"], "refiner": None if refiner is None else refiner["digest"]}
 
@@ -225,6 +244,8 @@ class Study:
 
         labels = {"settings": settings, **self._once(f"label-{lab.method}", settings, make)}
         quality_settings = {"labels": settings, "eval": to_dict(self.cfg.eval)}
+        if not unlabelled["has_truth"]:  # a user's unlabelled logs: nothing to score the labels against
+            return {**labels, "quality": None}
         quality = self._once(f"quality-{lab.method}", quality_settings, lambda: evaluate(str(path), unlabelled["path"], self.cfg.eval))  # fmt: skip
         return {**labels, "quality": quality}
 
@@ -240,12 +261,36 @@ class Study:
         return self._once(f"evaluate-{name}", ap_settings, lambda: evaluate_detector(load_detector(model["path"]), val["path"], self.cfg.eval, stride))  # fmt: skip
 
 
+def _describe(spec: int | str, d: StudyData, what: str) -> str:
+    if isinstance(spec, str):
+        return f"the {what} AV2 logs of `{spec}`"
+    return f"{spec} {what} simulated {d.preset} snippets of {d.duration_s:g} s"
+
+
+def folder_set(url: str, name: str, labelled: bool) -> dict:
+    """A set given as a folder or URL of AV2 logs; its settings (what later steps depend on) are its
+    location, log ids and a digest of its files' sizes and times. Labelled sets must hold ground truth."""
+    path = absolute_url(url)
+    logs = list_logs(path)
+    if not logs:
+        raise ValueError(f"data.{name.replace('-', '_')}={url}: no AV2 logs there")
+    missing = [log_id for log_id in logs if not AV2Log.open(path, log_id).has_annotations]
+    if labelled:
+        if missing:
+            raise ValueError(
+                f"data.{name.replace('-', '_')}={url}: a labelled set, but {len(missing)} of its {len(logs)} logs "
+                f"have no annotations.feather (e.g. {missing[0]})"
+            )
+    settings = {"folder": path, "logs": logs, "files": listing_digest(path)}
+    return {"path": path, "settings": settings, "has_truth": not missing}
+
+
 def run_study(cfg: StudyConfig) -> Path:
     """The whole study; returns the report's path."""
     study, d = Study(cfg), cfg.data
-    train_set = study.simulate("labelled-train", d.labelled_train, d.seed)
-    val = study.simulate("labelled-val", d.labelled_val, d.seed + 10_000)
-    unlabelled = study.simulate("unlabelled", d.unlabelled, d.seed + 20_000)
+    train_set = study.data_set("labelled-train", d.labelled_train, d.seed, labelled=True)
+    val = study.data_set("labelled-val", d.labelled_val, d.seed + 10_000, labelled=True)
+    unlabelled = study.data_set("unlabelled", d.unlabelled, d.seed + 20_000, labelled=False)
     base = {"train_set": {"path": train_set["path"], **train_set["settings"]}}
     if cfg.detector.checkpoint:  # absolute: Ray workers run in another directory
         path = absolute_url(cfg.detector.checkpoint)
@@ -298,9 +343,9 @@ def write_report(
         "# Downstream study: a detector trained on labelled + auto-labelled data (paper Table 4)",
         "",
         f"Reproduce: `labelformer study` with this config (the JSON beside this file holds it whole). "
-        f"{d.labelled_train} labelled {d.preset} snippets for training (and for every refiner), "
-        f"{d.unlabelled} unlabelled snippets auto-labelled by each labeller, {d.labelled_val} held-back "
-        f"labelled snippets for evaluation, {d.duration_s:g} s each. The `{cfg.detector.config}` detector, "
+        f"{_describe(d.labelled_train, d, 'labelled')} for training (and for every refiner), "
+        f"{_describe(d.unlabelled, d, 'unlabelled')} auto-labelled by each labeller, "
+        f"{_describe(d.labelled_val, d, 'held-back labelled')} for evaluation. The `{cfg.detector.config}` detector, "
         f"{cfg.downstream_train.max_steps} steps, seeds {list(cfg.seeds)}: mean +- std (sample) over "
         f"seeds. AP at BEV IoU, percent, in the detector's region {list(cfg.eval.roi_x_m)} x "
         f"{list(cfg.eval.roi_y_m)} m"
@@ -331,14 +376,18 @@ def write_report(
             m, s = _mean_std(d07)
             name = other if other == LABELLED_ONLY else f"labelled + {NAMES.get(other, other)}"
             lines.append(f"| {name} | {_cell(d07)} | {_cell(dmean)} | {'yes' if abs(m) > 2 * s else 'no'} |")
-    lines += [
-        "",
-        "## The auto-labels themselves, against the simulator's truth of the unlabelled set",
-        "",
-        "| labeller | tracks | mean IoU | RC@0.5 | RC@0.7 | RC@0.8 | label AP@0.7 |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for method, q in quality.items():
+    scored = {method: q for method, q in quality.items() if q is not None}
+    if scored:
+        lines += [
+            "",
+            "## The auto-labels themselves, against the truth of the unlabelled set",
+            "",
+            "| labeller | tracks | mean IoU | RC@0.5 | RC@0.7 | RC@0.8 | label AP@0.7 |",
+            "|---|---|---|---|---|---|---|",
+        ]
+    else:
+        lines += ["", "The unlabelled set holds no ground truth: the labels' own quality is not measured."]
+    for method, q in scored.items():
         o = q["overall"]
         lines.append(
             f"| {NAMES.get(method, method)} | {o['n_tracks']} | {100 * o['mean_iou']:.2f} | {100 * o['rc@0.5']:.2f} | "

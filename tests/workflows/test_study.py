@@ -8,6 +8,7 @@ import pytest
 
 from labelformer_core.detection.train import DetectorTrainConfig
 from labelformer_core.refinement.train import RefinerTrainConfig
+from labelformer_core.sim import simulate_snippet
 from tests.workflows.autolabel_inputs import DETECTOR
 from workflows.ray_train import TrainerResources
 from workflows.study import Labeller, StudyConfig, StudyData, run_study
@@ -74,3 +75,35 @@ def test_bad_study_configs_are_clear_errors():
         StudyConfig(labellers=(Labeller("labelformer", 0),))
     with pytest.raises(ValueError, match="method"):
         StudyConfig(labellers=(Labeller("pointrcnn", 5),))
+
+
+def _folder(tmp_path, name: str, seeds: range, labelled: bool = True) -> str:
+    root = tmp_path / name
+    for seed in seeds:
+        simulate_snippet(str(root), f"{name}-{seed}", seed, duration_s=1.0)
+        if not labelled:
+            (root / f"{name}-{seed}" / "annotations.feather").unlink()
+    return str(root)
+
+
+def test_study_on_folders_of_av2_logs_simulates_nothing(local_ray, tmp_path):
+    data = StudyData(
+        labelled_train=_folder(tmp_path, "train", range(7, 8)),
+        labelled_val=_folder(tmp_path, "val", range(17, 18)),
+        unlabelled=_folder(tmp_path, "pool", range(27, 29), labelled=False),
+    )
+    cfg = _tiny(tmp_path, data=data, labellers=(Labeller("none"),), seeds=(0,))
+    report = run_study(cfg)
+    steps = {p.stem for p in (tmp_path / "study" / "steps").iterdir()}
+    assert not any(s.startswith("simulate") for s in steps)
+    assert not (tmp_path / "study" / "data").exists()
+    text = report.read_text()
+    assert f"the unlabelled AV2 logs of `{data.unlabelled}`" in text and "| labelled + init" in text
+    result = json.loads(report.with_suffix(".json").read_text())
+    assert result["label_quality"] == {"none": None} and "holds no ground truth" in text
+
+
+def test_a_labelled_set_without_annotations_is_refused_naming_it(local_ray, tmp_path):
+    data = StudyData(labelled_train=_folder(tmp_path, "train", range(7, 8), labelled=False))
+    with pytest.raises(ValueError, match=r"data.labelled_train=.*no annotations.feather"):
+        run_study(_tiny(tmp_path, data=data))
