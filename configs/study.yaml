@@ -6,8 +6,6 @@
 output: out/study
 report: reports/downstream.md
 data: {preset: urban, duration_s: 15.0, labelled_train: 150, labelled_val: 50, unlabelled: 500, seed: 0}
-detector:
-  config: weak
 first_stage_train: {max_steps: 20000, epochs: 1000}
 # the same training time for every refiner (per-step costs: python benchmarks/refiner_train_step.py)
 labellers:

@@ -5,8 +5,6 @@
 output: out/study_small
 report: reports/downstream.md
 data: {preset: urban, duration_s: 15.0, labelled_train: 8, labelled_val: 4, unlabelled: 24, seed: 0}
-detector:
-  config: weak
 first_stage_train: {max_steps: 600, epochs: 1000}
 # the same training time for every refiner, the rule of the shipped urban baselines (models/3dal_urban.md):
 # per-step costs from `python benchmarks/refiner_train_step.py out/fs/urban-train-weak --steps 20 --warmup 5`,

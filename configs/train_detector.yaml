@@ -1,8 +1,6 @@
 # labelformer train-detector: the settings the shipped CPU detectors were trained with
 # (models/detector_<domain>.md records the exact command). Pick the data and output per domain:
 #   labelformer train-detector "train_data=[data/urban-train]" output=models/detector_urban.pt name=detector-urban
-detector:
-  config: weak
 storage: out/ray_train
 resources:
   num_workers: 1

@@ -184,7 +184,7 @@ class Study:
     def train_detector(self, name: str, settings: dict, train: DetectorTrainConfig, auto: tuple = ()) -> dict:
         """A detector on the labelled train set (+ ``auto``: AutoLabelled sets), exported to models/."""
         path = self.out / "models" / f"{name}.pt"
-        settings = {**settings, "detector": self.cfg.detector.config, "train": to_dict(train)}
+        settings = {**settings, "detector": self.cfg.detector.preset, "train": to_dict(train)}
 
         def make() -> dict:
             shutil.rmtree(
@@ -192,7 +192,7 @@ class Study:
             )  # never resume another run's checkpoint
             run_train_detector(
                 TrainDetectorConfig(
-                    train_data=(settings["train_set"]["path"],), auto_labelled=auto, detector=DetectorSetup(self.cfg.detector.config),
+                    train_data=(settings["train_set"]["path"],), auto_labelled=auto, detector=DetectorSetup(self.cfg.detector.preset),
                     output=str(path), name=name, storage=str(self.out / "runs"), resources=self.cfg.resources,
                     train=train, ray=self.cfg.ray,
                 )
@@ -345,7 +345,7 @@ def write_report(
         f"Reproduce: `labelformer study` with this config (the JSON beside this file holds it whole). "
         f"{_describe(d.labelled_train, d, 'labelled')} for training (and for every refiner), "
         f"{_describe(d.unlabelled, d, 'unlabelled')} auto-labelled by each labeller, "
-        f"{_describe(d.labelled_val, d, 'held-back labelled')} for evaluation. The `{cfg.detector.config}` detector, "
+        f"{_describe(d.labelled_val, d, 'held-back labelled')} for evaluation. The `{cfg.detector.preset}` detector, "
         f"{cfg.downstream_train.max_steps} steps, seeds {list(cfg.seeds)}: mean +- std (sample) over "
         f"seeds. AP at BEV IoU, percent, in the detector's region {list(cfg.eval.roi_x_m)} x "
         f"{list(cfg.eval.roi_y_m)} m"

@@ -44,8 +44,13 @@ class DetectorSetup:
     """The detector a run trains: its config, and optionally an exported detector of that config whose
     weights start the run (fine-tuning; a resumed run keeps its own)."""
 
-    config: Literal["weak", "strong"] = "weak"
+    config: Literal["weak", "strong"] | None = None  # None: weak, or the checkpoint's own config
     checkpoint: str = ""
+
+    @property
+    def preset(self) -> str:
+        """The config a new detector gets."""
+        return self.config or "weak"
 
 
 @dataclass(frozen=True)
@@ -112,10 +117,13 @@ def run_train_detector(cfg: TrainDetectorConfig) -> Path:
         logs += [TrainLog(raw, log_id, labels) for log_id in labelled]
     if not logs:
         raise ValueError(f"no logs found in {list(cfg.train_data)}")
-    detector = config_to_dict(detector_config(cfg.detector.config))
     init_from = absolute_url(cfg.detector.checkpoint) if cfg.detector.checkpoint else ""
-    if init_from:
-        initial_weights(init_from, detector)  # a bad file or config fails before Ray starts
+    if init_from:  # the checkpoint's own config, which an explicit detector.config must match
+        detector = config_to_dict(config_from_dict(read_checkpoint(init_from, "detector")["config"]))
+        if cfg.detector.config is not None:
+            initial_weights(init_from, config_to_dict(detector_config(cfg.detector.config)))
+    else:
+        detector = config_to_dict(detector_config(cfg.detector.preset))
     init_ray(cfg.ray)
     loop_config = {"logs": logs, "detector": detector, "train": cfg.train, "init_from": init_from}
     return fit_and_export(_train_loop, loop_config, cfg.resources, cfg.name, cfg.storage, cfg.output)
