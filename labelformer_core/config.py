@@ -32,14 +32,13 @@ def _coerce(value: Any, tp: Any, key: str, source: str) -> Any:
         options = get_args(tp)
         if type(None) in options and (value is None or (isinstance(value, str) and value.lower() == "none")):
             return None  # `key=none` on the command line; a plain str field keeps "none" (refiner.method=none)
-        errors = []
         for opt in options:
             if opt is type(None):
                 continue
             try:
                 return _coerce(value, opt, key, source)
-            except ConfigError as err:
-                errors.append(str(err))
+            except ConfigError:
+                continue
         raise ConfigError(f"{source}: '{key}' = {value!r} fits none of {tp}")
     if origin is Literal:
         if value not in get_args(tp):

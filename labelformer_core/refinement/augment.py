@@ -18,8 +18,6 @@ from labelformer_core.geometry.rotation import wrap_angle
 from labelformer_core.geometry.transforms import SE3, transform_boxes
 from labelformer_core.tracks import TrackRow
 
-SWEEP_PERIOD_NS = 100_000_000
-
 
 @dataclass(frozen=True)
 class AugmentConfig:
