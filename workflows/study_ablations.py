@@ -19,6 +19,7 @@ from typing import ClassVar, Literal
 
 from labelformer_core.config import to_dict
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
+from labelformer_core.evaluation.metrics import RECALL_THRESHOLDS
 from labelformer_core.io.fs import write_text_atomic
 from labelformer_core.refinement.methods import refiner_config
 from labelformer_core.refinement.refine import RefinerChoice
@@ -88,7 +89,7 @@ class StudyAblationsConfig:
 def _cells(report: dict) -> str:
     s = report["overall"]
     return f"{100 * s['mean_iou']:.2f} | " + " | ".join(
-        f"{100 * s[f'rc@{a}']:.2f}" for a in (0.5, 0.6, 0.7, 0.8)
+        f"{100 * s[f'rc@{a}']:.2f}" for a in RECALL_THRESHOLDS
     )
 
 

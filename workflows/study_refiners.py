@@ -21,6 +21,7 @@ from typing import ClassVar, Literal
 import torch
 
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
+from labelformer_core.evaluation.metrics import RECALL_THRESHOLDS
 from labelformer_core.io.fs import write_text_atomic
 from labelformer_core.provenance import file_digest
 from labelformer_core.refinement.refine import RefinerChoice, time_per_track_ms
@@ -31,7 +32,6 @@ from workflows.study_results import store_report, stored_report
 
 logger = logging.getLogger(__name__)
 
-THRESHOLDS = (0.5, 0.6, 0.7, 0.8)
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,7 @@ class StudyRefinersConfig:
 
 
 def _row(name: str, s: dict, init: dict | None) -> str:
-    cells = [f"{100 * s['mean_iou']:.2f}"] + [f"{100 * s[f'rc@{t}']:.2f}" for t in THRESHOLDS]
+    cells = [f"{100 * s['mean_iou']:.2f}"] + [f"{100 * s[f'rc@{t}']:.2f}" for t in RECALL_THRESHOLDS]
     gain = "" if init is None else f"{100 * (s['mean_iou'] - init['mean_iou']):+.2f}"
     return f"| {name} | {s['n_tracks']} | " + " | ".join(cells) + f" | {gain} |"
 
@@ -131,7 +131,7 @@ def run_study_refiners(cfg: StudyRefinersConfig) -> Path:
 
 
 def _tables(cfg: StudyRefinersConfig, results: dict, timing: dict) -> str:
-    head = "| method | tracks | mean IoU | " + " | ".join(f"RC@{t}" for t in THRESHOLDS) + " | gain |"
+    head = "| method | tracks | mean IoU | " + " | ".join(f"RC@{t}" for t in RECALL_THRESHOLDS) + " | gain |"
     rule = "|---" * 8 + "|"
     lines = [
         "# Refiners compared (paper Table 1, supp. Table 2, Fig. 3)",

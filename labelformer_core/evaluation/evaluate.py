@@ -16,7 +16,13 @@ import numpy as np
 
 from labelformer_core.detection.infer import detect_frames
 from labelformer_core.detection.pointpillars import PointPillars
-from labelformer_core.evaluation.metrics import detection_ap, is_static, summarize_tracks, track_iou
+from labelformer_core.evaluation.metrics import (
+    RECALL_THRESHOLDS,
+    detection_ap,
+    is_static,
+    summarize_tracks,
+    track_iou,
+)
 from labelformer_core.geometry.transforms import transform_boxes
 from labelformer_core.io.av2 import AV2Log, Cuboids, list_logs
 from labelformer_core.io.errors import AV2FormatError
@@ -171,7 +177,7 @@ def format_report(report: dict, name: str = "labels") -> str:
     rows = ""
     for split in ("overall", "static", "dynamic"):
         s = report[split]
-        rc = " | ".join(f"{100 * s[f'rc@{a}']:.2f}" for a in (0.5, 0.6, 0.7, 0.8))
+        rc = " | ".join(f"{100 * s[f'rc@{a}']:.2f}" for a in RECALL_THRESHOLDS)
         rows += f"| {name} | {split} | {s['n_tracks']} | {100 * s['mean_iou']:.2f} | {rc} |\n"
     ap = report["detection_ap"]
     det = f"\nDetection AP (BEV IoU): @0.5 {100 * ap['ap@0.5']:.2f}, @0.7 {100 * ap['ap@0.7']:.2f}, @0.8 {100 * ap['ap@0.8']:.2f}, mean {100 * ap['mean_ap']:.2f}"
