@@ -1,6 +1,6 @@
 """Typed configs: YAML -> frozen dataclasses, dotted overrides, unknown keys rejected.
 
-    cfg = load_config(SimulateConfig, "configs/simulate.yaml", ["num_snippets=4", "sensor.dropout=0.1"])
+    cfg = load_config(SimulateConfig, "configs/simulate.yaml", ["num_snippets=4", "simulate.num_actors=1"])
 
 Every value is checked against the dataclass field type (int, float, str, bool, ``X | None``,
 ``Literal[...]``, ``tuple[...]``, nested dataclasses); a wrong type or an unknown key raises

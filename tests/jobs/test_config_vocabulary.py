@@ -80,3 +80,14 @@ def test_shared_spellings():
         assert "out" not in keys, job  # where a job writes is `output`
         if "detector" in keys:
             assert keys["detector"] == "group" and keys.get("detector.checkpoint") == "str", job
+
+
+def test_the_usage_line_of_every_job_names_only_keys_it_has():
+    import importlib
+    import re
+
+    for job, cls in JOBS.items():
+        usage = importlib.import_module(f"jobs.{job.replace('-', '_')}").__doc__
+        keys = {key.replace("[].", ".") for key, _ in keys_of(cls)}
+        named = set(re.findall(r"([a-z_][a-z_.0-9]*)=", usage))
+        assert named and named <= keys, (job, named - keys)
