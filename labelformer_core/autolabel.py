@@ -47,6 +47,7 @@ def refined_cuboids(
     refiner: torch.nn.Module | None,
     rows: Sequence[TrackRow],
     log: AV2Log,
+    *,
     method: str,
     batch_size: int = 16,
     max_frames_per_batch: int = 1200,

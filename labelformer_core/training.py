@@ -3,7 +3,8 @@ clipping, a step budget and a wall-time budget, progress every 20 steps, checkpo
 
 The loops themselves (``detection/train.py``, ``refinement/train.py``) only build batches and losses:
 
-    run = TrainingRun(model, settings, total_steps, report, model_config, state)
+    run = TrainingRun(model, settings=settings, total_steps=total_steps, report=report,
+                      model_config=model_config, state=state)
     while run.epoch < epochs and not run.done:
         for batch in batches(run.epoch):
             if run.optimize(loss_of(batch), parts):
@@ -67,6 +68,7 @@ class TrainingRun:
     def __init__(
         self,
         model: torch.nn.Module,
+        *,
         settings: OptimSettings,
         total_steps: int,
         report: Callable[[dict, dict | None], None],

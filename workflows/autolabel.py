@@ -189,16 +189,16 @@ class RefineAndCommit:
             self.refiner,
             track_rows,
             log,
-            self.cfg.refiner.method,
-            self.cfg.batch_size,
-            self.cfg.max_frames_per_batch,
+            method=self.cfg.refiner.method,
+            batch_size=self.cfg.batch_size,
+            max_frames_per_batch=self.cfg.max_frames_per_batch,
         )
         t1 = time.perf_counter()
         row.update(n_boxes=len(cuboids), seconds_refine=t1 - t0)
         # a resumed run reports the write as unknown: it is measured only after the record is written
         record = {**row, **fingerprint, "seconds_write": None}
         if self.cfg.initial_output:  # before the labels: a committed snippet has both
-            initial = refined_cuboids(None, track_rows, log, "none")
+            initial = refined_cuboids(None, track_rows, log, method="none")
             commit_auto_labels(self.cfg.initial_output, log, initial, {**record, "n_boxes": len(initial)})
         commit_auto_labels(
             self.cfg.output,

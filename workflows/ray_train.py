@@ -68,6 +68,7 @@ def prepare(model: torch.nn.Module, staged: bool = False) -> torch.nn.Module:
 def fit_and_export(
     loop: Callable[[dict], None],
     loop_config: dict,
+    *,
     resources: TrainerResources,
     name: str,
     storage: str,

@@ -249,7 +249,9 @@ class Study:
         quality = self._once(f"quality-{lab.method}", quality_settings, lambda: evaluate(str(path), unlabelled["path"], self.cfg.eval))  # fmt: skip
         return {**labels, "quality": quality}
 
-    def downstream(self, variant: str, seed: int, base: dict, labels: dict | None, unlabelled: dict, val: dict) -> dict:  # fmt: skip
+    def downstream(
+        self, variant: str, seed: int, *, base: dict, labels: dict | None, unlabelled: dict, val: dict
+    ) -> dict:
         """One downstream detector (labelled + ``labels``; labelled only when None) and its validation AP."""
         name = f"downstream-{variant.replace(' ', '-')}-seed{seed}"
         auto = () if labels is None else (AutoLabelled(logs=unlabelled["path"], labels=labels["path"]),)
@@ -305,9 +307,10 @@ def run_study(cfg: StudyConfig) -> Path:
         labels[lab.method] = study.label(lab, unlabelled_tracks, refiner, unlabelled)
     results: dict[str, list[dict]] = {LABELLED_ONLY: []}
     for seed in cfg.seeds:
-        results[LABELLED_ONLY].append(study.downstream(LABELLED_ONLY, seed, base, None, unlabelled, val))
+        sets = dict(base=base, unlabelled=unlabelled, val=val)
+        results[LABELLED_ONLY].append(study.downstream(LABELLED_ONLY, seed, labels=None, **sets))
         for method, lab in labels.items():
-            results.setdefault(method, []).append(study.downstream(method, seed, base, lab, unlabelled, val))
+            results.setdefault(method, []).append(study.downstream(method, seed, labels=lab, **sets))
     return write_report(cfg, results, {m: lab["quality"] for m, lab in labels.items()}, study.seconds)
 
 

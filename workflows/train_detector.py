@@ -126,4 +126,6 @@ def run_train_detector(cfg: TrainDetectorConfig) -> Path:
         detector = config_to_dict(detector_config(cfg.detector.preset))
     init_ray(cfg.ray)
     loop_config = {"logs": logs, "detector": detector, "train": cfg.train, "init_from": init_from}
-    return fit_and_export(_train_loop, loop_config, cfg.resources, cfg.name, cfg.storage, cfg.output)
+    return fit_and_export(
+        _train_loop, loop_config, resources=cfg.resources, name=cfg.name, storage=cfg.storage, out=cfg.output
+    )

@@ -114,4 +114,6 @@ def run_train_refiner(cfg: TrainRefinerConfig) -> Path:
         "model": model,
         "train": cfg.train,
     }
-    return fit_and_export(_train_loop, loop_config, cfg.resources, cfg.name, cfg.storage, cfg.output)
+    return fit_and_export(
+        _train_loop, loop_config, resources=cfg.resources, name=cfg.name, storage=cfg.storage, out=cfg.output
+    )

@@ -190,9 +190,14 @@ def _train_stage(
         report({**metrics, "stage": k}, None if st is None else {**st, "stage": k})
 
     run = TrainingRun(
-        model, OptimSettings.of(cfg), total, stage_report, model_config_dict(model), state,
+        model,
+        settings=OptimSettings.of(cfg),
+        total_steps=total,
+        report=stage_report,
+        model_config=model_config_dict(model),
+        state=state,
         params=stage.module.parameters(),
-    )  # fmt: skip
+    )
     while run.epoch < cfg.epochs and not run.done:
         rng = np.random.default_rng([cfg.seed, k, run.epoch])
         for idx in length_batches(lengths, cfg.batch_size, rng):

@@ -27,6 +27,7 @@ def simulate_snippet(
     out_url: str,
     log_id: str,
     seed: int,
+    *,
     preset: str = "urban",
     sensor: str | None = None,
     duration_s: float = 15.0,

@@ -26,7 +26,11 @@ def test_reports_checkpoints_and_resume():
         report_every_steps=2,
     )
     run = TrainingRun(
-        model, settings, 5, lambda m, s: reports.append((m["step"], s is not None)), {"kind": "test"}
+        model,
+        settings=settings,
+        total_steps=5,
+        report=lambda m, s: reports.append((m["step"], s is not None)),
+        model_config={"kind": "test"},
     )
     x = torch.ones(3, 2)
     while not run.done:
@@ -36,16 +40,19 @@ def test_reports_checkpoints_and_resume():
     assert (
         state["step"] == 5 and state["config"] == {"kind": "test"} and len(reports) == 3
     )  # a budget ended it
-    again = TrainingRun(torch.nn.Linear(2, 1), settings, 7, lambda m, s: None, {"kind": "test"}, state)
+    quiet = dict(settings=settings, total_steps=7, report=lambda m, s: None)
+    again = TrainingRun(torch.nn.Linear(2, 1), **quiet, model_config={"kind": "test"}, state=state)
     assert again.step == 5 and torch.equal(again.core.weight, model.weight)
     with pytest.raises(ValueError, match="another model config"):
-        TrainingRun(torch.nn.Linear(2, 1), settings, 7, lambda m, s: None, {"kind": "other"}, state)
+        TrainingRun(torch.nn.Linear(2, 1), **quiet, model_config={"kind": "other"}, state=state)
 
 
 def test_a_non_finite_loss_or_gradient_stops_the_run_with_the_weights_untouched():
     model = torch.nn.Linear(2, 1)
     settings = OptimSettings(lr=0.1, weight_decay=0.0, warmup_steps=1, grad_clip=1.0)
-    run = TrainingRun(model, settings, 5, lambda m, s: None, {"kind": "test"})
+    run = TrainingRun(
+        model, settings=settings, total_steps=5, report=lambda m, s: None, model_config={"kind": "test"}
+    )
     before = model.weight.detach().clone()
     with pytest.raises(FloatingPointError, match="non-finite loss nan at step 1"):
         run.optimize(model(torch.ones(1, 2)).sum() * float("nan"))
