@@ -7,6 +7,7 @@ traceback is shown only with ``--debug``."""
 from __future__ import annotations
 
 import argparse
+import importlib
 import logging
 import sys
 from collections.abc import Callable, Sequence
@@ -25,14 +26,20 @@ CONFIG_DIR = shipped_configs_dir()
 
 def parse_job_args(job: str, cls: type[T], argv: Sequence[str] | None) -> T:
     """Parse a job's command line into its frozen config. Default file: ``configs/<job>.yaml``."""
-    parser = argparse.ArgumentParser(prog=f"labelformer {job}", description=(cls.__doc__ or "").strip())
+    usage = (importlib.import_module(f"jobs.{job.replace('-', '_')}").__doc__ or "").strip()
+    parser = argparse.ArgumentParser(
+        prog=f"labelformer {job}",
+        description=(cls.__doc__ or "").strip(),
+        epilog=f"example: {usage.strip('`')}" if usage else None,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--config", default=None, help=f"YAML config (default: configs/{job}.yaml)")
     parser.add_argument("--log-level", default="INFO")
     parser.add_argument(
         "--show-config", action="store_true", help="print every key with its value (YAML) and exit"
     )
     parser.add_argument("--debug", action="store_true", help="on an error, show its full traceback")
-    parser.add_argument("overrides", nargs="*", help="dotted overrides, e.g. num_snippets=8 seed=3")
+    parser.add_argument("overrides", nargs="*", help="dotted overrides key.sub=value (every key: --show-config)")
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
     logging.basicConfig(
         level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
