@@ -38,6 +38,7 @@ from labelformer_core.config import to_dict
 from labelformer_core.detection.infer import DetectorChoice, load_detector
 from labelformer_core.detection.train import DetectorTrainConfig
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate, evaluate_detector
+from labelformer_core.evaluation.tables import table_header
 from labelformer_core.io.av2 import AV2Log, list_logs
 from labelformer_core.io.fs import write_text_atomic
 from labelformer_core.provenance import file_digest, listing_digest
@@ -354,8 +355,7 @@ def write_report(
         f"{list(cfg.eval.roi_y_m)} m"
         + ("." if cfg.eval_frame_stride == 1 else f", on one validation sweep in {cfg.eval_frame_stride}."),
         "",
-        "| training labels | AP@0.5 | AP@0.7 | AP@0.8 | mean AP | AP@0.7 - labelled only, per seed |",
-        "|---|---|---|---|---|---|",
+        *table_header(["training labels", "AP@0.5", "AP@0.7", "AP@0.8", "mean AP", "AP@0.7 - labelled only, per seed"]),
     ]
     for variant, runs in results.items():
         cells = [_cell([r[k] for r in runs]) for k in AP_KEYS]
@@ -370,8 +370,7 @@ def write_report(
             "what the seeds share): LabelFormer's AP@0.7 minus each other row's, mean +- std over seeds; "
             "a difference is beyond the seed noise when its mean exceeds twice its std.",
             "",
-            "| LabelFormer minus | AP@0.7 | mean AP | beyond the noise (AP@0.7) |",
-            "|---|---|---|---|",
+            *table_header(["LabelFormer minus", "AP@0.7", "mean AP", "beyond the noise (AP@0.7)"]),
         ]
         for other in [LABELLED_ONLY, *others]:
             d07 = paired_differences(results, "labelformer", other)
@@ -385,8 +384,7 @@ def write_report(
             "",
             "## The auto-labels themselves, against the truth of the unlabelled set",
             "",
-            "| labeller | tracks | mean IoU | RC@0.5 | RC@0.7 | RC@0.8 | label AP@0.7 |",
-            "|---|---|---|---|---|---|---|",
+            *table_header(["labeller", "tracks", "mean IoU", "RC@0.5", "RC@0.7", "RC@0.8", "label AP@0.7"]),
         ]
     else:
         lines += ["", "The unlabelled set holds no ground truth: the labels' own quality is not measured."]
@@ -401,8 +399,7 @@ def write_report(
         "",
         f"## Wall time per step: {sum(known) / 60:.1f} min in all",
         "",
-        "| step | min |",
-        "|---|---|",
+        *table_header(["step", "min"]),
     ]
     lines += [f"| {name} | {'' if s is None else f'{s / 60:.1f}'} |" for name, s in seconds.items()]
     path = Path(cfg.report)

@@ -20,6 +20,7 @@ from typing import ClassVar, Literal
 from labelformer_core.config import to_dict
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
 from labelformer_core.evaluation.metrics import RECALL_THRESHOLDS
+from labelformer_core.evaluation.tables import table_header
 from labelformer_core.io.fs import write_text_atomic
 from labelformer_core.refinement.methods import refiner_config
 from labelformer_core.refinement.refine import RefinerChoice
@@ -206,8 +207,11 @@ def run_study_ablations(cfg: StudyAblationsConfig) -> Path:
         f"The last column is the paper's mean IoU for the same row (Highway, VoxelNeXt init {PAPER_INIT_MEAN_IOU:.2f}; "
         "Table 3, supp. Tables 6-7).",
         "",
-        "| row | tested | box | points | perturb | window | blocks | positions | mean IoU | RC@0.5 | RC@0.6 | RC@0.7 | RC@0.8 | paper mean IoU |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        *table_header(
+            ["row", "tested", "box", "points", "perturb", "window", "blocks", "positions", "mean IoU"]
+            + [f"RC@{a}" for a in RECALL_THRESHOLDS]
+            + ["paper mean IoU"]
+        ),
         f"| init | first stage | | | | | | | {_cells(evaluate(cfg.val_tracks, cfg.truth, EvalConfig()))} | {PAPER_INIT_MEAN_IOU:.2f} |",
     ]
     path = Path(cfg.report)

@@ -22,6 +22,7 @@ import torch
 
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
 from labelformer_core.evaluation.metrics import RECALL_THRESHOLDS
+from labelformer_core.evaluation.tables import table_header
 from labelformer_core.io.fs import write_text_atomic
 from labelformer_core.provenance import file_digest
 from labelformer_core.refinement.refine import RefinerChoice, time_per_track_ms
@@ -131,8 +132,7 @@ def run_study_refiners(cfg: StudyRefinersConfig) -> Path:
 
 
 def _tables(cfg: StudyRefinersConfig, results: dict, timing: dict) -> str:
-    head = "| method | tracks | mean IoU | " + " | ".join(f"RC@{t}" for t in RECALL_THRESHOLDS) + " | gain |"
-    rule = "|---" * 8 + "|"
+    head = table_header(["method", "tracks", "mean IoU", *(f"RC@{t}" for t in RECALL_THRESHOLDS), "gain"])
     lines = [
         "# Refiners compared (paper Table 1, supp. Table 2, Fig. 3)",
         "",
@@ -150,7 +150,7 @@ def _tables(cfg: StudyRefinersConfig, results: dict, timing: dict) -> str:
         lines += ["", f"## {part}" + (" (Table 1)" if part == "overall" else " (supp. Table 2)")]
         for key, by_method in results.items():
             init = by_method.get("none", {}).get(part)
-            lines += ["", f"### {key}", "", head, rule]
+            lines += ["", f"### {key}", "", *head]
             lines += [_row(m, r[part], None if m == "none" else init) for m, r in by_method.items()]
     lines += ["", "## gain ratio: LabelFormer's mean-IoU gain over the best baseline's", ""]
     for key, by_method in results.items():
@@ -163,7 +163,7 @@ def _tables(cfg: StudyRefinersConfig, results: dict, timing: dict) -> str:
                 f"- {key}: LabelFormer {100 * gains['labelformer']:+.2f}, best baseline {100 * base:+.2f}, ratio {ratio:.2f}x"
             )
     lines += ["", f"## time per track (Fig. 3; one track at a time, {cfg.timing_threads} threads)", ""]
-    lines += ["| domain | method | ms per track | LabelFormer speed-up | mean IoU |", "|---|---|---|---|---|"]
+    lines += table_header(["domain", "method", "ms per track", "LabelFormer speed-up", "mean IoU"])
     for domain, ms in timing.items():
         key = next(k for k in results if k.startswith(f"{domain} /"))
         for method, t in ms.items():

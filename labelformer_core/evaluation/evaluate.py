@@ -23,6 +23,7 @@ from labelformer_core.evaluation.metrics import (
     summarize_tracks,
     track_iou,
 )
+from labelformer_core.evaluation.tables import table_header, table_row
 from labelformer_core.geometry.transforms import transform_boxes
 from labelformer_core.io.av2 import AV2Log, Cuboids, list_logs
 from labelformer_core.io.errors import AV2FormatError
@@ -173,15 +174,15 @@ def evaluate(labels_root: str, truth_root: str, cfg: EvalConfig = EvalConfig()) 
 
 def format_report(report: dict, name: str = "labels") -> str:
     """A paper-style markdown table (Table 1 / supp. Table 2 columns) plus detection AP."""
-    head = "| | split | tracks | mean IoU | RC@0.5 | RC@0.6 | RC@0.7 | RC@0.8 |\n|---|---|---|---|---|---|---|---|\n"
+    head = "\n".join(table_header(["", "split", "tracks", "mean IoU", *(f"RC@{a}" for a in RECALL_THRESHOLDS)]))
     rows = ""
     for split in ("overall", "static", "dynamic"):
         s = report[split]
-        rc = " | ".join(f"{100 * s[f'rc@{a}']:.2f}" for a in RECALL_THRESHOLDS)
-        rows += f"| {name} | {split} | {s['n_tracks']} | {100 * s['mean_iou']:.2f} | {rc} |\n"
+        rc = [f"{100 * s[f'rc@{a}']:.2f}" for a in RECALL_THRESHOLDS]
+        rows += table_row([name, split, s["n_tracks"], f"{100 * s['mean_iou']:.2f}", *rc]) + "\n"
     ap = report["detection_ap"]
     det = f"\nDetection AP (BEV IoU): @0.5 {100 * ap['ap@0.5']:.2f}, @0.7 {100 * ap['ap@0.7']:.2f}, @0.8 {100 * ap['ap@0.8']:.2f}, mean {100 * ap['mean_ap']:.2f}"
-    text = head + rows + det + f"; false-positive tracks: {report['n_false_positive_tracks']}\n"
+    text = head + "\n" + rows + det + f"; false-positive tracks: {report['n_false_positive_tracks']}\n"
     cov = report.get("coverage")
     if cov and cov["unlabelled_truth_logs"]:
         shown = ", ".join(cov["unlabelled_truth_logs"][:5])
