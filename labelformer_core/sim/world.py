@@ -8,7 +8,7 @@ points, because nothing else occludes them (benchmarks/realism.py measures this)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -89,6 +89,155 @@ def _clear_of(xy: np.ndarray, radius: float, keepout_xy: np.ndarray, keepout_r: 
     return bool((d > radius + keepout_r).all())
 
 
+@dataclass
+class _Parts:
+    """The static boxes being laid out, with what every section needs: the path (resampled, its
+    tangents, normals and headings), the style, the keep-out discs and the generator."""
+
+    rng: np.random.Generator
+    style: WorldStyle
+    xy: np.ndarray  # (n, 2) the path every ``step`` m
+    tan: np.ndarray  # (n, 2)
+    normal: np.ndarray  # (n, 2)
+    heading: np.ndarray  # (n,)
+    keepout_xy: np.ndarray
+    keepout_radius_m: np.ndarray
+    step: float = 1.0
+    boxes: list = field(default_factory=list)
+    kinds: list = field(default_factory=list)
+    probs: list = field(default_factory=list)
+    refl: list = field(default_factory=list)
+
+    def add(self, center, yaw, l, w, h, z_rel, kind, prob) -> None:
+        self.boxes.append([center[0], center[1], z_rel, l, w, h, yaw])
+        self.kinds.append(kind)
+        self.probs.append(prob)
+        self.refl.append(self.rng.uniform(*self.style.reflectivity))
+
+    def add_segment(self, a, b, w, h, z_rel, kind, prob) -> None:
+        """A box from ``a`` to ``b`` (its length and yaw), ``w`` wide."""
+        self.add(
+            (a + b) / 2,
+            float(np.arctan2(b[1] - a[1], b[0] - a[0])),
+            float(np.hypot(*(b - a))),
+            w,
+            h,
+            z_rel,
+            kind,
+            prob,
+        )
+
+    def side_point(self, i: int, side: float, offset_m: float) -> np.ndarray:
+        return self.xy[i] + side * self.normal[i] * offset_m
+
+    def clear(self, a, b, half_width_m: float) -> bool:
+        return _segment_clear(a, b, half_width_m, self.keepout_xy, self.keepout_radius_m)
+
+
+def _facades(w: _Parts, side: float) -> None:
+    """Runs of wall segments with gaps, stepping back from whatever stands in front (parked cars, people)."""
+    s, n, i = w.style, len(w.xy), int(w.rng.integers(0, 10))
+    while i < n:
+        length = w.rng.uniform(*s.facade_length_m)
+        j = min(n - 1, i + int(length / w.step))
+        if j - i >= 3 and w.rng.uniform() < s.facade_prob:
+            offset = w.rng.uniform(*s.facade_offset_m)
+            height = w.rng.uniform(*s.facade_height_m)
+            depth = 3.0
+            for _ in range(12):
+                a, b = w.side_point(i, side, offset + depth / 2), w.side_point(j, side, offset + depth / 2)
+                if w.clear(a, b, depth / 2):
+                    w.add_segment(a, b, depth, height, -0.5, KIND_SOLID, 1.0)
+                    break
+                offset += 1.5
+        i = j + int(w.rng.uniform(*s.facade_gap_m) / w.step) + 1
+
+
+def _street_clutter(w: _Parts, side: float) -> None:
+    """Hedges (porous) and fences / low walls (solid) at the street side, stepping back from actors."""
+    s, n, i = w.style, len(w.xy), int(w.rng.integers(0, 5))
+    while i < n and s.clutter_length_m[1] > 0:
+        j = min(n - 1, i + int(w.rng.uniform(*s.clutter_length_m) / w.step))
+        offset = w.rng.uniform(*s.clutter_offset_m)
+        porous = w.rng.uniform() < 0.5
+        for _ in range(4):
+            a, b = w.side_point(i, side, offset + 0.4), w.side_point(j, side, offset + 0.4)
+            if j - i >= 2 and w.clear(a, b, 0.4):
+                height = w.rng.uniform(*s.clutter_height_m)
+                prob = w.rng.uniform(0.5, 0.8) if porous else 1.0
+                w.add_segment(a, b, 0.8, height, -0.2, KIND_POROUS if porous else KIND_SOLID, prob)
+                break
+            offset += 1.0
+        i = j + int(w.rng.uniform(*s.clutter_gap_m) / w.step) + 1
+
+
+def _edge_strips(w: _Parts, side: float) -> None:
+    """The kerb (a low strip at the road edge) and, on highways, the barrier, in 10 m pieces."""
+    n = len(w.xy)
+    for offset_m, width_m, height_m in (
+        (w.style.kerb_offset_m, 0.3, 0.15),
+        (w.style.barrier_offset_m, 0.5, 0.9),
+    ):
+        if offset_m > 0:
+            for i in range(0, n - 10, 10):
+                a, b = w.side_point(i, side, offset_m), w.side_point(i + 10, side, offset_m)
+                w.add_segment(a, b, width_m, height_m, -0.1, KIND_SOLID, 1.0)
+
+
+def _trees(w: _Parts, side: float) -> None:
+    """A trunk and a porous canopy, behind the kerb."""
+    s, n, i = w.style, len(w.xy), int(w.rng.integers(0, 10))
+    while i < n:
+        if w.rng.uniform() < s.tree_prob:
+            off = (s.kerb_offset_m if s.kerb_offset_m > 0 else 12.0) + w.rng.uniform(0.8, 3.0)
+            c = w.side_point(i, side, off)
+            r = w.rng.uniform(1.5, 3.5)
+            if _clear_of(c, r, w.keepout_xy, w.keepout_radius_m):
+                w.add(c, float(w.heading[i]), 0.35, 0.35, w.rng.uniform(2.5, 4.0), -0.2, KIND_SOLID, 1.0)
+                yaw, h, z = (
+                    float(w.rng.uniform(-np.pi, np.pi)),
+                    w.rng.uniform(2.5, 6.0),
+                    w.rng.uniform(2.3, 3.5),
+                )
+                w.add(c, yaw, 2 * r, 2 * r, h, z, KIND_POROUS, w.rng.uniform(0.25, 0.6))
+        i += int(w.rng.uniform(*s.tree_spacing_m) / w.step)
+
+
+def _poles(w: _Parts, side: float) -> None:
+    """Lights and signs at the kerb (beyond the barrier on highways)."""
+    s, n, i = w.style, len(w.xy), int(w.rng.integers(0, 20))
+    while i < n:
+        off = (s.kerb_offset_m if s.kerb_offset_m > 0 else s.barrier_offset_m + 3.0) + w.rng.uniform(0.3, 1.0)
+        c = w.side_point(i, side, off)
+        if _clear_of(c, 0.3, w.keepout_xy, w.keepout_radius_m):
+            w.add(c, float(w.heading[i]), 0.25, 0.25, w.rng.uniform(4.0, 9.0), -0.2, KIND_SOLID, 1.0)
+        i += int(w.rng.uniform(*s.pole_spacing_m) / w.step)
+
+
+def _blocks(w: _Parts) -> None:
+    """Buildings on the land off the road: the outside of turns and the corners the frontages miss."""
+    s = w.style
+    lo, hi = w.xy.min(axis=0) - 60.0, w.xy.max(axis=0) + 60.0
+    for _ in range(w.rng.poisson(s.block_density_per_km2 * float(np.prod(hi - lo)) / 1e6)):
+        c = w.rng.uniform(lo, hi)
+        size = w.rng.uniform(*s.block_size_m, 2)
+        yaw = float(w.heading[int(np.argmin(np.hypot(*(w.xy - c).T)))])
+        if _rect_distances(w.xy, c, yaw, size).min() < s.block_clearance_m:
+            continue
+        if len(w.keepout_xy) == 0 or (_rect_distances(w.keepout_xy, c, yaw, size) > w.keepout_radius_m).all():
+            w.add(c, yaw, size[0], size[1], w.rng.uniform(*s.facade_height_m), -0.5, KIND_SOLID, 1.0)
+
+
+def _street_ends(w: _Parts) -> None:
+    """Where the street bends or ends: a frontage across the path beyond each end."""
+    n, ext = len(w.xy), int(w.style.extend_m / w.step)
+    for idx, sign in ((min(ext, n - 1), -1.0), (max(n - 1 - ext, 0), 1.0)):
+        c = w.xy[idx] + sign * w.tan[idx] * w.rng.uniform(*w.style.street_end_m)
+        if _clear_of(c, 30.0, w.keepout_xy, w.keepout_radius_m):
+            height = w.rng.uniform(*w.style.facade_height_m)
+            w.add(c, float(w.heading[idx]) + np.pi / 2, 80.0, 6.0, height, -0.5, KIND_SOLID, 1.0)
+
+
 def build_world(
     rng: np.random.Generator,
     path_xy: np.ndarray,
@@ -97,163 +246,23 @@ def build_world(
     keepout_radius_m: np.ndarray,
     city_ground: np.ndarray | None = None,
 ) -> StaticWorld:
-    """Roadside structure along ``path_xy`` (N, 2), avoiding discs (keepout_xy, keepout_radius_m)."""
-    step = 1.0
-    xy, tan = _resample_path(path_xy, step, style.extend_m)
+    """Roadside structure along ``path_xy`` (N, 2), avoiding discs (keepout_xy, keepout_radius_m):
+    per side of the road facades, street clutter, kerb / barrier, trees and poles; then blocks off the
+    road and frontages across the street's ends (this order fixes the generator's draws)."""
+    xy, tan = _resample_path(path_xy, 1.0, style.extend_m)
     normal = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
     heading = np.arctan2(tan[:, 1], tan[:, 0])
-    boxes, kinds, probs, refl = [], [], [], []
-
-    def add(center, yaw, l, w, h, z_rel, kind, prob):
-        boxes.append([center[0], center[1], z_rel, l, w, h, yaw])
-        kinds.append(kind)
-        probs.append(prob)
-        refl.append(rng.uniform(*style.reflectivity))
-
-    n = len(xy)
+    w = _Parts(rng, style, xy, tan, normal, heading, keepout_xy, keepout_radius_m)
     for side in (-1.0, 1.0):
-        # facades: runs of wall segments with gaps
-        i = int(rng.integers(0, 10))
-        while i < n:
-            length = rng.uniform(*style.facade_length_m)
-            j = min(n - 1, i + int(length / step))
-            if j - i >= 3 and rng.uniform() < style.facade_prob:
-                offset = rng.uniform(*style.facade_offset_m)
-                height = rng.uniform(*style.facade_height_m)
-                depth = 3.0
-                for _ in range(12):  # step back from whatever stands in front (parked cars, people)
-                    a = xy[i] + side * normal[i] * (offset + depth / 2)
-                    b = xy[j] + side * normal[j] * (offset + depth / 2)
-                    if _segment_clear(a, b, depth / 2, keepout_xy, keepout_radius_m):
-                        add(
-                            (a + b) / 2,
-                            float(np.arctan2(b[1] - a[1], b[0] - a[0])),
-                            float(np.hypot(*(b - a))),
-                            depth,
-                            height,
-                            -0.5,
-                            KIND_SOLID,
-                            1.0,
-                        )
-                        break
-                    offset += 1.5
-            i = j + int(rng.uniform(*style.facade_gap_m) / step) + 1
-        # street-side clutter: hedges (porous) and fences / low walls (solid), stepping back from actors
-        i = int(rng.integers(0, 5))
-        while i < n and style.clutter_length_m[1] > 0:
-            j = min(n - 1, i + int(rng.uniform(*style.clutter_length_m) / step))
-            offset = rng.uniform(*style.clutter_offset_m)
-            porous = rng.uniform() < 0.5
-            for _ in range(4):
-                a, b = xy[i] + side * normal[i] * (offset + 0.4), xy[j] + side * normal[j] * (offset + 0.4)
-                if j - i >= 2 and _segment_clear(a, b, 0.4, keepout_xy, keepout_radius_m):
-                    add(
-                        (a + b) / 2,
-                        float(np.arctan2(b[1] - a[1], b[0] - a[0])),
-                        float(np.hypot(*(b - a))),
-                        0.8,
-                        rng.uniform(*style.clutter_height_m),
-                        -0.2,
-                        KIND_POROUS if porous else KIND_SOLID,
-                        rng.uniform(0.5, 0.8) if porous else 1.0,
-                    )
-                    break
-                offset += 1.0
-            i = j + int(rng.uniform(*style.clutter_gap_m) / step) + 1
-        # kerb: a low continuous strip at the road edge
-        if style.kerb_offset_m > 0:
-            for i in range(0, n - 10, 10):
-                a, b = (
-                    xy[i] + side * normal[i] * style.kerb_offset_m,
-                    xy[i + 10] + side * normal[i + 10] * style.kerb_offset_m,
-                )
-                add(
-                    (a + b) / 2,
-                    float(np.arctan2(b[1] - a[1], b[0] - a[0])),
-                    float(np.hypot(*(b - a))),
-                    0.3,
-                    0.15,
-                    -0.1,
-                    KIND_SOLID,
-                    1.0,
-                )
-        if style.barrier_offset_m > 0:
-            for i in range(0, n - 10, 10):
-                off = style.barrier_offset_m
-                a, b = xy[i] + side * normal[i] * off, xy[i + 10] + side * normal[i + 10] * off
-                add(
-                    (a + b) / 2,
-                    float(np.arctan2(b[1] - a[1], b[0] - a[0])),
-                    float(np.hypot(*(b - a))),
-                    0.5,
-                    0.9,
-                    -0.1,
-                    KIND_SOLID,
-                    1.0,
-                )
-        # trees: trunk + porous canopy
-        i = int(rng.integers(0, 10))
-        while i < n:
-            if rng.uniform() < style.tree_prob:
-                off = (style.kerb_offset_m if style.kerb_offset_m > 0 else 12.0) + rng.uniform(0.8, 3.0)
-                c = xy[i] + side * normal[i] * off
-                r = rng.uniform(1.5, 3.5)
-                if _clear_of(c, r, keepout_xy, keepout_radius_m):
-                    add(c, float(heading[i]), 0.35, 0.35, rng.uniform(2.5, 4.0), -0.2, KIND_SOLID, 1.0)
-                    add(
-                        c,
-                        float(rng.uniform(-np.pi, np.pi)),
-                        2 * r,
-                        2 * r,
-                        rng.uniform(2.5, 6.0),
-                        rng.uniform(2.3, 3.5),
-                        KIND_POROUS,
-                        rng.uniform(0.25, 0.6),
-                    )
-            i += int(rng.uniform(*style.tree_spacing_m) / step)
-        # poles (lights, signs)
-        i = int(rng.integers(0, 20))
-        while i < n:
-            off = (
-                style.kerb_offset_m if style.kerb_offset_m > 0 else style.barrier_offset_m + 3.0
-            ) + rng.uniform(0.3, 1.0)
-            c = xy[i] + side * normal[i] * off
-            if _clear_of(c, 0.3, keepout_xy, keepout_radius_m):
-                add(c, float(heading[i]), 0.25, 0.25, rng.uniform(4.0, 9.0), -0.2, KIND_SOLID, 1.0)
-            i += int(rng.uniform(*style.pole_spacing_m) / step)
-    # buildings on the land off the road: fill the outside of turns and corners the frontages miss
-    lo, hi = xy.min(axis=0) - 60.0, xy.max(axis=0) + 60.0
-    n_blocks = rng.poisson(style.block_density_per_km2 * float(np.prod(hi - lo)) / 1e6)
-    for _ in range(n_blocks):
-        c = rng.uniform(lo, hi)
-        size = rng.uniform(*style.block_size_m, 2)
-        nearest = int(np.argmin(np.hypot(*(xy - c).T)))
-        yaw = float(heading[nearest])
-        if _rect_distances(xy, c, yaw, size).min() < style.block_clearance_m:
-            continue
-        if len(keepout_xy) == 0 or (_rect_distances(keepout_xy, c, yaw, size) > keepout_radius_m).all():
-            add(c, yaw, size[0], size[1], rng.uniform(*style.facade_height_m), -0.5, KIND_SOLID, 1.0)
-    # where the street bends or ends: a frontage across the path beyond each end
-    ext = int(style.extend_m / step)
-    for idx, sign in ((min(ext, n - 1), -1.0), (max(n - 1 - ext, 0), 1.0)):
-        c = xy[idx] + sign * tan[idx] * rng.uniform(*style.street_end_m)
-        if _clear_of(c, 30.0, keepout_xy, keepout_radius_m):
-            add(
-                c,
-                float(heading[idx]) + np.pi / 2,
-                80.0,
-                6.0,
-                rng.uniform(*style.facade_height_m),
-                -0.5,
-                KIND_SOLID,
-                1.0,
-            )
-    arr = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
+        for section in (_facades, _street_clutter, _edge_strips, _trees, _poles):
+            section(w, side)
+    _blocks(w)
+    _street_ends(w)
     return StaticWorld(
-        arr,
-        np.asarray(kinds, dtype=np.int64),
-        np.asarray(probs, dtype=np.float64),
-        np.asarray(refl),
+        np.asarray(w.boxes, dtype=np.float64).reshape(-1, 7),
+        np.asarray(w.kinds, dtype=np.int64),
+        np.asarray(w.probs, dtype=np.float64),
+        np.asarray(w.refl),
         city_ground,
     )
 
