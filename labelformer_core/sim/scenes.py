@@ -15,6 +15,7 @@ city frame by a random heading, on gently sloped ground. Vehicles keep their lan
 from __future__ import annotations
 
 import uuid
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -247,101 +248,128 @@ def _start(seed: int, stream: int, duration_s: float, v_range: tuple[float, floa
     return rng, t_s, v, ego_x, _Builder(rng, t_s)
 
 
-def urban_scenario(seed: int, duration_s: float = 15.0, log_id: str | None = None) -> Scenario:
-    rng, t_s, v, ego_x, b = _start(seed, 1, duration_s, (0.0, 13.0), stop_prob=0.3)
-    lanes = int(rng.integers(1, 3))
-    # ego lane centred on y = 0; same-direction lanes to the right, oncoming to the left
+@dataclass(frozen=True)
+class _UrbanStreet:
+    """The ego's street: ``lanes`` each way (the ego lane centred on y = 0, same-direction lanes to the
+    right, oncoming to the left), a parking lane at each kerb, and the x span the scene fills."""
 
-    def kerb_of(side: float) -> float:
-        return (lanes + 0.5 * side) * LANE_WIDTH_M + 2.8  # outer lane edge + a parking lane
+    lanes: int
+    span: tuple[float, float]
 
-    kerb = (kerb_of(-1.0) + kerb_of(1.0)) / 2
-    span = (-90.0, float(ego_x[-1]) + 110.0)
-    parked_share = rng.uniform(0.3, 0.8)  # how full the kerbside parking is
-    for side in (-1.0, 1.0):  # parking lanes: static vehicles, about half of all
-        x = span[0]
-        while x < span[1]:
+    def kerb_of(self, side: float) -> float:
+        return (self.lanes + 0.5 * side) * LANE_WIDTH_M + 2.8  # outer lane edge + a parking lane
+
+
+def _kerb_parking(rng: np.random.Generator, b: _Builder, street: _UrbanStreet, n_t: int) -> None:
+    """Both parking lanes, 30-80 % full of static vehicles (about half of all vehicles)."""
+    parked_share = rng.uniform(0.3, 0.8)
+    for side in (-1.0, 1.0):
+        x = street.span[0]
+        while x < street.span[1]:
             size = None
             if rng.uniform() < parked_share:
                 cat = b.category(_CAR_MIX)
                 size = sample_size(rng, b.sizes, cat)
-                y = side * (kerb_of(side) - 0.25 - size[1] / 2)
+                y = side * (street.kerb_of(side) - 0.25 - size[1] / 2)
                 yaw = (0.0 if side < 0 else np.pi) + rng.normal(0, 0.03)
-                b.add(cat, np.tile([x + size[0] / 2, y], (len(t_s), 1)), yaw, size)
+                b.add(cat, np.tile([x + size[0] / 2, y], (n_t, 1)), yaw, size)
             x += (size[0] if size is not None else 5.0) + rng.uniform(0.8, 4.0)
-    for _ in range(int(rng.integers(0, 4))):  # parking lots and driveways behind the kerb
+
+
+def _lots_and_driveways(rng: np.random.Generator, b: _Builder, street: _UrbanStreet) -> None:
+    """Up to three parking lots (70 %) or rows of driveways behind the kerb."""
+    span = street.span
+    for _ in range(int(rng.integers(0, 4))):
         side = float(rng.choice([-1.0, 1.0]))
         start = rng.uniform(span[0], span[1] - 20.0)
         x_lot = (start, min(span[1], start + rng.uniform(20.0, 70.0)))
         if rng.uniform() < 0.7:
-            _parking_lot(b, side, kerb_of(side) + rng.uniform(2.0, 6.0), x_lot, _CAR_MIX)
+            _parking_lot(b, side, street.kerb_of(side) + rng.uniform(2.0, 6.0), x_lot, _CAR_MIX)
         else:
-            _driveways(b, side, kerb_of(side) + rng.uniform(1.0, 3.0), x_lot, _CAR_MIX)
-    for lane in range(lanes):
-        for direction in (1.0, -1.0):
-            if direction > 0 and lane == 0:
-                continue  # the ego's lane
-            y = (lane + 1) * LANE_WIDTH_M if direction < 0 else -lane * LANE_WIDTH_M
-            b.lane_flow(
-                y, direction, rng.uniform(3.0, 13.0), (span[0] - 60, span[1] + 60), _CAR_MIX, gap=(8.0, 45.0)
-            )
-    x_cross = span[0] + rng.uniform(20, 60)
-    crossings = []
-    while x_cross < span[1]:  # intersections: crossing traffic, crossing pedestrians
+            _driveways(b, side, street.kerb_of(side) + rng.uniform(1.0, 3.0), x_lot, _CAR_MIX)
+
+
+def _intersections(
+    rng: np.random.Generator, b: _Builder, street: _UrbanStreet, t_s: np.ndarray
+) -> list[float]:
+    """Cross streets every 70-140 m with crossing traffic and pedestrians; returns their x."""
+    span, x_cross, crossings = street.span, street.span[0] + rng.uniform(20, 60), []
+    while x_cross < span[1]:
         crossings.append(x_cross)
         for direction in (1.0, -1.0):
             speed = rng.uniform(3.0, 11.0)
-            x0 = -direction * (kerb_of(-direction) + 30 + rng.uniform(0, 50))
+            x0 = -direction * (street.kerb_of(-direction) + 30 + rng.uniform(0, 50))
             if rng.uniform() < 0.45:
                 cat = b.category(_CAR_MIX)
                 ys = x0 + direction * speed * t_s
                 b.add(cat, np.c_[np.full_like(ys, x_cross + direction * 1.8), ys], direction * np.pi / 2)
         for _ in range(int(rng.integers(0, 4))):
             direction = rng.choice([-1.0, 1.0])
-            ys = (
-                -direction * rng.uniform(kerb_of(-direction), kerb_of(-direction) + 15)
-                + direction * rng.uniform(1.0, 1.6) * t_s
-            )
-            b.add(
-                "PEDESTRIAN",
-                np.c_[np.full_like(ys, x_cross + rng.uniform(-6, 6) + 9), ys],
-                direction * np.pi / 2,
-            )
+            kerb = street.kerb_of(-direction)
+            ys = -direction * rng.uniform(kerb, kerb + 15) + direction * rng.uniform(1.0, 1.6) * t_s
+            x = x_cross + rng.uniform(-6, 6) + 9
+            b.add("PEDESTRIAN", np.c_[np.full_like(ys, x), ys], direction * np.pi / 2)
         x_cross += rng.uniform(70, 140)
-    for _ in range(int(rng.integers(6, 20))):  # sidewalk pedestrians
+    return crossings
+
+
+def _street_life(rng: np.random.Generator, b: _Builder, street: _UrbanStreet, t_s: np.ndarray) -> None:
+    """Sidewalk pedestrians, cyclists at the right edge of the outer lane, bollards and signs."""
+    span = street.span
+    for _ in range(int(rng.integers(6, 20))):
         side, direction = rng.choice([-1.0, 1.0]), rng.choice([-1.0, 1.0])
         xs = rng.uniform(*span) + direction * rng.uniform(0.9, 1.6) * t_s
-        y = side * (kerb_of(side) + rng.uniform(0.8, 3.5))
+        y = side * (street.kerb_of(side) + rng.uniform(0.8, 3.5))
         b.add("PEDESTRIAN", np.c_[xs, np.full_like(xs, y)], 0.0 if direction > 0 else np.pi)
-    for _ in range(int(rng.integers(0, 4))):  # cyclists at the right edge of the outer lane
+    for _ in range(int(rng.integers(0, 4))):
         xs = rng.uniform(*span) + rng.uniform(3.0, 6.0) * t_s
-        b.add("BICYCLE", np.c_[xs, np.full_like(xs, -(lanes - 0.5) * LANE_WIDTH_M - 1.2)], 0.0)
-    for _ in range(int(rng.integers(4, 16))):  # bollards and signs: static occluders on the kerb
+        b.add("BICYCLE", np.c_[xs, np.full_like(xs, -(street.lanes - 0.5) * LANE_WIDTH_M - 1.2)], 0.0)
+    for _ in range(int(rng.integers(4, 16))):  # static occluders on the kerb
         side = rng.choice([-1.0, 1.0])
-        xy = np.tile([rng.uniform(*span), side * (kerb_of(side) + rng.uniform(0.2, 0.6))], (len(t_s), 1))
+        xy = np.tile(
+            [rng.uniform(*span), side * (street.kerb_of(side) + rng.uniform(0.2, 0.6))], (len(t_s), 1)
+        )
         b.add(str(rng.choice(["BOLLARD", "SIGN"])), xy, 0.0)
+
+
+def urban_scenario(seed: int, duration_s: float = 15.0, log_id: str | None = None) -> Scenario:
+    """A city street (this order of sections fixes the generator's draws): kerb parking, lots and
+    driveways, lane traffic both ways, intersections, street life, and in about half the scenes the
+    ego turning into a cross street that carries traffic both ways."""
+    rng, t_s, v, ego_x, b = _start(seed, 1, duration_s, (0.0, 13.0), stop_prob=0.3)
+    street = _UrbanStreet(int(rng.integers(1, 3)), (-90.0, float(ego_x[-1]) + 110.0))
+    kerb = (street.kerb_of(-1.0) + street.kerb_of(1.0)) / 2
+    _kerb_parking(rng, b, street, len(t_s))
+    _lots_and_driveways(rng, b, street)
+    for lane in range(street.lanes):
+        for direction in (1.0, -1.0):
+            if direction > 0 and lane == 0:
+                continue  # the ego's lane
+            y = (lane + 1) * LANE_WIDTH_M if direction < 0 else -lane * LANE_WIDTH_M
+            flow_x = (street.span[0] - 60, street.span[1] + 60)
+            b.lane_flow(y, direction, rng.uniform(3.0, 13.0), flow_x, _CAR_MIX, gap=(8.0, 45.0))
+    crossings = _intersections(rng, b, street, t_s)
+    _street_life(rng, b, street, t_s)
     style = URBAN_STYLE.__class__(**{**URBAN_STYLE.__dict__, "kerb_offset_m": kerb})
     ego_xy, ego_yaw = np.c_[ego_x, np.zeros_like(ego_x)], np.zeros_like(ego_x)
     turns = [x for x in crossings if 15.0 < x < 0.8 * ego_x[-1]]
-    if turns and rng.uniform() < 0.5:  # turn into a cross street, which then carries traffic both ways
+    if turns and rng.uniform() < 0.5:
         x_turn, side = float(rng.choice(turns)), float(rng.choice([-1.0, 1.0]))
-        ego_xy, ego_yaw = _turning_path(
-            v, t_s, x_turn, side, rng.uniform(10.0, 14.0) if side > 0 else rng.uniform(6.0, 9.0)
-        )
+        radius_m = rng.uniform(10.0, 14.0) if side > 0 else rng.uniform(6.0, 9.0)
+        ego_xy, ego_yaw = _turning_path(v, t_s, x_turn, side, radius_m)
         for direction in (1.0, -1.0):
-            b.lane_flow(x_turn + direction * 1.8, direction, rng.uniform(3.0, 11.0), (-150.0, 150.0), _CAR_MIX,
-                        gap=(8.0, 45.0), along_y=True)  # fmt: skip
-    return _finish(
-        rng,
-        seed,
-        log_id or f"urban-{seed:06d}",
-        t_s,
-        ego_xy,
-        ego_yaw,
-        b,
-        style,
-        315_000_000_000_000_000 + (seed % 1_000_000) * 10**11,
-    )
+            speed = rng.uniform(3.0, 11.0)
+            b.lane_flow(
+                x_turn + direction * 1.8,
+                direction,
+                speed,
+                (-150.0, 150.0),
+                _CAR_MIX,
+                gap=(8.0, 45.0),
+                along_y=True,
+            )
+    start_ns = 315_000_000_000_000_000 + (seed % 1_000_000) * 10**11
+    return _finish(rng, seed, log_id or f"urban-{seed:06d}", t_s, ego_xy, ego_yaw, b, style, start_ns)
 
 
 def highway_scenario(seed: int, duration_s: float = 15.0, log_id: str | None = None) -> Scenario:
