@@ -109,9 +109,8 @@ def run_train_detector(cfg: TrainDetectorConfig) -> Path:
     for auto in cfg.auto_labelled:
         raw, labels = absolute_url(auto.logs), absolute_url(auto.labels)
         have = set(list_logs(raw))
-        labelled = [
-            log_id for log_id in labelled_logs(labels).logs if log_id in have
-        ]  # the manifest's ok logs
+        ok_logs = labelled_logs(labels).logs  # the manifest's ok logs
+        labelled = [log_id for log_id in ok_logs if log_id in have]
         if not labelled:
             raise ValueError(f"no auto-labelled logs of {auto.logs} in {auto.labels}")
         logs += [TrainLog(raw, log_id, labels) for log_id in labelled]
