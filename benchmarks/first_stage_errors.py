@@ -1,0 +1,100 @@
+"""Where a first stage's track mean IoU goes: per detection and per track, against the ground truth.
+
+    python benchmarks/first_stage_errors.py LABELS TRUTH [--frame-step 3] [--min-points 20]
+
+LABELS: auto-labels (``labelformer first-stage`` or ``benchmarks/generalization.py``'s
+``<work>/<column>-labels``); TRUTH: the labelled logs they were made from. Prints
+- per detection (every ``--frame-step``-th sweep; ground-truth vehicles with >= ``--min-points``
+  points, each label box matched to its best BEV-IoU vehicle at >= 0.3): the heading axis error
+  percentiles (deg, modulo 180: BEV IoU does not see a flip) and the median BEV IoU;
+- per label track associated with a vehicle (supp. C, as ``labelformer evaluate``): the number of
+  tracks and their mean IoU by track length (every track weighs the same in the mean).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from labelformer_core.evaluation.metrics import track_iou
+from labelformer_core.geometry.iou import bev_iou_matrix
+from labelformer_core.io.av2 import AV2Log, list_logs
+from labelformer_core.io.schemas import VEHICLE_CATEGORIES
+from labelformer_core.tracking.association import GroundTruthFrames, associate
+
+BEV = [0, 1, 3, 4, 6]
+LENGTH_BINS = ((1, 5), (6, 20), (21, 50), (51, 100), (101, 10**6))
+
+
+def detection_errors(labels: AV2Log, truth: AV2Log, frame_step: int, min_points: int) -> tuple[list, list]:
+    """(heading axis errors in deg, best BEV IoUs) of the matched label boxes."""
+    lab, gt = labels.annotations(), truth.annotations()
+    errors, ious = [], []
+    for ts in np.unique(lab.timestamp_ns)[::frame_step]:
+        boxes = lab.at(int(ts)).ego_boxes
+        at = gt.at(int(ts))
+        vehicles = at.ego_boxes[
+            np.isin(at.category, VEHICLE_CATEGORIES) & (at.num_interior_pts >= min_points)
+        ]
+        if not len(boxes) or not len(vehicles):
+            continue
+        iou = bev_iou_matrix(boxes[:, BEV], vehicles[:, BEV])
+        best, matched = iou.argmax(axis=1), iou.max(axis=1) >= 0.3
+        d = boxes[matched, 6] - vehicles[best[matched], 6]
+        errors += list(np.degrees(np.abs((d + np.pi / 2) % np.pi - np.pi / 2)))
+        ious += list(iou.max(axis=1)[matched])
+    return errors, ious
+
+
+def track_scores(labels: AV2Log, truth: AV2Log) -> list[tuple[int, float]]:
+    """(frames, S_k) of every label track associated with a ground-truth vehicle."""
+    gt = truth.annotations()
+    keep = np.isin(gt.category, VEHICLE_CATEGORIES)
+    frames = GroundTruthFrames(gt.timestamp_ns[keep], gt.track_uuid[keep].astype(str), gt.ego_boxes[keep])
+    lab = labels.annotations()
+    uuids = lab.track_uuid.astype(str)
+    out = []
+    for u in np.unique(uuids):
+        rows = np.flatnonzero(uuids == u)
+        ts, boxes = lab.timestamp_ns[rows], lab.ego_boxes[rows]
+        matched = associate(ts, boxes, frames).gt_uuid
+        if matched is not None:
+            out.append((len(rows), track_iou(boxes, frames.trajectory(matched, ts))))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("labels")
+    parser.add_argument("truth")
+    parser.add_argument("--frame-step", type=int, default=3)
+    parser.add_argument("--min-points", type=int, default=20)
+    args = parser.parse_args()
+    errors, ious, tracks = [], [], []
+    for log_id in list_logs(args.labels):
+        labels, truth = AV2Log.open(args.labels, log_id), AV2Log.open(args.truth, log_id)
+        e, i = detection_errors(labels, truth, args.frame_step, args.min_points)
+        errors, ious, tracks = errors + e, ious + i, tracks + track_scores(labels, truth)
+    e = np.asarray(errors)
+    pct = ", ".join(
+        f"{q}th {v:.1f}" for q, v in zip((25, 50, 75, 90, 95), np.percentile(e, [25, 50, 75, 90, 95]))
+    )
+    print(
+        f"per detection ({len(e)} matched): heading axis error deg {pct}; > 20 deg {100 * (e > 20).mean():.1f} %"
+    )
+    print(f"  median BEV IoU {np.median(ious):.3f}")
+    n = np.array([t[0] for t in tracks])
+    s = np.array([t[1] for t in tracks])
+    print(f"per track ({len(s)} associated): mean IoU {100 * s.mean():.1f}")
+    print("| frames | tracks | mean IoU (%) | share of the tracks |\n|---|---|---|---|")
+    for lo, hi in LENGTH_BINS:
+        m = (n >= lo) & (n <= hi)
+        if m.any():
+            print(
+                f"| {lo}-{hi if hi < 10**6 else ''} | {m.sum()} | {100 * s[m].mean():.1f} | {m.sum() / len(s):.2f} |"
+            )
+
+
+if __name__ == "__main__":
+    main()
