@@ -122,7 +122,7 @@ def _run_row(cfg: StudyAblationsConfig, name: str, row: AblationRow) -> dict:
     checkpoint = row_dir / "refiner.pt"
     run_train_refiner(
         TrainRefinerConfig(
-            data=cfg.train_data,
+            train_data=cfg.train_data,
             model=cfg.model,
             ablation=row.ablation,
             output=str(checkpoint),

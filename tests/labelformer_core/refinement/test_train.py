@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from labelformer_core.assets import shipped_models_dir
 from labelformer_core.refinement.auto4d import Auto4D, Auto4DConfig
 from labelformer_core.refinement.labelformer import LabelFormer
 from labelformer_core.refinement.threedal import ThreeDAL, ThreeDALConfig
@@ -118,7 +119,7 @@ def test_refiner_choice_none_keeps_the_first_stage_and_a_wrong_method_is_an_erro
     assert isinstance(RefinerChoice(method="auto4d", checkpoint=str(tmp_path / "a.pt")).load("urban"), Auto4D)
     with pytest.raises(ValueError, match="holds method auto4d, not the chosen 3dal"):
         RefinerChoice(method="3dal", checkpoint=str(tmp_path / "a.pt")).load("urban")
-    assert RefinerChoice(method="3dal").path("highway") == "models/3dal_highway.pt"
+    assert RefinerChoice(method="3dal").path("highway") == str(shipped_models_dir() / "3dal_highway.pt")
     with pytest.raises(ValueError, match="unknown refiner method"):
         RefinerChoice(method="auto5d")
 
