@@ -80,21 +80,17 @@ def _train_loop(config: dict) -> None:
     logs = config["logs"][ctx.get_world_rank() :: ctx.get_world_size()]
     state = resume_state()
     model = PointPillars(config_from_dict(config["detector"]))
-    if state is None and config["init_from"]:  # a resumed run has its own weights
-        model.load_state_dict(initial_weights(config["init_from"], config["detector"]))
+    if state is None and config["init_from"]:  # a resumed run has its own; config["detector"] is theirs
+        model.load_state_dict(read_checkpoint(config["init_from"], "detector")["model"])
     model = prepare(model)
     model.train()
     train_detector(model, logs, config["train"], worker_report, state)
 
 
-def initial_weights(path: str, detector: dict) -> dict:
-    """The weights of the exported detector at ``path``, which must have the ``detector`` config."""
-    state = read_checkpoint(path, "detector")
-    have = config_to_dict(config_from_dict(state["config"]))
-    if have != detector:
-        diff = {k: (have.get(k), v) for k, v in detector.items() if have.get(k) != v}
+def _require_same_config(path: str, have: dict, want: dict) -> None:
+    if have != want:
+        diff = {k: (have.get(k), v) for k, v in want.items() if have.get(k) != v}
         raise ValueError(f"detector.checkpoint={path} is another detector config (theirs, ours): {diff}")
-    return state["model"]
 
 
 def run_train_detector(cfg: TrainDetectorConfig) -> Path:
@@ -120,7 +116,7 @@ def run_train_detector(cfg: TrainDetectorConfig) -> Path:
     if init_from:  # the checkpoint's own config, which an explicit detector.config must match
         detector = config_to_dict(config_from_dict(read_checkpoint(init_from, "detector")["config"]))
         if cfg.detector.config is not None:
-            initial_weights(init_from, config_to_dict(detector_config(cfg.detector.config)))
+            _require_same_config(init_from, detector, config_to_dict(detector_config(cfg.detector.config)))
     else:
         detector = config_to_dict(detector_config(cfg.detector.preset))
     init_ray(cfg.ray)
