@@ -8,7 +8,8 @@ LABELS: auto-labels (``labelformer first-stage`` or ``benchmarks/generalization.
   points, each label box matched to its best BEV-IoU vehicle at >= 0.3): the heading axis error
   percentiles (deg, modulo 180: BEV IoU does not see a flip) and the median BEV IoU;
 - per label track associated with a vehicle (supp. C, as ``labelformer evaluate``): the number of
-  tracks and their mean IoU by track length (every track weighs the same in the mean).
+  tracks and their mean IoU by track length (every track weighs the same in the mean), and the
+  label tracks per tracked vehicle (an object cut into fragments counts each).
 """
 
 from __future__ import annotations
@@ -47,8 +48,8 @@ def detection_errors(labels: AV2Log, truth: AV2Log, frame_step: int, min_points:
     return errors, ious
 
 
-def track_scores(labels: AV2Log, truth: AV2Log) -> list[tuple[int, float]]:
-    """(frames, S_k) of every label track associated with a ground-truth vehicle."""
+def track_scores(labels: AV2Log, truth: AV2Log) -> list[tuple[str, int, float]]:
+    """(ground-truth uuid, frames, S_k) of every label track associated with a ground-truth vehicle."""
     gt = truth.annotations()
     keep = np.isin(gt.category, VEHICLE_CATEGORIES)
     frames = GroundTruthFrames(gt.timestamp_ns[keep], gt.track_uuid[keep].astype(str), gt.ego_boxes[keep])
@@ -60,7 +61,7 @@ def track_scores(labels: AV2Log, truth: AV2Log) -> list[tuple[int, float]]:
         ts, boxes = lab.timestamp_ns[rows], lab.ego_boxes[rows]
         matched = associate(ts, boxes, frames).gt_uuid
         if matched is not None:
-            out.append((len(rows), track_iou(boxes, frames.trajectory(matched, ts))))
+            out.append((f"{labels.log_id}/{matched}", len(rows), track_iou(boxes, frames.trajectory(matched, ts))))
     return out
 
 
@@ -84,9 +85,14 @@ def main() -> None:
         f"per detection ({len(e)} matched): heading axis error deg {pct}; > 20 deg {100 * (e > 20).mean():.1f} %"
     )
     print(f"  median BEV IoU {np.median(ious):.3f}")
-    n = np.array([t[0] for t in tracks])
-    s = np.array([t[1] for t in tracks])
+    n = np.array([t[1] for t in tracks])
+    s = np.array([t[2] for t in tracks])
+    _, per_vehicle = np.unique([t[0] for t in tracks], return_counts=True)
     print(f"per track ({len(s)} associated): mean IoU {100 * s.mean():.1f}")
+    print(
+        f"  {len(per_vehicle)} vehicles tracked, {per_vehicle.mean():.2f} label tracks per vehicle, "
+        f"{(per_vehicle > 1).mean():.2f} of them in more than one"
+    )
     print("| frames | tracks | mean IoU (%) | share of the tracks |\n|---|---|---|---|")
     for lo, hi in LENGTH_BINS:
         m = (n >= lo) & (n <= hi)

@@ -20,18 +20,25 @@ Per frame t, in the city frame (so ego motion does not look like object motion):
 Frames a track coasted through after its last detection (step 5 until it ended) are trimmed from
 the returned track: they carry no observation. Coasted frames between detections are kept and
 marked ``observed = False``. A finished track that travels 3 m or more heads along its travel.
+
+``track_objects`` runs this online pass, then the offline passes of ``tracking/offline.py``
+(fragments stitched, nested tracks and tracks with few observed frames dropped).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from labelformer_core.geometry.boxes import check_boxes
 from labelformer_core.geometry.nms import rotated_nms
 from labelformer_core.geometry.rotation import wrap_angle
+from labelformer_core.tracking.offline import StitchConfig, filter_tracks, stitch_fragments, suppress_nested
+from labelformer_core.tracking.track import Track, along, orient_track
+
+__all__ = ["FrameDetections", "Track", "TrackerConfig", "along", "orient_track", "track_objects"]
 
 _BEV = [0, 1, 3, 4, 6]
 
@@ -44,6 +51,14 @@ class TrackerConfig:
     match_distance_m: float = 5.0
     decay: float = 0.9  # both the score decay of a coasting tracklet and the base of w
     min_score: float = 0.1
+    # the offline passes over the online tracks (``tracking/offline.py``), in this order
+    stitch: StitchConfig = field(default_factory=StitchConfig)
+    min_observed_frames: int = 1
+    nested_overlap: float = 0.3
+
+    def __post_init__(self) -> None:
+        if self.min_observed_frames < 1:
+            raise ValueError(f"tracker.min_observed_frames must be >= 1, got {self.min_observed_frames}")
 
 
 @dataclass(frozen=True)
@@ -64,22 +79,6 @@ class FrameDetections:
                 f"detections: {len(s)} scores for {len(self.city_boxes)} boxes, all must be finite"
             )
         object.__setattr__(self, "scores", s)
-
-
-@dataclass(frozen=True)
-class Track:
-    """One tracked object: M consecutive frames."""
-
-    track_id: int
-    frame_index: np.ndarray  # (M,) indices into the input frames
-    timestamps_ns: np.ndarray  # (M,)
-    city_boxes: np.ndarray  # (M, 7)
-    track_scores: np.ndarray  # (M,) tracklet confidence after each frame's update
-    detection_scores: np.ndarray  # (M,) the matched detection's score, NaN where coasted
-    observed: np.ndarray  # (M,) bool
-
-    def __len__(self) -> int:
-        return len(self.frame_index)
 
 
 class _Tracklet:
@@ -106,7 +105,15 @@ class _Tracklet:
 
 
 def track_objects(frames: Sequence[FrameDetections], cfg: TrackerConfig = TrackerConfig()) -> list[Track]:
-    """Run the tracker over consecutive frames; returns tracks sorted by id (order of birth)."""
+    """The online tracker over consecutive frames, then the offline passes (fragments stitched, short
+    tracks filtered); returns tracks sorted by id (order of birth)."""
+    stamps = np.array([f.timestamp_ns for f in frames], dtype=np.int64)
+    tracks = stitch_fragments(online_tracks(frames, cfg), stamps, cfg.stitch)
+    return filter_tracks(suppress_nested(tracks, cfg.nested_overlap), cfg.min_observed_frames)
+
+
+def online_tracks(frames: Sequence[FrameDetections], cfg: TrackerConfig = TrackerConfig()) -> list[Track]:
+    """The supp. B tracker (module docstring) over consecutive frames; tracks sorted by id."""
     live: list[_Tracklet] = []
     done: list[_Tracklet] = []
     next_id = 0
@@ -170,29 +177,6 @@ def _greedy_match(dist: np.ndarray, gate_m: float) -> np.ndarray:
             match[j] = l
             used_t[j] = used_d[l] = True
     return match
-
-
-def along(box: np.ndarray, yaw_rad: float) -> np.ndarray:
-    """``box`` turned by pi if its heading is more than 90 deg from ``yaw_rad`` (the same footprint:
-    a detector's heading is surest about the axis, least about which end is the front)."""
-    out = box.copy()
-    if abs(wrap_angle(out[6] - yaw_rad)) > np.pi / 2:
-        out[6] = wrap_angle(out[6] + np.pi)
-    return out
-
-
-def orient_track(city_boxes: np.ndarray, min_travel_m: float = 3.0) -> np.ndarray:
-    """(M, 7) boxes of one track, their headings already consistent (``along``) -> all turned by pi
-    when the track travels ``min_travel_m`` or more against its heading; a static track keeps the
-    heading of its first box."""
-    travel = city_boxes[-1, :2] - city_boxes[0, :2]
-    if np.hypot(*travel) < min_travel_m:
-        return city_boxes
-    if np.mean(np.cos(city_boxes[:, 6] - np.arctan2(travel[1], travel[0]))) >= 0:
-        return city_boxes
-    out = city_boxes.copy()
-    out[:, 6] = wrap_angle(out[:, 6] + np.pi)
-    return out
 
 
 def _finish(trk: _Tracklet, frames: Sequence[FrameDetections]) -> Track:

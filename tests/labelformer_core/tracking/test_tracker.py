@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from labelformer_core.geometry.nms import rotated_nms
-from labelformer_core.tracking import FrameDetections, TrackerConfig, track_objects
+from labelformer_core.tracking import FrameDetections, TrackerConfig
+from labelformer_core.tracking.tracker import online_tracks
 
 
 def box(x, y=0.0, yaw=0.0, l=4.0, w=2.0):
@@ -28,28 +29,28 @@ def test_rotated_nms_by_hand():
 
 
 def test_detections_are_nms_filtered_then_score_filtered():
-    tracks = track_objects(frames([(box(0), 0.9), (box(0.5), 0.8), (box(20), 0.2), (box(40), 0.5)]))
+    tracks = online_tracks(frames([(box(0), 0.9), (box(0.5), 0.8), (box(20), 0.2), (box(40), 0.5)]))
     assert [t.city_boxes[0, 0] for t in tracks] == [0.0, 40.0]  # the overlapping 0.8 and the 0.2 are gone
 
 
 def test_constant_velocity_prediction_and_5m_gate():
     # moving +1 m per frame: the prediction for frame 2 is x = 2, so x = 6.9 (4.9 m away) still matches
-    tracks = track_objects(frames([(box(0), 0.9)], [(box(1), 0.9)], [(box(6.9), 0.9)]))
+    tracks = online_tracks(frames([(box(0), 0.9)], [(box(1), 0.9)], [(box(6.9), 0.9)]))
     assert len(tracks) == 1 and len(tracks[0]) == 3
     # 5.1 m from the prediction: no match, a new track starts (the old one coasts)
-    tracks = track_objects(frames([(box(0), 0.9)], [(box(1), 0.9)], [(box(7.1), 0.9)]))
+    tracks = online_tracks(frames([(box(0), 0.9)], [(box(1), 0.9)], [(box(7.1), 0.9)]))
     assert len(tracks) == 2 and tracks[1].frame_index.tolist() == [2]
 
 
 def test_first_prediction_is_the_last_position():
     # a single past frame: predicted at x = 0, so x = 4.9 matches and x = 5.1 would not
-    assert len(track_objects(frames([(box(0), 0.9)], [(box(4.9), 0.9)]))) == 1
-    assert len(track_objects(frames([(box(0), 0.9)], [(box(5.1), 0.9)]))) == 2
+    assert len(online_tracks(frames([(box(0), 0.9)], [(box(4.9), 0.9)]))) == 1
+    assert len(online_tracks(frames([(box(0), 0.9)], [(box(5.1), 0.9)]))) == 2
 
 
 def test_greedy_matching_takes_the_nearest_pair_first():
     # tracklets at x = 0 and x = 3; one detection at x = 2.5 goes to the tracklet 0.5 m away
-    tracks = track_objects(
+    tracks = online_tracks(
         frames([(box(0, yaw=np.pi / 2), 0.9), (box(3, yaw=np.pi / 2), 0.8)], [(box(2.5, yaw=np.pi / 2), 0.9)])
     )
     by_start = {t.city_boxes[0, 0]: t for t in tracks}
@@ -58,7 +59,7 @@ def test_greedy_matching_takes_the_nearest_pair_first():
 
 
 def test_score_update_rule_by_hand():
-    tracks = track_objects(frames([(box(0), 0.8)], [(box(1), 0.6)], [(box(2), 0.7)]))
+    tracks = online_tracks(frames([(box(0), 0.8)], [(box(1), 0.6)], [(box(2), 0.7)]))
     s = tracks[0].track_scores
     c1 = 0.8
     c2 = (0.9 * c1 + 1) / (0.9 + 1)
@@ -68,7 +69,7 @@ def test_score_update_rule_by_hand():
 
 
 def test_unmatched_tracklets_are_extrapolated_with_decayed_score():
-    tracks = track_objects(
+    tracks = online_tracks(
         frames([(box(0, yaw=0.0), 0.9)], [(box(1, yaw=0.1), 0.9)], [], [(box(3, yaw=0.3), 0.9)])
     )
     (t,) = tracks
@@ -82,9 +83,9 @@ def test_unmatched_tracklets_are_extrapolated_with_decayed_score():
 def test_termination_below_min_score_and_trailing_coast_trimmed():
     # 0.8 * 0.9^k < 0.1 first at k = 20 missed frames: a detection after 19 misses still continues the track
     seq = [[(box(0), 0.8)]] + [[] for _ in range(19)] + [[(box(0), 0.8)]]
-    assert len(track_objects(frames(*seq))) == 1
+    assert len(online_tracks(frames(*seq))) == 1
     seq = [[(box(0), 0.8)]] + [[] for _ in range(20)] + [[(box(0), 0.8)]]
-    tracks = track_objects(frames(*seq))
+    tracks = online_tracks(frames(*seq))
     assert len(tracks) == 2 and len(tracks[0]) == 1  # coasting frames after the last detection trimmed
 
 
@@ -94,17 +95,17 @@ def test_nms_across_tracklets_ends_the_weaker():
     # extrapolated path (y = -3): it must start a new track, not revive B.
     a = [(box(0, 0.0), 0.9)]
     seq = [a + [(box(0, 6.0), 0.5)], a + [(box(0, 3.0), 0.5)], a, a + [(box(0, -3.0), 0.5)]]
-    tracks = track_objects(frames(*seq))
+    tracks = online_tracks(frames(*seq))
     assert [t.frame_index.tolist() for t in tracks] == [[0, 1, 2, 3], [0, 1], [3]]
     # without the cross-tracklet NMS, B coasts through frame 2 and takes the frame-3 detection
-    tracks = track_objects(frames(*seq), TrackerConfig(tracklet_nms_iou=1.0))
+    tracks = online_tracks(frames(*seq), TrackerConfig(tracklet_nms_iou=1.0))
     assert [t.frame_index.tolist() for t in tracks] == [[0, 1, 2, 3], [0, 1, 2, 3]]
     assert tracks[1].observed.tolist() == [True, True, False, True]
 
 
 def test_zero_detections_and_one_frame():
-    assert track_objects(frames([], [], [])) == []
-    (t,) = track_objects(frames([(box(5), 0.9)]))
+    assert online_tracks(frames([], [], [])) == []
+    (t,) = online_tracks(frames([(box(5), 0.9)]))
     assert t.frame_index.tolist() == [0] and t.timestamps_ns.tolist() == [0]
 
 
@@ -122,7 +123,7 @@ def test_headings_are_made_consistent_and_point_along_the_travel(flips):
         )
         for i, f in enumerate(flips)
     ]
-    (track,) = track_objects(frames, TrackerConfig())
+    (track,) = online_tracks(frames, TrackerConfig())
     np.testing.assert_allclose(track.city_boxes[:, 6], 0.0, atol=1e-12)
 
 
@@ -136,5 +137,5 @@ def test_a_static_track_keeps_its_first_heading():
         )
         for i, f in enumerate(flips)
     ]
-    (track,) = track_objects(frames, TrackerConfig())
+    (track,) = online_tracks(frames, TrackerConfig())
     np.testing.assert_allclose(np.cos(track.city_boxes[:, 6] - (-np.pi / 2)), 1.0, atol=1e-12)

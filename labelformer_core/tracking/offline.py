@@ -1,0 +1,203 @@
+"""Offline passes over the online tracker's output (beyond the paper's supp. B): whole-object tracks.
+
+An online tracker cuts one object into fragments: a missed detection or a noisy one throws the
+constant-velocity prediction past the 5 m gate, a new tracklet is born next to the coasting one, and
+the tracklet NMS later ends the older. Offline the whole log is known, so:
+
+1. ``stitch_fragments`` joins fragment pairs (A, B), B starting at most ``max_gap_frames``
+   after A's last frame (or up to ``max_overlap_frames`` before it), when A's centre
+   extrapolated forward to B's first observed frame and B's centre extrapolated backward to A's last
+   observed frame both land near the other's box: constant-velocity least-squares fits over at most
+   ``fit_frames`` observed frames at each end (or, where it misses less, a static object: the two
+   ends' mean centres), mean of the two misses <= ``gate_m`` + ``gate_per_frame_m`` per frame
+   between them. Where both fragments observed the same frame, their centres must agree within
+   ``gate_m`` (two objects side by side are not one). Pairs by miss over gate, then gap, each end
+   used once; chains merge. In a merged track every frame takes its observed box (of two: the
+   higher detection score), the frames between fragments are interpolated (``observed = False``),
+   the headings are made consistent and point along the travel again.
+2. ``suppress_nested`` drops a track lying inside one observed more often (a large vehicle's end
+   detected as a car of its own next to the whole-vehicle box, at a BEV IoU the NMS lets through).
+3. ``filter_tracks`` drops tracks with fewer than ``min_observed_frames`` observed frames.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from labelformer_core.geometry.iou import bev_iou_pairs
+from labelformer_core.geometry.rotation import wrap_angle
+from labelformer_core.tracking.track import Track, along, orient_track
+
+_BEV = [0, 1, 3, 4, 6]
+
+
+@dataclass(frozen=True)
+class StitchConfig:
+    max_gap_frames: int = 10  # max_gap_frames = max_overlap_frames = 0: no stitching
+    max_overlap_frames: int = 10
+    gate_m: float = 2.0
+    gate_per_frame_m: float = 0.2
+    fit_frames: int = 5
+
+    def __post_init__(self) -> None:
+        if self.max_gap_frames < 0 or self.max_overlap_frames < 0 or self.fit_frames < 1:
+            raise ValueError(
+                "tracker.stitch: max_gap_frames and max_overlap_frames must be >= 0, fit_frames >= 1, got "
+                f"{self.max_gap_frames}, {self.max_overlap_frames}, {self.fit_frames}"
+            )
+        if self.gate_m <= 0 or self.gate_per_frame_m < 0:
+            raise ValueError(
+                f"tracker.stitch: gate_m must be > 0 and gate_per_frame_m >= 0, got {self.gate_m}, {self.gate_per_frame_m}"
+            )
+
+
+def _centre_at(frame_index: np.ndarray, xy: np.ndarray, at: int) -> np.ndarray:
+    """(2,) the centre at frame ``at`` of a constant-velocity least-squares fit to (K, 2) centres
+    observed at (K,) frames; one frame: that centre."""
+    if len(frame_index) == 1:
+        return xy[0]
+    t = frame_index.astype(np.float64) - frame_index.mean()
+    velocity = (t[:, None] * (xy - xy.mean(axis=0))).sum(axis=0) / (t**2).sum()  # (2,) per frame
+    return xy.mean(axis=0) + velocity * (at - frame_index.mean())
+
+
+def junction_cost(a: Track, b: Track, cfg: StitchConfig) -> float:
+    """How far apart fragment ``a`` (starting first) and ``b`` are where one would hand over to the
+    other: the mean of the misses (m) of a's last ``fit_frames`` observed centres extrapolated to b's
+    first observed frame and of b's first ones extrapolated back to a's last (constant velocity,
+    least squares; a static object when that misses less), over the gate (<= 1: stitchable);
+    ``inf`` where they cannot be one object."""
+    gap = int(b.frame_index[0]) - int(a.frame_index[-1]) - 1  # < 0: frames both hold
+    if b.frame_index[-1] <= a.frame_index[-1] or not -cfg.max_overlap_frames <= gap <= cfg.max_gap_frames:
+        return np.inf
+    a_obs, b_obs = a.frame_index[a.observed], b.frame_index[b.observed]
+    a_fit = a_obs[a_obs < b_obs[0]][-cfg.fit_frames :]  # a's last observed frames before b's first
+    if not len(a_fit):
+        return np.inf
+    b_fit = b_obs[b_obs > a_fit[-1]][: cfg.fit_frames]  # b's first observed frames after those
+    both = np.intersect1d(a_obs, b_obs)
+    if len(both) and np.linalg.norm(_centres(a, both) - _centres(b, both), axis=1).mean() > cfg.gate_m:
+        return np.inf  # observed apart at the same time: two objects
+    a_xy, b_xy = _centres(a, a_fit), _centres(b, b_fit)  # (K, 2) each
+    fa, fb = int(a_fit[-1]), int(b_fit[0])
+    moving = np.linalg.norm(_centre_at(a_fit, a_xy, fb) - b_xy[0]) + np.linalg.norm(
+        _centre_at(b_fit, b_xy, fa) - a_xy[-1]
+    )
+    static = 2 * np.linalg.norm(a_xy.mean(axis=0) - b_xy.mean(axis=0))
+    return 0.5 * min(moving, static) / (cfg.gate_m + cfg.gate_per_frame_m * (fb - fa - 1))
+
+
+def _centres(track: Track, frame_index: np.ndarray) -> np.ndarray:
+    """(K, 2) BEV centres of ``track`` at (K,) of its frames."""
+    return track.city_boxes[np.searchsorted(track.frame_index, frame_index), :2]
+
+
+def merge_fragments(fragments: Sequence[Track], timestamps_ns: np.ndarray) -> Track:
+    """One track from fragments of one object (ordered by start; ``timestamps_ns``: (F,) of every
+    input frame). The first fragment's id."""
+    first, last = (
+        min(int(t.frame_index[0]) for t in fragments),
+        max(int(t.frame_index[-1]) for t in fragments),
+    )
+    n = last - first + 1
+    boxes = np.full((n, 7), np.nan)
+    track_scores, det_scores = np.full(n, np.nan), np.full(n, np.nan)
+    observed = np.zeros(n, dtype=bool)
+    for t in fragments:
+        k = t.frame_index - first
+        held = np.where(observed[k], det_scores[k], -np.inf)  # the detection score a frame holds so far
+        better = t.observed & (np.nan_to_num(t.detection_scores, nan=-np.inf) > held)
+        take = np.isnan(boxes[k, 0]) | better
+        boxes[k[take]] = t.city_boxes[take]
+        track_scores[k[take]], det_scores[k[take]] = t.track_scores[take], t.detection_scores[take]
+        observed[k[take]] = t.observed[take]
+    have = np.flatnonzero(~np.isnan(boxes[:, 0]))
+    for i in range(1, len(have)):  # headings consistent along the track before interpolating
+        boxes[have[i]] = along(boxes[have[i]], boxes[have[i - 1], 6])
+    yaw = np.unwrap(boxes[have, 6])
+    for c in (0, 1, 2, 3, 4, 5):
+        boxes[:, c] = np.interp(np.arange(n), have, boxes[have, c])
+    boxes[:, 6] = wrap_angle(np.interp(np.arange(n), have, yaw))
+    track_scores = np.interp(np.arange(n), have, track_scores[have])
+    return Track(
+        track_id=fragments[0].track_id,
+        frame_index=np.arange(first, last + 1, dtype=np.int64),
+        timestamps_ns=np.asarray(timestamps_ns, dtype=np.int64)[first : last + 1],
+        city_boxes=orient_track(boxes),
+        track_scores=track_scores,
+        detection_scores=det_scores,
+        observed=observed,
+    )
+
+
+def stitch_fragments(tracks: Sequence[Track], timestamps_ns: np.ndarray, cfg: StitchConfig) -> list[Track]:
+    """Join fragments of one object (module docstring, 1.); returns tracks sorted by id."""
+    if cfg.max_gap_frames == 0 and cfg.max_overlap_frames == 0:
+        return sorted(tracks, key=lambda t: t.track_id)
+    order = sorted(tracks, key=lambda t: (int(t.frame_index[0]), t.track_id))
+    starts = np.array([int(t.frame_index[0]) for t in order])
+    ends = np.array([int(t.frame_index[-1]) for t in order])
+    pairs = []
+    for i, a in enumerate(order):
+        lo, hi = ends[i] + 1 - cfg.max_overlap_frames, ends[i] + 1 + cfg.max_gap_frames
+        for j in np.flatnonzero((starts >= max(lo, starts[i])) & (starts <= hi)):
+            if j != i:
+                cost = junction_cost(a, order[j], cfg)
+                if cost <= 1:
+                    pairs.append((cost, starts[j] - ends[i], i, int(j)))  # ties: the shorter gap
+    successor, predecessor = {}, {}
+    for *_, i, j in sorted(pairs):
+        if i not in successor and j not in predecessor:
+            successor[i], predecessor[j] = j, i
+    out = []
+    for i in range(len(order)):
+        if i in predecessor:
+            continue
+        chain = [i]
+        while chain[-1] in successor:
+            chain.append(successor[chain[-1]])
+        out.append(order[i] if len(chain) == 1 else merge_fragments([order[k] for k in chain], timestamps_ns))
+    return sorted(out, key=lambda t: t.track_id)
+
+
+def suppress_nested(tracks: Sequence[Track], min_overlap: float) -> list[Track]:
+    """Drop each track that lies inside a track with more observed frames (module docstring, 2.):
+    over the frames both hold, covering at least half of its observed frames, the mean share of its
+    BEV area inside the other's box is ``min_overlap`` or more. 0 (or >= 1 with no such pair):
+    every track kept."""
+    if min_overlap <= 0:
+        return list(tracks)
+    order = sorted(tracks, key=lambda t: -int(t.observed.sum()))
+    kept: list[Track] = []
+    for b in order:
+        if not any(_inside_share(b, a) >= min_overlap for a in kept):
+            kept.append(b)
+    return sorted(kept, key=lambda t: t.track_id)
+
+
+def _inside_share(b: Track, a: Track) -> float:
+    """The mean share of ``b``'s BEV area inside ``a``'s box over the frames both hold; 0 where those
+    frames cover less than half of b's observed frames."""
+    both = np.intersect1d(a.frame_index, b.frame_index)
+    if 2 * len(both) < int(b.observed.sum()) or not len(both):
+        return 0.0
+    ba = a.city_boxes[np.searchsorted(a.frame_index, both)][:, _BEV]  # (K, 5)
+    bb = b.city_boxes[np.searchsorted(b.frame_index, both)][:, _BEV]
+    near = np.linalg.norm(ba[:, :2] - bb[:, :2], axis=1) < 0.5 * (
+        np.hypot(ba[:, 2], ba[:, 3]) + np.hypot(bb[:, 2], bb[:, 3])
+    )
+    if not near.any():
+        return 0.0
+    iou = np.zeros(len(both))
+    iou[near] = bev_iou_pairs(ba[near], bb[near])
+    area_a, area_b = ba[:, 2] * ba[:, 3], bb[:, 2] * bb[:, 3]
+    intersection = iou * (area_a + area_b) / (1 + iou)  # IoU = I / (A + B - I)
+    return float((intersection / area_b).mean())
+
+
+def filter_tracks(tracks: Sequence[Track], min_observed_frames: int) -> list[Track]:
+    """The tracks with at least ``min_observed_frames`` observed frames (module docstring, 3.)."""
+    return [t for t in tracks if int(t.observed.sum()) >= min_observed_frames]

@@ -1,0 +1,48 @@
+"""One tracked object, and the heading rules every tracker pass shares."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from labelformer_core.geometry.rotation import wrap_angle
+
+
+@dataclass(frozen=True)
+class Track:
+    """One tracked object: M consecutive frames."""
+
+    track_id: int
+    frame_index: np.ndarray  # (M,) indices into the input frames
+    timestamps_ns: np.ndarray  # (M,)
+    city_boxes: np.ndarray  # (M, 7)
+    track_scores: np.ndarray  # (M,) tracklet confidence after each frame's update
+    detection_scores: np.ndarray  # (M,) the matched detection's score, NaN where coasted
+    observed: np.ndarray  # (M,) bool
+
+    def __len__(self) -> int:
+        return len(self.frame_index)
+
+
+def along(box: np.ndarray, yaw_rad: float) -> np.ndarray:
+    """``box`` turned by pi if its heading is more than 90 deg from ``yaw_rad`` (the same footprint:
+    a detector's heading is surest about the axis, least about which end is the front)."""
+    out = box.copy()
+    if abs(wrap_angle(out[6] - yaw_rad)) > np.pi / 2:
+        out[6] = wrap_angle(out[6] + np.pi)
+    return out
+
+
+def orient_track(city_boxes: np.ndarray, min_travel_m: float = 3.0) -> np.ndarray:
+    """(M, 7) boxes of one track, their headings already consistent (``along``) -> all turned by pi
+    when the track travels ``min_travel_m`` or more against its heading; a static track keeps the
+    heading of its first box."""
+    travel = city_boxes[-1, :2] - city_boxes[0, :2]
+    if np.hypot(*travel) < min_travel_m:
+        return city_boxes
+    if np.mean(np.cos(city_boxes[:, 6] - np.arctan2(travel[1], travel[0]))) >= 0:
+        return city_boxes
+    out = city_boxes.copy()
+    out[:, 6] = wrap_angle(out[:, 6] + np.pi)
+    return out
