@@ -32,6 +32,7 @@ from labelformer_core.geometry.rotation import wrap_angle
 from labelformer_core.tracking.track import Track, along, orient_track
 
 _BEV = [0, 1, 3, 4, 6]
+MAX_SPEED_M_PER_FRAME = 5.0  # 180 km/h at 10 Hz: fragments farther apart are not one object
 
 
 @dataclass(frozen=True)
@@ -140,10 +141,17 @@ def stitch_fragments(tracks: Sequence[Track], timestamps_ns: np.ndarray, cfg: St
     order = sorted(tracks, key=lambda t: (int(t.frame_index[0]), t.track_id))
     starts = np.array([int(t.frame_index[0]) for t in order])
     ends = np.array([int(t.frame_index[-1]) for t in order])
+    first_xy = np.array([t.city_boxes[0, :2] for t in order]).reshape(-1, 2)  # (N, 2)
+    last_xy = np.array([t.city_boxes[-1, :2] for t in order]).reshape(-1, 2)
     pairs = []
     for i, a in enumerate(order):
         lo, hi = ends[i] + 1 - cfg.max_overlap_frames, ends[i] + 1 + cfg.max_gap_frames
-        for j in np.flatnonzero((starts >= max(lo, starts[i])) & (starts <= hi)):
+        # across a gap, no faster than MAX_SPEED_M_PER_FRAME from a's last box to b's first: worth a fit
+        reach = cfg.gate_m + (cfg.gate_per_frame_m + MAX_SPEED_M_PER_FRAME) * (np.abs(starts - ends[i]) + 1)
+        close = (np.linalg.norm(first_xy - last_xy[i], axis=1) <= reach) | (
+            starts <= ends[i]
+        )  # overlaps: all
+        for j in np.flatnonzero((starts >= max(lo, starts[i])) & (starts <= hi) & close):
             if j != i:
                 cost = junction_cost(a, order[j], cfg)
                 if cost <= 1:
@@ -173,9 +181,23 @@ def suppress_nested(tracks: Sequence[Track], min_overlap: float) -> list[Track]:
     order = sorted(tracks, key=lambda t: -int(t.observed.sum()))
     kept: list[Track] = []
     for b in order:
-        if not any(_inside_share(b, a) >= min_overlap for a in kept):
+        if not any(_inside_share(b, a) >= min_overlap for a in kept if _may_meet(a, b)):
             kept.append(b)
     return sorted(kept, key=lambda t: t.track_id)
+
+
+def _may_meet(a: Track, b: Track) -> bool:
+    """Whether the two tracks share a frame and the regions their boxes sweep (centres' bounds
+    grown by half the largest box diagonal) overlap: the pairs worth the per-frame overlap."""
+    if a.frame_index[0] > b.frame_index[-1] or b.frame_index[0] > a.frame_index[-1]:
+        return False
+    grow = 0.5 * (
+        np.hypot(a.city_boxes[:, 3], a.city_boxes[:, 4]).max()
+        + np.hypot(b.city_boxes[:, 3], b.city_boxes[:, 4]).max()
+    )
+    lo_a, hi_a = a.city_boxes[:, :2].min(axis=0), a.city_boxes[:, :2].max(axis=0)
+    lo_b, hi_b = b.city_boxes[:, :2].min(axis=0), b.city_boxes[:, :2].max(axis=0)
+    return bool((lo_a - grow <= hi_b).all() and (lo_b - grow <= hi_a).all())
 
 
 def _inside_share(b: Track, a: Track) -> float:

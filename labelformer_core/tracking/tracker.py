@@ -53,8 +53,8 @@ class TrackerConfig:
     min_score: float = 0.1
     # the offline passes over the online tracks (``tracking/offline.py``), in this order
     stitch: StitchConfig = field(default_factory=StitchConfig)
-    min_observed_frames: int = 1
-    nested_overlap: float = 0.3
+    min_observed_frames: int = 3  # chosen on procedural tuning snippets: halves false-positive tracks
+    nested_overlap: float = 0.2  # chosen on the same snippets: 0.1 starts dropping neighbours
 
     def __post_init__(self) -> None:
         if self.min_observed_frames < 1:
