@@ -84,11 +84,10 @@ def junction_cost(a: Track, b: Track, cfg: StitchConfig) -> float:
         return np.inf  # observed apart at the same time: two objects
     a_xy, b_xy = _centres(a, a_fit), _centres(b, b_fit)  # (K, 2) each
     fa, fb = int(a_fit[-1]), int(b_fit[0])
-    moving = np.linalg.norm(_centre_at(a_fit, a_xy, fb) - b_xy[0]) + np.linalg.norm(
-        _centre_at(b_fit, b_xy, fa) - a_xy[-1]
-    )
-    static = 2 * np.linalg.norm(a_xy.mean(axis=0) - b_xy.mean(axis=0))
-    return 0.5 * min(moving, static) / (cfg.gate_m + cfg.gate_per_frame_m * (fb - fa - 1))
+    forward = np.linalg.norm(_centre_at(a_fit, a_xy, fb) - b_xy[0])  # a carried on to b's first frame
+    backward = np.linalg.norm(_centre_at(b_fit, b_xy, fa) - a_xy[-1])  # b carried back to a's last
+    static = np.linalg.norm(a_xy.mean(axis=0) - b_xy.mean(axis=0))
+    return min(0.5 * (forward + backward), static) / (cfg.gate_m + cfg.gate_per_frame_m * (fb - fa - 1))
 
 
 def _centres(track: Track, frame_index: np.ndarray) -> np.ndarray:
