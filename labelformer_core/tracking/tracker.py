@@ -105,8 +105,8 @@ class _Tracklet:
 
 
 def track_objects(frames: Sequence[FrameDetections], cfg: TrackerConfig = TrackerConfig()) -> list[Track]:
-    """The online tracker over consecutive frames, then the offline passes (fragments stitched, short
-    tracks filtered); returns tracks sorted by id (order of birth)."""
+    """The online tracker over consecutive frames, then the offline passes (fragments stitched,
+    nested and short tracks dropped); returns tracks sorted by id (order of birth)."""
     stamps = np.array([f.timestamp_ns for f in frames], dtype=np.int64)
     tracks = stitch_fragments(online_tracks(frames, cfg), stamps, cfg.stitch)
     return filter_tracks(suppress_nested(tracks, cfg.nested_overlap), cfg.min_observed_frames)
