@@ -178,25 +178,30 @@ def suppress_nested(tracks: Sequence[Track], min_overlap: float) -> list[Track]:
     if min_overlap <= 0:
         return list(tracks)
     order = sorted(tracks, key=lambda t: -int(t.observed.sum()))
+    region = {id(t): _swept_region(t) for t in order}
     kept: list[Track] = []
     for b in order:
-        if not any(_inside_share(b, a) >= min_overlap for a in kept if _may_meet(a, b)):
+        rb = region[id(b)]
+        if not any(_inside_share(b, a) >= min_overlap for a in kept if _may_meet(region[id(a)], rb)):
             kept.append(b)
     return sorted(kept, key=lambda t: t.track_id)
 
 
-def _may_meet(a: Track, b: Track) -> bool:
-    """Whether the two tracks share a frame and the regions their boxes sweep (centres' bounds
-    grown by half the largest box diagonal) overlap: the pairs worth the per-frame overlap."""
-    if a.frame_index[0] > b.frame_index[-1] or b.frame_index[0] > a.frame_index[-1]:
+def _swept_region(t: Track) -> tuple[int, int, np.ndarray, np.ndarray]:
+    """(first frame, last frame, (2,) low and (2,) high corner) of the BEV region a track's boxes
+    sweep: its centres' bounds grown by half its largest box diagonal."""
+    grow = 0.5 * np.hypot(t.city_boxes[:, 3], t.city_boxes[:, 4]).max()
+    xy = t.city_boxes[:, :2]
+    return int(t.frame_index[0]), int(t.frame_index[-1]), xy.min(axis=0) - grow, xy.max(axis=0) + grow
+
+
+def _may_meet(a: tuple, b: tuple) -> bool:
+    """Whether two tracks' ``_swept_region``s share a frame and overlap: the pairs worth the
+    per-frame overlap."""
+    (first_a, last_a, lo_a, hi_a), (first_b, last_b, lo_b, hi_b) = a, b
+    if first_a > last_b or first_b > last_a:
         return False
-    grow = 0.5 * (
-        np.hypot(a.city_boxes[:, 3], a.city_boxes[:, 4]).max()
-        + np.hypot(b.city_boxes[:, 3], b.city_boxes[:, 4]).max()
-    )
-    lo_a, hi_a = a.city_boxes[:, :2].min(axis=0), a.city_boxes[:, :2].max(axis=0)
-    lo_b, hi_b = b.city_boxes[:, :2].min(axis=0), b.city_boxes[:, :2].max(axis=0)
-    return bool((lo_a - grow <= hi_b).all() and (lo_b - grow <= hi_a).all())
+    return bool((lo_a <= hi_b).all() and (lo_b <= hi_a).all())
 
 
 def _inside_share(b: Track, a: Track) -> float:
