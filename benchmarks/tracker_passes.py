@@ -1,71 +1,117 @@
 """What each offline tracker pass does, on one detector's detections (detected once, tracked per row).
 
     python benchmarks/tracker_passes.py DATA [--detector models/detector_urban_aug.pt] [--threads 2]
+        [--score-bins]
 
 DATA: labelled logs (e.g. ``labelformer simulate output=DATA preset=urban num_snippets=3 seed=700``,
 the snippets the defaults were chosen on; or the replay of the AV2 sample, to check them). Rows,
 cumulative: the online tracker alone (supp. B), + fragments stitched, + nested tracks suppressed,
-+ ``min_observed_frames`` (the default ``TrackerConfig``). Columns, for the label tracks associated
-with a ground-truth vehicle (supp. C, as ``labelformer evaluate``): their number, mean IoU and
-RC@0.7; the false-positive tracks; the vehicles with a track (recall of objects) and the label tracks
-per such vehicle (1.0: every object one whole track); the tracker's seconds per log.
++ ``min_observed_frames``, + ``min_mean_score`` (the default ``TrackerConfig``). Columns, for the
+label tracks associated with a ground-truth vehicle (supp. C, as ``labelformer evaluate``): their
+number, mean IoU and RC@0.7; the false-positive tracks; the vehicles with a track (recall of
+objects) and the label tracks per such vehicle (1.0: every object one whole track); the detection
+AP of the first-stage labels (``labelformer evaluate``'s, which counts the vehicles a filter loses);
+the tracker's seconds per log. ``--score-bins`` adds, for the tracks before the score filter, the share associated
+with a vehicle per bin of their mean detection score (where that share passes one half is the
+threshold above which a track is more often a vehicle than not).
 """
 
 from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
 
 from labelformer_core.detection.infer import detect_log, load_detector
-from labelformer_core.evaluation.metrics import track_iou
+from labelformer_core.evaluation.evaluate import EvalConfig, evaluate_log
+from labelformer_core.evaluation.metrics import detection_ap, track_iou
 from labelformer_core.evaluation.tables import table_header, table_row
 from labelformer_core.first_stage import sweep_poses, tracks_to_cuboids
 from labelformer_core.io.av2 import AV2Log, list_logs
 from labelformer_core.io.schemas import VEHICLE_CATEGORIES
 from labelformer_core.tracking.association import GroundTruthFrames, associate
-from labelformer_core.tracking.offline import StitchConfig
-from labelformer_core.tracking.tracker import TrackerConfig, track_objects
+from labelformer_core.tracking.offline import StitchConfig, mean_detection_score
+from labelformer_core.tracking.tracker import Track, TrackerConfig, track_objects
 
 DEFAULT = TrackerConfig()
+UNSCORED = replace(DEFAULT, min_mean_score=0.0)
 ROWS = {
     "online (supp. B)": replace(
-        DEFAULT,
+        UNSCORED,
         stitch=StitchConfig(max_gap_frames=0, max_overlap_frames=0),
         nested_overlap=0.0,
         min_observed_frames=1,
     ),
-    "+ stitched": replace(DEFAULT, nested_overlap=0.0, min_observed_frames=1),
-    "+ nested suppressed": replace(DEFAULT, min_observed_frames=1),
-    f"+ min_observed_frames {DEFAULT.min_observed_frames} (default)": DEFAULT,
+    "+ stitched": replace(UNSCORED, nested_overlap=0.0, min_observed_frames=1),
+    "+ nested suppressed": replace(UNSCORED, min_observed_frames=1),
+    f"+ min_observed_frames {DEFAULT.min_observed_frames}": UNSCORED,
+    f"+ min_mean_score {DEFAULT.min_mean_score} (default)": DEFAULT,
 }
+SCORE_BIN = 0.025
 
 
-def score_tracks(log: AV2Log, frames: list, cfg: TrackerConfig) -> tuple[list[str], list[float], int, float]:
-    """(ground-truth uuid, S_k) of each associated label track, the false-positive tracks, and the
-    seconds the tracker took."""
+def vehicle_truth(log: AV2Log) -> GroundTruthFrames:
     gt = log.annotations()
     keep = np.isin(gt.category, VEHICLE_CATEGORIES)
-    truth = GroundTruthFrames(gt.timestamp_ns[keep], gt.track_uuid[keep].astype(str), gt.ego_boxes[keep])
-    start = time.perf_counter()
-    tracks = track_objects(frames, cfg)
-    seconds = time.perf_counter() - start
+    return GroundTruthFrames(gt.timestamp_ns[keep], gt.track_uuid[keep].astype(str), gt.ego_boxes[keep])
+
+
+def associated(log: AV2Log, tracks: list[Track]) -> list[tuple[str | None, float]]:
+    """Per track: its ground-truth vehicle's ``log_id/uuid`` (None: a false positive) and S_k."""
+    truth = vehicle_truth(log)
     labels = tracks_to_cuboids(tracks, sweep_poses(log))
-    uuids, ious, false_positives = [], [], 0
     names = labels.track_uuid.astype(str)
-    for name in np.unique(names):
-        rows = np.flatnonzero(names == name)
+    out = []
+    for track in tracks:
+        rows = np.flatnonzero(names == f"track-{track.track_id:05d}")
         ts, boxes = labels.timestamp_ns[rows], labels.ego_boxes[rows]
         matched = associate(ts, boxes, truth).gt_uuid
-        if matched is None:
-            false_positives += 1
-            continue
-        uuids.append(f"{log.log_id}/{matched}")
-        ious.append(track_iou(boxes, truth.trajectory(matched, ts)))
-    return uuids, ious, false_positives, seconds
+        iou = np.nan if matched is None else track_iou(boxes, truth.trajectory(matched, ts))
+        out.append((None if matched is None else f"{log.log_id}/{matched}", iou))
+    return out
+
+
+@dataclass
+class Scored:
+    """One row's tracks over the logs so far."""
+
+    uuids: list[str] = field(default_factory=list)  # the vehicle of each associated track
+    ious: list[float] = field(default_factory=list)  # its S_k
+    false_positives: int = 0
+    seconds: float = 0.0  # in the tracker
+    ap_frames: list = field(default_factory=list)  # (label boxes, scores, truth boxes) per sweep
+
+    def add(self, log: AV2Log, frames: list, cfg: TrackerConfig) -> None:
+        start = time.perf_counter()
+        tracks = track_objects(frames, cfg)
+        self.seconds += time.perf_counter() - start
+        for uuid, iou in associated(log, tracks):
+            if uuid is None:
+                self.false_positives += 1
+            else:
+                self.uuids.append(uuid)
+                self.ious.append(iou)
+        labels = tracks_to_cuboids(tracks, sweep_poses(log))
+        self.ap_frames += evaluate_log(labels, log, EvalConfig()).ap_frames
+
+
+def print_score_bins(logs: list[AV2Log], detections: list[list]) -> None:
+    """Tracks before the score filter, by mean detection score: how many, and the share that are
+    vehicles."""
+    scores, is_vehicle = [], []
+    for log, frames in zip(logs, detections):
+        tracks = track_objects(frames, UNSCORED)
+        scores += [mean_detection_score(t) for t in tracks]
+        is_vehicle += [u is not None for u, _ in associated(log, tracks)]
+    s, v = np.asarray(scores), np.asarray(is_vehicle, dtype=bool)
+    print("\n".join(table_header(["mean detection score", "tracks", "share with a vehicle"])))
+    for lo in np.arange(np.floor(s.min() / SCORE_BIN) * SCORE_BIN, s.max(), SCORE_BIN):
+        k = (s >= lo) & (s < lo + SCORE_BIN)
+        if k.any():
+            print(table_row([f"[{lo:.3f}, {lo + SCORE_BIN:.3f})", int(k.sum()), f"{v[k].mean():.2f}"]))
 
 
 def main() -> None:
@@ -73,6 +119,7 @@ def main() -> None:
     parser.add_argument("data")
     parser.add_argument("--detector", default="models/detector_urban_aug.pt")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--score-bins", action="store_true", help="the share of vehicles by track score")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     model = load_detector(args.detector)
@@ -82,18 +129,25 @@ def main() -> None:
     print(
         f"{args.detector} on {len(logs)} logs of {args.data}: detected in {time.perf_counter() - start:.0f} s"
     )
-    columns = ["tracker", "tracks", "mean IoU (%)", "RC@0.7 (%)", "false-positive tracks"]
-    print("\n".join(table_header([*columns, "vehicles tracked", "tracks per vehicle", "tracker s per log"])))
+    columns = ["tracker", "tracks", "mean IoU (%)", "RC@0.7 (%)", "false-positive tracks", "vehicles tracked"]
+    columns += ["tracks per vehicle", "labels AP@0.5 / AP@0.7 (%)", "tracker s per log"]
+    print("\n".join(table_header(columns)))
     for name, cfg in ROWS.items():
-        uuids, ious, fps, seconds = [], [], 0, 0.0
+        row = Scored()
         for log, frames in zip(logs, detections):
-            u, s, f, t = score_tracks(log, frames, cfg)
-            uuids, ious, fps, seconds = uuids + u, ious + s, fps + f, seconds + t
-        s = np.asarray(ious)
-        vehicles = len(set(uuids))
-        cells = [len(s), f"{100 * s.mean():.1f}", f"{100 * (s >= 0.7).mean():.1f}", fps, vehicles]
-        per_log = f"{seconds / len(logs):.2f}"
-        print(table_row([name, *cells, f"{len(s) / max(vehicles, 1):.2f}", per_log]), flush=True)
+            row.add(log, frames, cfg)
+        s = np.asarray(row.ious)
+        vehicles = len(set(row.uuids))
+        ap = detection_ap(row.ap_frames, thresholds=(0.5, 0.7))
+        cells = [len(s), f"{100 * s.mean():.1f}", f"{100 * (s >= 0.7).mean():.1f}", row.false_positives]
+        cells += [
+            vehicles,
+            f"{len(s) / max(vehicles, 1):.2f}",
+            f"{100 * ap['ap@0.5']:.1f} / {100 * ap['ap@0.7']:.1f}",
+        ]
+        print(table_row([name, *cells, f"{row.seconds / len(logs):.2f}"]), flush=True)
+    if args.score_bins:
+        print_score_bins(logs, detections)
 
 
 if __name__ == "__main__":

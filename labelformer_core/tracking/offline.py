@@ -17,7 +17,10 @@ the tracklet NMS later ends the older. Offline the whole log is known, so:
    the headings are made consistent and point along the travel again.
 2. ``suppress_nested`` drops a track lying inside one observed more often (a large vehicle's end
    detected as a car of its own next to the whole-vehicle box, at a BEV IoU the NMS lets through).
-3. ``filter_tracks`` drops tracks with fewer than ``min_observed_frames`` observed frames.
+3. ``filter_tracks`` drops tracks with fewer than ``min_observed_frames`` observed frames and
+   tracks whose mean detection score over their observed frames is below ``min_mean_score`` (a
+   detector fires on a sign or a hedge for a whole log at scores just above its threshold; a
+   vehicle it sees scores higher on most frames).
 """
 
 from __future__ import annotations
@@ -224,6 +227,19 @@ def _inside_share(b: Track, a: Track) -> float:
     return float((intersection / area_b).mean())
 
 
-def filter_tracks(tracks: Sequence[Track], min_observed_frames: int) -> list[Track]:
-    """The tracks with at least ``min_observed_frames`` observed frames (module docstring, 3.)."""
-    return [t for t in tracks if int(t.observed.sum()) >= min_observed_frames]
+def filter_tracks(
+    tracks: Sequence[Track], min_observed_frames: int, min_mean_score: float = 0.0
+) -> list[Track]:
+    """The tracks with at least ``min_observed_frames`` observed frames and a mean detection score
+    over them of at least ``min_mean_score`` (module docstring, 3.)."""
+    return [
+        t
+        for t in tracks
+        if int(t.observed.sum()) >= min_observed_frames and mean_detection_score(t) >= min_mean_score
+    ]
+
+
+def mean_detection_score(track: Track) -> float:
+    """The mean score of the detections a track took (its observed frames); 0 with none."""
+    scores = track.detection_scores[track.observed]
+    return float(scores.mean()) if len(scores) else 0.0

@@ -22,7 +22,8 @@ the returned track: they carry no observation. Coasted frames between detections
 marked ``observed = False``. A finished track that travels 3 m or more heads along its travel.
 
 ``track_objects`` runs this online pass, then the offline passes of ``tracking/offline.py``
-(fragments stitched, nested tracks and tracks with few observed frames dropped).
+(fragments stitched; nested tracks, tracks with few observed frames and tracks with a low mean
+detection score dropped).
 """
 
 from __future__ import annotations
@@ -55,10 +56,15 @@ class TrackerConfig:
     stitch: StitchConfig = field(default_factory=StitchConfig)
     min_observed_frames: int = 3  # chosen on procedural tuning snippets: halves false-positive tracks
     nested_overlap: float = 0.2  # chosen on the same snippets: 0.1 starts dropping neighbours
+    # on the same snippets, tracks whose detections average below 0.4 are false positives more
+    # often than vehicles (``benchmarks/tracker_passes.py --score-bins``)
+    min_mean_score: float = 0.4
 
     def __post_init__(self) -> None:
         if self.min_observed_frames < 1:
             raise ValueError(f"tracker.min_observed_frames must be >= 1, got {self.min_observed_frames}")
+        if not 0.0 <= self.min_mean_score <= 1.0:
+            raise ValueError(f"tracker.min_mean_score must be in [0, 1], got {self.min_mean_score}")
 
 
 @dataclass(frozen=True)
@@ -106,10 +112,11 @@ class _Tracklet:
 
 def track_objects(frames: Sequence[FrameDetections], cfg: TrackerConfig = TrackerConfig()) -> list[Track]:
     """The online tracker over consecutive frames, then the offline passes (fragments stitched,
-    nested and short tracks dropped); returns tracks sorted by id (order of birth)."""
+    nested, short and low-scoring tracks dropped); returns tracks sorted by id (order of birth)."""
     stamps = np.array([f.timestamp_ns for f in frames], dtype=np.int64)
     tracks = stitch_fragments(online_tracks(frames, cfg), stamps, cfg.stitch)
-    return filter_tracks(suppress_nested(tracks, cfg.nested_overlap), cfg.min_observed_frames)
+    tracks = suppress_nested(tracks, cfg.nested_overlap)
+    return filter_tracks(tracks, cfg.min_observed_frames, cfg.min_mean_score)
 
 
 def online_tracks(frames: Sequence[FrameDetections], cfg: TrackerConfig = TrackerConfig()) -> list[Track]:

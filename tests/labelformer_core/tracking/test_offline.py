@@ -8,6 +8,7 @@ from labelformer_core.tracking.offline import (
     StitchConfig,
     filter_tracks,
     junction_cost,
+    mean_detection_score,
     merge_fragments,
     stitch_fragments,
     suppress_nested,
@@ -17,16 +18,16 @@ from labelformer_core.tracking.track import Track
 STAMPS = np.arange(40, dtype=np.int64) * 100_000_000
 
 
-def track(track_id, frames, x, y=0.0, yaw=0.0, l=4.5, w=2.0, observed=None):
-    """A track over ``frames`` with centres ``x`` (per frame) and ``y``; every frame observed."""
+def track(track_id, frames, x, y=0.0, yaw=0.0, l=4.5, w=2.0, observed=None, score=0.8):
+    """A track over ``frames`` with centres ``x`` (per frame) and ``y``; every frame observed, each
+    detection scoring ``score`` (one value or one per frame)."""
     frames = np.asarray(frames, dtype=np.int64)
     x = np.broadcast_to(np.asarray(x, dtype=np.float64), frames.shape)
     boxes = np.tile([0.0, y, 0.8, l, w, 1.6, yaw], (len(frames), 1))  # (M, 7)
     boxes[:, 0] = x
     obs = np.ones(len(frames), bool) if observed is None else np.asarray(observed, bool)
-    return Track(
-        track_id, frames, STAMPS[frames], boxes, np.full(len(frames), 0.9), np.where(obs, 0.8, np.nan), obs
-    )
+    det_scores = np.where(obs, np.broadcast_to(np.asarray(score, dtype=np.float64), frames.shape), np.nan)
+    return Track(track_id, frames, STAMPS[frames], boxes, np.full(len(frames), 0.9), det_scores, obs)
 
 
 def test_a_moving_object_cut_in_two_is_stitched_and_its_gap_interpolated():
@@ -110,6 +111,26 @@ def test_min_observed_frames_drops_short_tracks():
     assert len(filter_tracks(tracks, 1)) == 3
 
 
+def test_min_mean_score_drops_tracks_the_detector_was_unsure_of_throughout():
+    sign = track(0, range(30), 0.0, score=0.35)  # a whole log just above the detector's threshold
+    car = track(1, range(30), 10.0, score=np.tile([0.35, 0.6], 15))  # unsure on every other frame
+    coasting = track(2, range(6), 20.0, observed=[1, 0, 0, 1, 1, 1], score=[0.5, 0.1, 0.1, 0.5, 0.5, 0.5])
+    assert mean_detection_score(car) == pytest.approx(0.475)
+    assert mean_detection_score(coasting) == pytest.approx(0.5)  # coasted frames hold no detection
+    assert [t.track_id for t in filter_tracks([sign, car, coasting], 1, 0.4)] == [1, 2]
+    assert len(filter_tracks([sign, car, coasting], 1, 0.0)) == 3
+
+
+def test_track_objects_drops_a_track_of_low_scoring_detections():
+    frames = [
+        FrameDetections(int(STAMPS[i]), np.array([[float(i), 0, 0.8, 4.5, 2.0, 1.6, 0.0]]), np.array([0.35]))
+        for i in range(20)
+    ]
+    assert track_objects(frames, TrackerConfig()) == []
+    (t,) = track_objects(frames, TrackerConfig(min_mean_score=0.0))
+    assert len(t) == 20
+
+
 def test_zero_tracks_and_one_frame():
     assert stitch_fragments([], STAMPS, StitchConfig()) == []
     assert suppress_nested([], 0.3) == [] and filter_tracks([], 3) == []
@@ -150,3 +171,9 @@ def test_bad_stitch_settings_are_refused(bad):
 def test_bad_min_observed_frames_is_refused():
     with pytest.raises(ValueError, match="min_observed_frames"):
         TrackerConfig(min_observed_frames=0)
+
+
+@pytest.mark.parametrize("bad", [-0.1, 1.5])
+def test_bad_min_mean_score_is_refused(bad):
+    with pytest.raises(ValueError, match="min_mean_score"):
+        TrackerConfig(min_mean_score=bad)
