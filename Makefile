@@ -28,6 +28,7 @@ test-slow: $(STAMP)
 
 lint: $(STAMP)
 	$(PY) -m ruff check labelformer_core workflows jobs tests benchmarks
+	$(PY) -m ruff format --check labelformer_core workflows jobs tests benchmarks
 
 # The data the benchmarks, configs and model cards assume: simulated train / val sets per domain and
 # the first stage's track rows of each with both detectors (out/fs/<set>-<weak|strong>). Each folder is

@@ -52,7 +52,15 @@ def main() -> None:
     logging.basicConfig(level=logging.WARNING)
     ray_cfg = RayConfig()
     if not Path(args.data).is_dir() or len(list_logs(args.data)) < args.snippets:
-        run_simulate(SimulateConfig(output=args.data, num_snippets=args.snippets, seed=args.seed, duration_s=args.duration_s, ray=ray_cfg))  # fmt: skip
+        run_simulate(
+            SimulateConfig(
+                output=args.data,
+                num_snippets=args.snippets,
+                seed=args.seed,
+                duration_s=args.duration_s,
+                ray=ray_cfg,
+            )
+        )
     base = AutolabelConfig(
         input=args.data,
         detect=StageResources(num_actors=args.detect_actors, threads_per_actor=args.threads),

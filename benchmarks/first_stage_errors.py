@@ -61,7 +61,9 @@ def track_scores(labels: AV2Log, truth: AV2Log) -> list[tuple[str, int, float]]:
         ts, boxes = lab.timestamp_ns[rows], lab.ego_boxes[rows]
         matched = associate(ts, boxes, frames).gt_uuid
         if matched is not None:
-            out.append((f"{labels.log_id}/{matched}", len(rows), track_iou(boxes, frames.trajectory(matched, ts))))
+            out.append(
+                (f"{labels.log_id}/{matched}", len(rows), track_iou(boxes, frames.trajectory(matched, ts)))
+            )
     return out
 
 

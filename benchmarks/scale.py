@@ -171,7 +171,15 @@ def main() -> None:
     data = root / "snippets"
     need = max(args.sizes)
     if not data.is_dir() or len(list_logs(str(data))) < need:
-        run_simulate(SimulateConfig(output=str(data), num_snippets=need, seed=args.seed, duration_s=args.duration_s, ray=RayConfig()))  # fmt: skip
+        run_simulate(
+            SimulateConfig(
+                output=str(data),
+                num_snippets=need,
+                seed=args.seed,
+                duration_s=args.duration_s,
+                ray=RayConfig(),
+            )
+        )
     logs = list_logs(str(data))
     results = {}
     for n in sorted(args.sizes):

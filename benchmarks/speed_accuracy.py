@@ -31,9 +31,19 @@ from workflows.autolabel import AutolabelConfig, autolabel_in_process
 from workflows.ray_env import StageResources
 
 DEFAULT_SETUPS = [
-    ["default (weak detector + LabelFormer cpu)", "models/detector_urban.pt", "labelformer", "models/labelformer_urban.pt"],
-    ["strong detector + LabelFormer cpu", "models/detector_urban_strong.pt", "labelformer", "models/labelformer_urban.pt"],
-]  # fmt: skip
+    [
+        "default (weak detector + LabelFormer cpu)",
+        "models/detector_urban.pt",
+        "labelformer",
+        "models/labelformer_urban.pt",
+    ],
+    [
+        "strong detector + LabelFormer cpu",
+        "models/detector_urban_strong.pt",
+        "labelformer",
+        "models/labelformer_urban.pt",
+    ],
+]
 STAGES = ("seconds_detect", "seconds_refine", "seconds_write")
 
 
@@ -69,9 +79,13 @@ def main() -> None:
         out = Path(args.out) / f"setup{k}"
         shutil.rmtree(out, ignore_errors=True)  # a fresh output: nothing skipped as already committed
         cfg = AutolabelConfig(
-            input=data, output=str(out), detector=DetectorChoice(checkpoint=detector),
-            refiner=RefinerChoice(method, checkpoint=refiner), detect=resources, refine=resources,
-        )  # fmt: skip
+            input=data,
+            output=str(out),
+            detector=DetectorChoice(checkpoint=detector),
+            refiner=RefinerChoice(method, checkpoint=refiner),
+            detect=resources,
+            refine=resources,
+        )
         manifest = autolabel_in_process(cfg)
         failed = [r["log_id"] for r in manifest if r["status"] != "ok"]
         if failed:
@@ -84,7 +98,7 @@ def main() -> None:
         lines.append(
             f"| {name} | {sec['seconds_detect']:.2f} | {sec['seconds_refine']:.2f} | {sec['seconds_write']:.2f} | "
             f"{total:.2f} | {pipeline:.2f} | {100 * o['mean_iou']:.2f} | {100 * o['rc@0.8']:.2f} | {100 * ap['ap@0.7']:.2f} |"
-        )  # fmt: skip
+        )
         print(lines[-1], flush=True)
     print(f"\n{args.snippets} snippets of {args.data}, {args.threads} torch thread(s), per snippet:\n")
     print("\n".join(lines))

@@ -39,7 +39,9 @@ def parse_job_args(job: str, cls: type[T], argv: Sequence[str] | None) -> T:
         "--show-config", action="store_true", help="print every key with its value (YAML) and exit"
     )
     parser.add_argument("--debug", action="store_true", help="on an error, show its full traceback")
-    parser.add_argument("overrides", nargs="*", help="dotted overrides key.sub=value (every key: --show-config)")
+    parser.add_argument(
+        "overrides", nargs="*", help="dotted overrides key.sub=value (every key: --show-config)"
+    )
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
     logging.basicConfig(
         level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"

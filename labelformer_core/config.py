@@ -31,7 +31,9 @@ def _coerce(value: Any, tp: Any, key: str, source: str) -> Any:
     if origin in (typing.Union, types.UnionType):
         options = get_args(tp)
         if type(None) in options and (value is None or (isinstance(value, str) and value.lower() == "none")):
-            return None  # `key=none` on the command line; a plain str field keeps "none" (refiner.method=none)
+            return (
+                None  # `key=none` on the command line; a plain str field keeps "none" (refiner.method=none)
+            )
         for opt in options:
             if opt is type(None):
                 continue

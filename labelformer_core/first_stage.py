@@ -27,10 +27,18 @@ def tracks_to_cuboids(
     """Tracks (city frame) -> AV2 cuboids in the ego frame of each timestamp, sorted by time.
     ``boxes_city`` replaces each track's boxes (a refiner's output); ``score`` is the track score."""
     return _cuboids(
-        [(t.track_id, t.timestamps_ns, t.city_boxes if boxes_city is None else boxes_city[k], t.track_scores) for k, t in enumerate(tracks)],
+        [
+            (
+                t.track_id,
+                t.timestamps_ns,
+                t.city_boxes if boxes_city is None else boxes_city[k],
+                t.track_scores,
+            )
+            for k, t in enumerate(tracks)
+        ],
         poses,
         refiner,
-    )  # fmt: skip
+    )
 
 
 def interior_points(row: TrackRow) -> np.ndarray:
@@ -39,20 +47,31 @@ def interior_points(row: TrackRow) -> np.ndarray:
     counts only those."""
     off = row.points_offsets
     return np.array(
-        [points_in_box_3d(row.points[off[i] : off[i + 1], :3], row.traj_boxes[i]).sum() for i in range(len(row.traj_boxes))],
+        [
+            points_in_box_3d(row.points[off[i] : off[i + 1], :3], row.traj_boxes[i]).sum()
+            for i in range(len(row.traj_boxes))
+        ],
         dtype=np.int64,
-    )  # fmt: skip
+    )
 
 
 def track_rows_to_cuboids(rows: list[TrackRow], poses: EgoPoses, refiner: str) -> Cuboids:
     """(Refined) track rows of one log -> AV2 cuboids, as ``tracks_to_cuboids``, with
     ``num_interior_pts`` from the rows' points (``interior_points``)."""
     return _cuboids(
-        [(r.track_id, r.timestamps_ns, transform_boxes(SE3.from_matrix(r.city_SE3_traj), r.traj_boxes), r.scores) for r in rows],
+        [
+            (
+                r.track_id,
+                r.timestamps_ns,
+                transform_boxes(SE3.from_matrix(r.city_SE3_traj), r.traj_boxes),
+                r.scores,
+            )
+            for r in rows
+        ],
         poses,
         refiner,
         [interior_points(r) for r in rows],
-    )  # fmt: skip
+    )
 
 
 def _cuboids(

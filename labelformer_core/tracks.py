@@ -252,9 +252,19 @@ def build_track_rows(
                 ok = np.isfinite(city_gt).all(axis=1)
                 gt_boxes[ok] = transform_boxes(traj_SE3_city, city_gt[ok])
         rows.append(
-            TrackRow(log.log_id, trk.track_id, trk.timestamps_ns.copy(), traj_boxes, city_SE3_traj.as_matrix(), trk.track_scores.copy(),
-                     np.concatenate(track_pts) if track_pts else np.zeros((0, 4), np.float32), offsets, gt_uuid, gt_boxes)
-        )  # fmt: skip
+            TrackRow(
+                log.log_id,
+                trk.track_id,
+                trk.timestamps_ns.copy(),
+                traj_boxes,
+                city_SE3_traj.as_matrix(),
+                trk.track_scores.copy(),
+                np.concatenate(track_pts) if track_pts else np.zeros((0, 4), np.float32),
+                offsets,
+                gt_uuid,
+                gt_boxes,
+            )
+        )
     return rows
 
 

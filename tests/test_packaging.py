@@ -114,7 +114,13 @@ def test_the_installed_wheel_autolabels_a_snippet_from_another_directory(wheel, 
     simulate_snippet(str(tmp_path / "logs"), "urban", 3, duration_s=1.0)
     env = {**os.environ, "PYTHONPATH": str(site)}
     run = subprocess.run(
-        [sys.executable, "-m", "jobs.autolabel", f"input={tmp_path / 'logs'}", f"output={tmp_path / 'labels'}"],
+        [
+            sys.executable,
+            "-m",
+            "jobs.autolabel",
+            f"input={tmp_path / 'logs'}",
+            f"output={tmp_path / 'labels'}",
+        ],
         cwd=work,
         env=env,
         capture_output=True,

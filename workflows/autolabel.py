@@ -145,7 +145,9 @@ class DetectAndGroup:
             except Exception as err:  # recorded in the manifest; the other snippets go on
                 status, error = "failed", f"detect: {_failure(err)}"
                 logger.warning("snippet %s failed in detect + track: %s", log_id, error)
-            for k, v in zip(out, (str(log_id), status, error, fingerprint, data, n, time.perf_counter() - t0)):
+            for k, v in zip(
+                out, (str(log_id), status, error, fingerprint, data, n, time.perf_counter() - t0)
+            ):
                 out[k].append(v)
         return {k: np.asarray(v, dtype=object if k in ("rows",) else None) for k, v in out.items()}
 
@@ -165,12 +167,18 @@ class RefineAndCommit:
         for i, log_id in enumerate(batch["log_id"]):
             fingerprint = json.loads(str(batch["fingerprint"][i]) or "{}")
             row = dict(
-                log_id=str(log_id), status=str(batch["status"][i]), error=str(batch["error"][i]),
-                n_tracks=int(batch["n_tracks"][i]), n_boxes=0,
+                log_id=str(log_id),
+                status=str(batch["status"][i]),
+                error=str(batch["error"][i]),
+                n_tracks=int(batch["n_tracks"][i]),
+                n_boxes=0,
                 input_fingerprint=fingerprint.get("input_fingerprint", ""),
-                config_hash=self.config_hash, code_version=self.code_version,
-                seconds_detect=float(batch["seconds_detect"][i]), seconds_refine=0.0, seconds_write=0.0,
-            )  # fmt: skip
+                config_hash=self.config_hash,
+                code_version=self.code_version,
+                seconds_detect=float(batch["seconds_detect"][i]),
+                seconds_refine=0.0,
+                seconds_write=0.0,
+            )
             if row["status"] == "ok":
                 try:
                     self._refine_and_commit(row, rows_from_ipc(batch["rows"][i]), fingerprint)
@@ -304,8 +312,11 @@ def _labelling_run(cfg: AutolabelConfig, execute: Execute, uses_ray: bool) -> li
         todo = [lid for lid in listing.logs if lid not in done]
         logger.info(
             "autolabel: %d snippets, %d already committed (skipped), %d to do, %d not readable as logs",
-            len(listing.logs), len(done), len(todo), len(listing.rejected),
-        )  # fmt: skip
+            len(listing.logs),
+            len(done),
+            len(todo),
+            len(listing.rejected),
+        )
         t0 = time.perf_counter()
         rows = execute(cfg, label_hash, todo) if todo else []
         rejected = [_rejected_row(lid, why, label_hash) for lid, why in listing.rejected.items()]
@@ -318,7 +329,15 @@ def _labelling_run(cfg: AutolabelConfig, execute: Execute, uses_ray: bool) -> li
 
 def _rejected_row(log_id: str, why: str, label_hash: str) -> dict:
     row = {name: None for name in MANIFEST_SCHEMA.names}
-    return {**row, "log_id": log_id, "status": "failed", "error": f"open: {why}", "n_tracks": 0, "n_boxes": 0, "config_hash": label_hash}  # fmt: skip
+    return {
+        **row,
+        "log_id": log_id,
+        "status": "failed",
+        "error": f"open: {why}",
+        "n_tracks": 0,
+        "n_boxes": 0,
+        "config_hash": label_hash,
+    }
 
 
 def _on_ray(cfg: AutolabelConfig, label_hash: str, todo: list[str]) -> list[dict]:
@@ -362,9 +381,13 @@ def _log_summary(manifest: list[dict], seconds: float) -> None:
     logger.info(
         "autolabel: %d snippets (%d failed), %d tracks, %d boxes in %.1f s; per snippet: detect %.1f s, "
         "refine %.1f s, write %.2f s",
-        len(manifest), len(manifest) - len(ok), sum(r["n_tracks"] for r in ok), sum(r["n_boxes"] for r in ok), seconds,
+        len(manifest),
+        len(manifest) - len(ok),
+        sum(r["n_tracks"] for r in ok),
+        sum(r["n_boxes"] for r in ok),
+        seconds,
         *(_mean([r[k] for r in ok]) for k in ("seconds_detect", "seconds_refine", "seconds_write")),
-    )  # fmt: skip
+    )
     for r in manifest:
         if r["status"] != "ok":
             logger.warning("failed snippet %s: %s", r["log_id"], r["error"])

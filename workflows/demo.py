@@ -47,14 +47,25 @@ def run_demo(cfg: DemoConfig) -> str:
     raw, labels, initial = str(out / "snippets"), str(out / "labels"), str(out / "initial")
     run_simulate(
         SimulateConfig(
-            output=raw, preset=cfg.domain, num_snippets=cfg.num_snippets, seed=cfg.seed, duration_s=cfg.duration_s, ray=cfg.ray
+            output=raw,
+            preset=cfg.domain,
+            num_snippets=cfg.num_snippets,
+            seed=cfg.seed,
+            duration_s=cfg.duration_s,
+            ray=cfg.ray,
         )
-    )  # fmt: skip
+    )
     manifest = run_autolabel(
         AutolabelConfig(
-            input=raw, output=labels, initial_output=initial, domain=cfg.domain, refiner=cfg.refiner, detect=cfg.detect, ray=cfg.ray
+            input=raw,
+            output=labels,
+            initial_output=initial,
+            domain=cfg.domain,
+            refiner=cfg.refiner,
+            detect=cfg.detect,
+            ray=cfg.ray,
         )
-    )  # fmt: skip
+    )
     failed = [r["log_id"] for r in manifest if r["status"] != "ok"]
     if failed:
         raise RuntimeError(f"autolabel failed on {failed}: see {labels}/manifest.parquet")

@@ -78,6 +78,8 @@ def run_first_stage(cfg: FirstStageConfig) -> list[dict]:
         raise ValueError(f"no AV2 logs in {cfg.input}")
     check_output_location(cfg.output, cfg.input, logs)  # it writes logs of the same ids
     cfg.detector.load(cfg.domain)  # fail here, clearly, rather than in every actor
-    rows = map_rows_with_actors([{"log_id": lid} for lid in logs], DetectAndTrack, {"cfg": cfg}, cfg.ray, cfg.detect)
+    rows = map_rows_with_actors(
+        [{"log_id": lid} for lid in logs], DetectAndTrack, {"cfg": cfg}, cfg.ray, cfg.detect
+    )
     logger.info("first stage: %d logs, %d tracks", len(rows), sum(int(r["n_tracks"]) for r in rows))
     return rows

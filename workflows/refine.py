@@ -74,6 +74,8 @@ def run_refine(cfg: RefineConfig) -> list[dict]:
         )
     check_output_location(cfg.output, cfg.input, logs)  # it writes logs of the same ids
     cfg.refiner.load(cfg.domain)  # fail here, clearly, rather than in every actor
-    rows = map_rows_with_actors([{"log_id": lid} for lid in logs], RefineLogs, {"cfg": cfg}, cfg.ray, cfg.refine)
+    rows = map_rows_with_actors(
+        [{"log_id": lid} for lid in logs], RefineLogs, {"cfg": cfg}, cfg.ray, cfg.refine
+    )
     logger.info("refine: %d logs, %d tracks", len(rows), sum(int(r["n_tracks"]) for r in rows))
     return rows

@@ -176,7 +176,14 @@ class Study:
 
         def make() -> dict:
             shutil.rmtree(path, ignore_errors=True)
-            cfg = SimulateConfig(output=str(path), preset=d.preset, num_snippets=count, seed=seed, duration_s=d.duration_s, ray=self.cfg.ray)  # fmt: skip
+            cfg = SimulateConfig(
+                output=str(path),
+                preset=d.preset,
+                num_snippets=count,
+                seed=seed,
+                duration_s=d.duration_s,
+                ray=self.cfg.ray,
+            )
             run_simulate(cfg)
             return {"path": str(path)}
 
@@ -193,11 +200,17 @@ class Study:
             )  # never resume another run's checkpoint
             run_train_detector(
                 TrainDetectorConfig(
-                    train_data=(settings["train_set"]["path"],), auto_labelled=auto, detector=DetectorSetup(self.cfg.detector.preset),
-                    output=str(path), name=name, storage=str(self.out / "runs"), resources=self.cfg.resources,
-                    train=train, ray=self.cfg.ray,
+                    train_data=(settings["train_set"]["path"],),
+                    auto_labelled=auto,
+                    detector=DetectorSetup(self.cfg.detector.preset),
+                    output=str(path),
+                    name=name,
+                    storage=str(self.out / "runs"),
+                    resources=self.cfg.resources,
+                    train=train,
+                    ray=self.cfg.ray,
                 )
-            )  # fmt: skip
+            )
             return {"path": str(path), "digest": file_digest(path)}
 
         return {"settings": settings, **self._once(f"train-{name}", settings, make)}
@@ -209,7 +222,16 @@ class Study:
 
         def make() -> dict:
             shutil.rmtree(path, ignore_errors=True)
-            run_first_stage(FirstStageConfig(input=data["path"], output=str(path), detector=DetectorChoice(checkpoint=detector["path"]), track_rows=True, associate=labelled, ray=self.cfg.ray))  # fmt: skip
+            run_first_stage(
+                FirstStageConfig(
+                    input=data["path"],
+                    output=str(path),
+                    detector=DetectorChoice(checkpoint=detector["path"]),
+                    track_rows=True,
+                    associate=labelled,
+                    ray=self.cfg.ray,
+                )
+            )
             return {"path": str(path)}
 
         return {"settings": settings, **self._once(f"first-stage-{name}", settings, make)}
@@ -217,17 +239,29 @@ class Study:
     def train_refiner(self, lab: Labeller, tracks: dict) -> dict:
         path = self.out / "models" / f"{lab.method}.pt"
         train = dataclasses.replace(self.cfg.refiner_train, max_steps=lab.max_steps)
-        settings = {"tracks": tracks["settings"], "labeller": to_dict(lab), "model": self.cfg.refiner_model, "train": to_dict(train)}  # fmt: skip
+        settings = {
+            "tracks": tracks["settings"],
+            "labeller": to_dict(lab),
+            "model": self.cfg.refiner_model,
+            "train": to_dict(train),
+        }
 
         def make() -> dict:
             shutil.rmtree(self.out / "runs" / f"refiner-{lab.method}", ignore_errors=True)
             run_train_refiner(
                 TrainRefinerConfig(
-                    train_data=(tracks["path"],), method=lab.method, model=self.cfg.refiner_model,
-                    dynamic_only=lab.dynamic_only, output=str(path), name=f"refiner-{lab.method}",
-                    storage=str(self.out / "runs"), resources=self.cfg.resources, train=train, ray=self.cfg.ray,
+                    train_data=(tracks["path"],),
+                    method=lab.method,
+                    model=self.cfg.refiner_model,
+                    dynamic_only=lab.dynamic_only,
+                    output=str(path),
+                    name=f"refiner-{lab.method}",
+                    storage=str(self.out / "runs"),
+                    resources=self.cfg.resources,
+                    train=train,
+                    ray=self.cfg.ray,
                 )
-            )  # fmt: skip
+            )
             return {"path": str(path), "digest": file_digest(path)}
 
         return {"settings": settings, **self._once(f"train-refiner-{lab.method}", settings, make)}
@@ -247,7 +281,11 @@ class Study:
         quality_settings = {"labels": settings, "eval": to_dict(self.cfg.eval)}
         if not unlabelled["has_truth"]:  # a user's unlabelled logs: nothing to score the labels against
             return {**labels, "quality": None}
-        quality = self._once(f"quality-{lab.method}", quality_settings, lambda: evaluate(str(path), unlabelled["path"], self.cfg.eval))  # fmt: skip
+        quality = self._once(
+            f"quality-{lab.method}",
+            quality_settings,
+            lambda: evaluate(str(path), unlabelled["path"], self.cfg.eval),
+        )
         return {**labels, "quality": quality}
 
     def downstream(
@@ -260,8 +298,17 @@ class Study:
         train = dataclasses.replace(self.cfg.downstream_train, seed=seed)
         model = self.train_detector(name, settings, train, auto)
         stride = self.cfg.eval_frame_stride
-        ap_settings = {"model": model["digest"], "val": val["settings"], "eval": to_dict(self.cfg.eval), "frame_stride": stride}  # fmt: skip
-        return self._once(f"evaluate-{name}", ap_settings, lambda: evaluate_detector(load_detector(model["path"]), val["path"], self.cfg.eval, stride))  # fmt: skip
+        ap_settings = {
+            "model": model["digest"],
+            "val": val["settings"],
+            "eval": to_dict(self.cfg.eval),
+            "frame_stride": stride,
+        }
+        return self._once(
+            f"evaluate-{name}",
+            ap_settings,
+            lambda: evaluate_detector(load_detector(model["path"]), val["path"], self.cfg.eval, stride),
+        )
 
 
 def _describe(spec: int | str, d: StudyData, what: str) -> str:
@@ -355,7 +402,9 @@ def write_report(
         f"{list(cfg.eval.roi_y_m)} m"
         + ("." if cfg.eval_frame_stride == 1 else f", on one validation sweep in {cfg.eval_frame_stride}."),
         "",
-        *table_header(["training labels", "AP@0.5", "AP@0.7", "AP@0.8", "mean AP", "AP@0.7 - labelled only, per seed"]),
+        *table_header(
+            ["training labels", "AP@0.5", "AP@0.7", "AP@0.8", "mean AP", "AP@0.7 - labelled only, per seed"]
+        ),
     ]
     for variant, runs in results.items():
         cells = [_cell([r[k] for r in runs]) for k in AP_KEYS]
@@ -393,7 +442,7 @@ def write_report(
         lines.append(
             f"| {NAMES.get(method, method)} | {o['n_tracks']} | {100 * o['mean_iou']:.2f} | {100 * o['rc@0.5']:.2f} | "
             f"{100 * o['rc@0.7']:.2f} | {100 * o['rc@0.8']:.2f} | {100 * q['detection_ap']['ap@0.7']:.2f} |"
-        )  # fmt: skip
+        )
     known = [s for s in seconds.values() if s is not None]
     lines += [
         "",

@@ -34,7 +34,6 @@ from workflows.study_results import store_report, stored_report
 logger = logging.getLogger(__name__)
 
 
-
 @dataclass(frozen=True)
 class Setting:
     """One validation setting: a domain's validation logs refined from one first stage."""

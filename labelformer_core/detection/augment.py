@@ -77,10 +77,19 @@ class DetectorAugmentConfig:
 
 
 NO_AUGMENTATION = DetectorAugmentConfig(
-    rotation_deg=0.0, scale=(1.0, 1.0), flip_x_prob=0.0, flip_y_prob=0.0, translation_std_m=(0.0, 0.0, 0.0),
-    paste_max_objects=0, point_dropout=(0.0, 0.0), beam_dropout_prob=0.0, context_dropout_prob=0.0, no_context_prob=0.0,
-    intensity_gain=(1.0, 1.0), intensity_noise=0.0,
-)  # fmt: skip
+    rotation_deg=0.0,
+    scale=(1.0, 1.0),
+    flip_x_prob=0.0,
+    flip_y_prob=0.0,
+    translation_std_m=(0.0, 0.0, 0.0),
+    paste_max_objects=0,
+    point_dropout=(0.0, 0.0),
+    beam_dropout_prob=0.0,
+    context_dropout_prob=0.0,
+    no_context_prob=0.0,
+    intensity_gain=(1.0, 1.0),
+    intensity_noise=0.0,
+)
 
 
 @dataclass(frozen=True)

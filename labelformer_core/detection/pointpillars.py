@@ -266,10 +266,13 @@ def crop_to_roi(points: torch.Tensor, cfg: DetectorConfig) -> torch.Tensor:
     """Keep the points inside the region of interest (and strictly inside the grid)."""
     eps = 1e-4
     m = (
-        (points[:, 0] >= cfg.roi_x_m[0]) & (points[:, 0] < cfg.roi_x_m[1] - eps)
-        & (points[:, 1] >= cfg.roi_y_m[0]) & (points[:, 1] < cfg.roi_y_m[1] - eps)
-        & (points[:, 2] >= cfg.roi_z_m[0]) & (points[:, 2] <= cfg.roi_z_m[1])
-    )  # fmt: skip
+        (points[:, 0] >= cfg.roi_x_m[0])
+        & (points[:, 0] < cfg.roi_x_m[1] - eps)
+        & (points[:, 1] >= cfg.roi_y_m[0])
+        & (points[:, 1] < cfg.roi_y_m[1] - eps)
+        & (points[:, 2] >= cfg.roi_z_m[0])
+        & (points[:, 2] <= cfg.roi_z_m[1])
+    )
     return points[m]
 
 

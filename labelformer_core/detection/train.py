@@ -107,7 +107,12 @@ def train_detector(
     settings = OptimSettings.of(cfg)
     total = cfg.max_steps or cfg.epochs * frames_per_epoch // cfg.batch_size
     run = TrainingRun(
-        model, settings=settings, total_steps=total, report=report, model_config=config_to_dict(det), state=state
+        model,
+        settings=settings,
+        total_steps=total,
+        report=report,
+        model_config=config_to_dict(det),
+        state=state,
     )
     database = (
         ObjectDatabase(cfg.augment.paste_min_points, cfg.database_size)

@@ -145,8 +145,11 @@ def evaluate(labels_root: str, truth_root: str, cfg: EvalConfig = EvalConfig()) 
     if unlabelled:
         logger.warning(
             "%d of %d truth logs have no labels in %s (not evaluated): %s",
-            len(unlabelled), len(truth_logs), labels_root, unlabelled[:10],
-        )  # fmt: skip
+            len(unlabelled),
+            len(truth_logs),
+            labels_root,
+            unlabelled[:10],
+        )
     results = [
         evaluate_log(_read_labels(labels_root, lid), AV2Log.open(truth_root, lid), cfg) for lid in label_logs
     ]
@@ -174,7 +177,9 @@ def evaluate(labels_root: str, truth_root: str, cfg: EvalConfig = EvalConfig()) 
 
 def format_report(report: dict, name: str = "labels") -> str:
     """A paper-style markdown table (Table 1 / supp. Table 2 columns) plus detection AP."""
-    head = "\n".join(table_header(["", "split", "tracks", "mean IoU", *(f"RC@{a}" for a in RECALL_THRESHOLDS)]))
+    head = "\n".join(
+        table_header(["", "split", "tracks", "mean IoU", *(f"RC@{a}" for a in RECALL_THRESHOLDS)])
+    )
     rows = ""
     for split in ("overall", "static", "dynamic"):
         s = report[split]

@@ -72,9 +72,13 @@ class OutputLease:
         fs, root = resolve(url)
         fs.makedirs(root, exist_ok=True)
         holder = LeaseHolder(
-            host=socket.gethostname(), pid=os.getpid(), job=job,
-            started_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"), token=uuid.uuid4().hex, renewed_at=time.time(),
-        )  # fmt: skip
+            host=socket.gethostname(),
+            pid=os.getpid(),
+            job=job,
+            started_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            token=uuid.uuid4().hex,
+            renewed_at=time.time(),
+        )
         path = join(root, LEASE_FILE)
         if isinstance(fs, LocalFileSystem):
             return cls(url, path, holder, fs, _lock_local(url, path, holder))
@@ -118,7 +122,9 @@ class OutputLease:
             age = time.time() - previous.renewed_at
             if age < expire_s:
                 raise OutputInUseError(_in_use(self.url, previous, self.path))
-            logger.warning("%s: took over the lease of %s (not renewed for %.0f s)", self.url, previous.describe(), age)  # fmt: skip
+            logger.warning(
+                "%s: took over the lease of %s (not renewed for %.0f s)", self.url, previous.describe(), age
+            )
         self._fs.pipe(self.path, self.holder.encode())
         current = _read_remote(self._fs, self.path)
         if current is None or current.token != self.holder.token:
@@ -160,7 +166,9 @@ def _lock_local(url: str, path: str, holder: LeaseHolder) -> int:
         os.close(fd)  # its holder released it (unlinked the file) between our open and lock: again
     previous = LeaseHolder.parse(_read_fd(fd))
     if previous is not None:
-        logger.warning("%s: took over the lease of %s, which ended without releasing it", url, previous.describe())  # fmt: skip
+        logger.warning(
+            "%s: took over the lease of %s, which ended without releasing it", url, previous.describe()
+        )
     data = holder.encode()
     os.ftruncate(fd, 0)
     os.pwrite(fd, data, 0)

@@ -126,8 +126,12 @@ class Block(nn.Module):
         self.qkv = nn.Linear(d, 3 * d)
         self.proj = nn.Linear(d, d)
         self.ffn = nn.Sequential(
-            nn.Linear(d, cfg.ffn_dim), nn.ReLU(inplace=True), nn.Dropout(cfg.dropout), nn.Linear(cfg.ffn_dim, d), nn.Dropout(cfg.dropout)
-        )  # fmt: skip
+            nn.Linear(d, cfg.ffn_dim),
+            nn.ReLU(inplace=True),
+            nn.Dropout(cfg.dropout),
+            nn.Linear(cfg.ffn_dim, d),
+            nn.Dropout(cfg.dropout),
+        )
 
     def forward(self, g: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
         """g (B, T, D), bias (B, H, T, T) additive (ALiBi + key padding) -> (B, T, D)."""

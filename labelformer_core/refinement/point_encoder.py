@@ -105,8 +105,12 @@ class PointEncoder(nn.Module):
         self.voxel_norm = nn.LayerNorm(c_pt)
         self.z_embedding = nn.Parameter(torch.randn(cfg.grid_xyz[2], c_pt) * 0.02)  # (N_z, 16)
         self.pillar_mlp = nn.Sequential(
-            nn.Linear(2 * c_pt, c_p1), nn.LayerNorm(c_p1), nn.ReLU(inplace=True), nn.Linear(c_p1, c_p2), nn.LayerNorm(c_p2)
-        )  # fmt: skip
+            nn.Linear(2 * c_pt, c_p1),
+            nn.LayerNorm(c_p1),
+            nn.ReLU(inplace=True),
+            nn.Linear(c_p1, c_p2),
+            nn.LayerNorm(c_p2),
+        )
         s1, s2, s3 = cfg.stem_channels
         self.stem = nn.Sequential(
             ConvGNReLU(cfg, c_p2, s1, stride=2), ConvGNReLU(cfg, s1, s2), ConvGNReLU(cfg, s2, s3)

@@ -190,8 +190,15 @@ class ThreeDAL(nn.Module):
         ref = init[torch.arange(b), mid][:, None].expand(b, t, 7)  # the static box is the middle box moved
         base = torch.where(dynamic[:, None, None], init, ref)
         refined = torch.stack(
-            [base[..., 0] + delta[..., 0], base[..., 1] + delta[..., 1], init[..., 2], lw[..., 0].clamp(min=0.1),
-             lw[..., 1].clamp(min=0.1), (mean[:, 5:6]).expand(b, t), base[..., 6] + delta[..., 2]],
+            [
+                base[..., 0] + delta[..., 0],
+                base[..., 1] + delta[..., 1],
+                init[..., 2],
+                lw[..., 0].clamp(min=0.1),
+                lw[..., 1].clamp(min=0.1),
+                (mean[:, 5:6]).expand(b, t),
+                base[..., 6] + delta[..., 2],
+            ],
             dim=-1,
-        )  # fmt: skip
+        )
         return Refinement(torch.where(batch.mask[..., None], refined, init), init)

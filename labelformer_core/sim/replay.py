@@ -107,8 +107,16 @@ def fit_world_to_map(
     # where the map is cut off (its extent ends across a road) the boundary is no kerb
     mapped = np.isfinite(log_map.ground_height_at(mid + 2.0 * outward))
     mid, length, yaw, outward = mid[mapped], length[mapped], yaw[mapped], outward[mapped]
-    rows = [np.c_[mid + 0.15 * outward, np.full(len(mid), -0.1), length, np.full(len(mid), 0.3),
-                  np.full(len(mid), 0.15), yaw]]  # fmt: skip
+    rows = [
+        np.c_[
+            mid + 0.15 * outward,
+            np.full(len(mid), -0.1),
+            length,
+            np.full(len(mid), 0.3),
+            np.full(len(mid), 0.15),
+            yaw,
+        ]
+    ]
     kinds = [np.full(len(mid), KIND_SOLID)]
     # frontages: runs along the boundary, set back by a sidewalk, built up or open per run
     built = np.zeros(len(mid), dtype=bool)
@@ -125,15 +133,26 @@ def fit_world_to_map(
         for k in np.flatnonzero(built & clear):
             clear[k] = bool((np.hypot(*(keepout_xy - centre[k]).T) > keepout_r + 1.5).all())
     f = built & clear
-    rows.append(np.c_[centre[f], np.full(f.sum(), -0.5), length[f] + 0.2, np.ones(f.sum()),
-                      rng.uniform(6.0, 25.0, f.sum()), yaw[f]])  # fmt: skip
+    rows.append(
+        np.c_[
+            centre[f],
+            np.full(f.sum(), -0.5),
+            length[f] + 0.2,
+            np.ones(f.sum()),
+            rng.uniform(6.0, 25.0, f.sum()),
+            yaw[f],
+        ]
+    )
     kinds.append(np.full(f.sum(), KIND_SOLID))
     added = np.vstack(rows)
     keep = ~on_road
     logger.debug(
         "map: %d of %d world elements on the drivable area removed; %d kerb pieces, %d frontage pieces",
-        (~keep).sum(), len(keep), len(mid), f.sum(),
-    )  # fmt: skip
+        (~keep).sum(),
+        len(keep),
+        len(mid),
+        f.sum(),
+    )
     return dataclasses.replace(
         world,
         city_boxes=np.vstack([world.city_boxes[keep], added]),

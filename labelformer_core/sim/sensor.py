@@ -21,11 +21,14 @@ from labelformer_core.geometry.transforms import SE3
 
 # VLP-32C vertical angles (deg) in laser-number order, as measured on the AV2 sample (median
 # elevation of each laser's returns agrees with the datasheet table to 0.01 deg).
+# fmt: off
 VLP32C_ELEVATION_DEG = (
-    7.0, -1.667, 1.667, -0.667, 15.0, -0.333, 3.333, 0.667, 1.333, 0.0, 1.0, 2.333, 0.333, -1.0, 4.667, 10.333,
-    -6.148, -15.639, -3.0, -2.0, -4.0, -8.843, -4.667, -3.333, -2.667, -5.333, -1.333, -7.254, -3.667, -11.31,
-    -2.333, -25.0,
-)  # fmt: skip
+    7.0, -1.667, 1.667, -0.667, 15.0, -0.333, 3.333, 0.667,
+    1.333, 0.0, 1.0, 2.333, 0.333, -1.0, 4.667, 10.333,
+    -6.148, -15.639, -3.0, -2.0, -4.0, -8.843, -4.667, -3.333,
+    -2.667, -5.333, -1.333, -7.254, -3.667, -11.31, -2.333, -25.0,
+)
+# fmt: on
 
 # egovehicle_SE3_sensor of the two AV2 LiDARs (sample log 7fab2350, calibration/egovehicle_SE3_sensor.feather).
 _AV2_UP_QUAT = (0.999987, 0.0, 0.0, -0.005085)

@@ -44,7 +44,9 @@ class RigRays:
         return cls(tuple(r[0] for r in rays), tuple(r[1] for r in rays), tuple(r[2] for r in rays))
 
 
-def prim_rows(x, y, z_bottom, z_top, half_l, half_w, yaw, vx, vy, hit_prob, kind, reflectivity) -> np.ndarray:
+def prim_rows(
+    *, x, y, z_bottom, z_top, half_l, half_w, yaw, vx, vy, hit_prob, kind, reflectivity
+) -> np.ndarray:
     """Stack per-primitive columns (scalars broadcast) into (K, 13) ``raycast.PRIM_FIELDS`` rows."""
     yaw = np.asarray(yaw, dtype=np.float64)
     cols = [
@@ -157,16 +159,29 @@ def actor_parts(
     other = ~car & ~veh
     waist = bottom + 0.55 * h
     cab_x, cab_y = x - 0.08 * l * np.cos(yaw), y - 0.08 * l * np.sin(yaw)
+
+    def part(m, px, py, z0, z1, half_l, half_w, weight, kind):  # the actors of mask m, one primitive each
+        return prim_rows(
+            x=px[m],
+            y=py[m],
+            z_bottom=z0[m],
+            z_top=z1[m],
+            half_l=half_l[m],
+            half_w=half_w[m],
+            yaw=yaw[m],
+            vx=vx[m],
+            vy=vy[m],
+            hit_prob=weight,
+            kind=kind,
+            reflectivity=refl[m],
+        )
+
     parts = [
-        prim_rows(x[car], y[car], (bottom + np.minimum(0.2, 0.12 * h))[car], waist[car], l[car] / 2, w[car] / 2,
-                  yaw[car], vx[car], vy[car], 1.0, rc.KIND_VEHICLE, refl[car]),
-        prim_rows(cab_x[car], cab_y[car], waist[car], (bottom + h)[car], 0.32 * l[car], 0.46 * w[car],
-                  yaw[car], vx[car], vy[car], 1.0, rc.KIND_GLASS, refl[car]),
-        prim_rows(x[veh], y[veh], (bottom + np.minimum(0.4, 0.12 * h))[veh], (bottom + h)[veh], l[veh] / 2,
-                  w[veh] / 2, yaw[veh], vx[veh], vy[veh], 1.0, rc.KIND_VEHICLE, refl[veh]),
-        prim_rows(x[other], y[other], bottom[other], (bottom + h)[other], 0.4 * l[other], 0.4 * w[other],
-                  yaw[other], vx[other], vy[other], 0.9, rc.KIND_OTHER_ACTOR, refl[other]),
-    ]  # fmt: skip
+        part(car, x, y, bottom + np.minimum(0.2, 0.12 * h), waist, l / 2, w / 2, 1.0, rc.KIND_VEHICLE),
+        part(car, cab_x, cab_y, waist, bottom + h, 0.32 * l, 0.46 * w, 1.0, rc.KIND_GLASS),
+        part(veh, x, y, bottom + np.minimum(0.4, 0.12 * h), bottom + h, l / 2, w / 2, 1.0, rc.KIND_VEHICLE),
+        part(other, x, y, bottom, bottom + h, 0.4 * l, 0.4 * w, 0.9, rc.KIND_OTHER_ACTOR),
+    ]
     return np.concatenate([p.reshape(-1, 13) for p in parts])
 
 
@@ -178,8 +193,20 @@ def world_parts(scenario: Scenario, ego_SE3_city: SE3, ground: np.ndarray, max_r
     keep = np.hypot(ego[:, 0], ego[:, 1]) - np.hypot(ego[:, 3], ego[:, 4]) / 2 < max_range
     ego = ego[keep]
     z_bottom = ground[0] + ground[1] * ego[:, 0] + ground[2] * ego[:, 1] + w.city_boxes[keep, 2]
-    return prim_rows(ego[:, 0], ego[:, 1], z_bottom, z_bottom + ego[:, 5], ego[:, 3] / 2, ego[:, 4] / 2,
-                     ego[:, 6], 0.0, 0.0, w.hit_prob[keep], w.kind[keep], w.reflectivity[keep]).reshape(-1, 13)  # fmt: skip
+    return prim_rows(
+        x=ego[:, 0],
+        y=ego[:, 1],
+        z_bottom=z_bottom,
+        z_top=z_bottom + ego[:, 5],
+        half_l=ego[:, 3] / 2,
+        half_w=ego[:, 4] / 2,
+        yaw=ego[:, 6],
+        vx=0.0,
+        vy=0.0,
+        hit_prob=w.hit_prob[keep],
+        kind=w.kind[keep],
+        reflectivity=w.reflectivity[keep],
+    ).reshape(-1, 13)
 
 
 def _ramp(r: np.ndarray, start_m: float, span_m: float, floor: float) -> np.ndarray:
@@ -263,8 +290,20 @@ def render_sweep(scenario: Scenario, frame: int, rig: LidarRig, rays: RigRays) -
         ground = map_ground(scenario.world.ground_map, city_SE3_ego)
     if ground is None:  # replay without a map: the terrain is only known through where vehicles stand
         ground = fit_ground(ego_boxes[np.isin(acts.category[present], VEHICLE_CATEGORIES)])
-    ego_body = prim_rows(rig.ego_center_x_m, 0.0, -1.0, rig.ego_height_m, rig.ego_length_m / 2, rig.ego_width_m / 2,
-                         0.0, ego_v[0], ego_v[1], 1.0, rc.KIND_EGO, 1.0)  # fmt: skip
+    ego_body = prim_rows(
+        x=rig.ego_center_x_m,
+        y=0.0,
+        z_bottom=-1.0,
+        z_top=rig.ego_height_m,
+        half_l=rig.ego_length_m / 2,
+        half_w=rig.ego_width_m / 2,
+        yaw=0.0,
+        vx=ego_v[0],
+        vy=ego_v[1],
+        hit_prob=1.0,
+        kind=rc.KIND_EGO,
+        reflectivity=1.0,
+    )
     prims = np.ascontiguousarray(
         np.vstack(
             [

@@ -56,7 +56,14 @@ def test_the_old_spelling_out_is_refused_naming_output():
 
 def test_a_detector_path_where_the_detector_group_is_expected_names_detector_checkpoint():
     proc = subprocess.run(
-        [sys.executable, "-m", "jobs.first_stage", "input=a", "output=b", "detector=models/detector_urban.pt"],
+        [
+            sys.executable,
+            "-m",
+            "jobs.first_stage",
+            "input=a",
+            "output=b",
+            "detector=models/detector_urban.pt",
+        ],
         capture_output=True,
         text=True,
         check=False,

@@ -50,11 +50,19 @@ def ray_head(tmp_path):
     }
     port, dashboard = _free_port(), _free_port()
     started = _ray(
-        "start", "--head", f"--port={port}", "--num-cpus=2", "--object-store-memory=300000000",
-        "--include-dashboard=true", "--dashboard-host=127.0.0.1", f"--dashboard-port={dashboard}",
-        f"--temp-dir={temp_dir}", "--disable-usage-stats",
-        env=env, timeout=180,
-    )  # fmt: skip
+        "start",
+        "--head",
+        f"--port={port}",
+        "--num-cpus=2",
+        "--object-store-memory=300000000",
+        "--include-dashboard=true",
+        "--dashboard-host=127.0.0.1",
+        f"--dashboard-port={dashboard}",
+        f"--temp-dir={temp_dir}",
+        "--disable-usage-stats",
+        env=env,
+        timeout=180,
+    )
     if started.returncode != 0:
         pytest.fail(f"ray start failed:\n{started.stdout}\n{started.stderr}")
     try:
@@ -69,11 +77,22 @@ def test_autolabel_submitted_as_a_ray_job(ray_head, tmp_path):
     raw, out = tmp_path / "raw", tmp_path / "labels"
     simulate_snippet(str(raw), "s0", 7, duration_s=1.0)
     submitted = _ray(
-        "job", "submit", f"--address={address}", "--working-dir", ".", "--",
-        "python", "-m", "jobs.autolabel", f"input={raw}", f"output={out}", "ray.address=auto",
+        "job",
+        "submit",
+        f"--address={address}",
+        "--working-dir",
+        ".",
+        "--",
+        "python",
+        "-m",
+        "jobs.autolabel",
+        f"input={raw}",
+        f"output={out}",
+        "ray.address=auto",
         "detect.num_actors=1",
-        env=env, timeout=600,
-    )  # fmt: skip
+        env=env,
+        timeout=600,
+    )
     assert submitted.returncode == 0, f"{submitted.stdout[-4000:]}\n{submitted.stderr[-4000:]}"
     assert "succeeded" in submitted.stdout.lower()
     assert (out / "_SUCCESS").is_file()

@@ -95,8 +95,18 @@ def test_auto_labels_count_the_points_inside_each_frames_box():
     points = np.array(
         [[0.0, 1.9, 0.0, 0], [0.9, 0.0, 0.7, 0], [1.5, 0.0, 0.0, 0], [10.0, -1.9, -0.7, 0]], np.float32
     )  # (0, 1.9) inside along y; (0.9, 0) inside across; (1.5, 0) outside the 2 m width
-    row = TrackRow("log", 7, np.array([0, 100, 200]), boxes, np.eye(4), np.ones(3), points,
-                   np.array([0, 3, 4, 4]), "", np.full((3, 7), np.nan))  # fmt: skip
+    row = TrackRow(
+        "log",
+        7,
+        np.array([0, 100, 200]),
+        boxes,
+        np.eye(4),
+        np.ones(3),
+        points,
+        np.array([0, 3, 4, 4]),
+        "",
+        np.full((3, 7), np.nan),
+    )
     np.testing.assert_array_equal(interior_points(row), [2, 1, 0])
     poses = EgoPoses(np.array([0, 100, 200]), np.tile([1.0, 0, 0, 0], (3, 1)), np.zeros((3, 3)))
     cub = track_rows_to_cuboids([row], poses, "labelformer")

@@ -55,14 +55,14 @@ CASES = {
         ),
         "failed",
         "has no ego pose",
-    ),  # fmt: skip
+    ),
     "unsorted_poses": (
         lambda log: _rewrite(
             log / "city_SE3_egovehicle.feather", lambda t: t.take(list(range(t.num_rows))[::-1])
         ),
         "failed",
         "not sorted",
-    ),  # fmt: skip
+    ),
     "missing_column": (
         lambda log: _rewrite(_sweeps(log)[3], lambda t: t.drop(["intensity"])),
         "failed",
@@ -74,14 +74,14 @@ CASES = {
         ),
         "failed",
         "unexpected columns ['ring']",
-    ),  # fmt: skip
+    ),
     "wrong_dtype": (
         lambda log: _rewrite(
             _sweeps(log)[3], lambda t: _set(t, "x", pa.array(t["x"].to_numpy().astype(np.float32)))
         ),
         "failed",
         "column 'x' has dtype float",
-    ),  # fmt: skip
+    ),
     "no_detections": (lambda log: [_rewrite(p, _far_points_only) for p in _sweeps(log)], "ok", ""),
 }
 

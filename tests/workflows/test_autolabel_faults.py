@@ -68,9 +68,14 @@ def test_the_driver_killed_mid_run_then_rerun_ends_as_a_clean_run(inputs, clean,
     root, refiner = inputs
     out = tmp_path / "out"
     command = [
-        sys.executable, "-m", "jobs.autolabel", f"input={root}", f"output={out}",
-        f"detector.checkpoint={DETECTOR}", f"refiner.checkpoint={refiner}",
-    ]  # fmt: skip
+        sys.executable,
+        "-m",
+        "jobs.autolabel",
+        f"input={root}",
+        f"output={out}",
+        f"detector.checkpoint={DETECTOR}",
+        f"refiner.checkpoint={refiner}",
+    ]
     plan = {"dir": str(tmp_path / "faults"), "driver_sigkill_after": "s0"}
     killed = subprocess.run(
         command, cwd=ROOT, env={**os.environ, ENV: json.dumps(plan)}, capture_output=True, timeout=600

@@ -84,9 +84,13 @@ def test_a_second_run_on_an_output_in_use_refuses_to_start(labelled, tmp_path, c
     before = _listing(out)
     with OutputLease.acquire(str(out), job="autolabel"):  # the first run, still going
         status, err = _job(
-            capsys, f"input={raw}", f"output={out}", f"detector.checkpoint={DETECTOR}",
-            f"refiner.checkpoint={refiner}", "refiner.method=labelformer",
-        )  # fmt: skip
+            capsys,
+            f"input={raw}",
+            f"output={out}",
+            f"detector.checkpoint={DETECTOR}",
+            f"refiner.checkpoint={refiner}",
+            "refiner.method=labelformer",
+        )
     _assert_refused(status, err, f"output {out} is in use by autolabel (pid", "_LEASE")
     assert {k: v for k, v in _listing(out).items() if k != "_LEASE"} == before
 
@@ -149,8 +153,11 @@ def test_a_log_folder_without_poses_and_a_reserved_log_id_are_failed_rows(labell
     assert (out / "manifest.parquet").is_file() and (out / "_SUCCESS").is_file()
     assert sorted(p.name for p in out.iterdir()) == ["_SUCCESS", "manifest.parquet", "s0", "s2"]
     assert [r["log_id"] for r in pq.read_table(out / "manifest.parquet").to_pylist()] == [
-        "manifest.parquet", "s0", "s1", "s2",
-    ]  # fmt: skip
+        "manifest.parquet",
+        "s0",
+        "s1",
+        "s2",
+    ]
 
 
 def test_an_output_the_job_cannot_write_is_refused_before_any_work(labelled, tmp_path, capsys):
@@ -162,7 +169,13 @@ def test_an_output_the_job_cannot_write_is_refused_before_any_work(labelled, tmp
         output.mkdir()
         output.chmod(0o555)
     t0 = time.perf_counter()
-    status, err = _job(capsys, f"input={raw}", f"output={output}", f"detector.checkpoint={DETECTOR}", f"refiner.checkpoint={refiner}")  # fmt: skip
+    status, err = _job(
+        capsys,
+        f"input={raw}",
+        f"output={output}",
+        f"detector.checkpoint={DETECTOR}",
+        f"refiner.checkpoint={refiner}",
+    )
     _assert_refused(status, err, f"output={output}", "is not writable")
     assert time.perf_counter() - t0 < 60  # no snippet was detected first
 
@@ -170,9 +183,14 @@ def test_an_output_the_job_cannot_write_is_refused_before_any_work(labelled, tmp
 def test_an_unreachable_ray_address_is_refused_at_once(labelled, tmp_path, capsys):
     raw, refiner, _ = labelled
     status, err = _job(
-        capsys, f"input={raw}", f"output={tmp_path / 'out'}", f"detector.checkpoint={DETECTOR}",
-        f"refiner.checkpoint={refiner}", "ray.address=127.0.0.1:1", "ray.connect_timeout_s=3",
-    )  # fmt: skip
+        capsys,
+        f"input={raw}",
+        f"output={tmp_path / 'out'}",
+        f"detector.checkpoint={DETECTOR}",
+        f"refiner.checkpoint={refiner}",
+        "ray.address=127.0.0.1:1",
+        "ray.connect_timeout_s=3",
+    )
     _assert_refused(status, err, "ray.address=127.0.0.1:1", "no Ray cluster answers")
     assert not (tmp_path / "out").exists()
 

@@ -12,7 +12,11 @@ def test_parallel_equals_single_actor(local_ray, tmp_path):
     for actors in (1, 2):
         out = tmp_path / f"n{actors}"
         cfg = SimulateConfig(
-            output=str(out), num_snippets=3, seed=5, duration_s=0.2, simulate=StageResources(num_actors=actors)
+            output=str(out),
+            num_snippets=3,
+            seed=5,
+            duration_s=0.2,
+            simulate=StageResources(num_actors=actors),
         )
         rows = run_simulate(cfg)
         assert [r["log_id"] for r in rows] == [f"urban-0005-{i:05d}" for i in range(3)]
@@ -28,7 +32,11 @@ def test_parallel_equals_single_actor(local_ray, tmp_path):
 def test_memory_url_output(local_ray):
     # memory:// lives in the worker processes, so check through a worker-side read
     cfg = SimulateConfig(
-        output="memory://simjob", num_snippets=1, seed=1, duration_s=0.1, simulate=StageResources(num_actors=1)
+        output="memory://simjob",
+        num_snippets=1,
+        seed=1,
+        duration_s=0.1,
+        simulate=StageResources(num_actors=1),
     )
     rows = run_simulate(cfg)
     assert rows[0]["num_sweeps"] == 1
@@ -36,7 +44,10 @@ def test_memory_url_output(local_ray):
 
 def test_replay_mode(local_ray, tmp_path, av2_sample):
     cfg = SimulateConfig(
-        output=str(tmp_path), replay_from=str(av2_sample), duration_s=0.1, simulate=StageResources(num_actors=1)
+        output=str(tmp_path),
+        replay_from=str(av2_sample),
+        duration_s=0.1,
+        simulate=StageResources(num_actors=1),
     )
     rows = run_simulate(cfg)
     assert [r["log_id"] for r in rows] == [f"replay-{lid}" for lid in list_logs(str(av2_sample))]

@@ -21,7 +21,9 @@ def _tiny(tmp_path, **changes) -> StudyConfig:
         output=str(tmp_path / "study"),
         report=str(tmp_path / "reports" / "downstream.md"),
         data=StudyData(duration_s=1.0, labelled_train=1, labelled_val=1, unlabelled=3, seed=7),
-        detector=DetectorSetup(checkpoint=str(DETECTOR)),  # a trained detector: the tiny first stage finds tracks
+        detector=DetectorSetup(
+            checkpoint=str(DETECTOR)
+        ),  # a trained detector: the tiny first stage finds tracks
         labellers=(Labeller("none"), Labeller("labelformer", 2)),
         refiner_train=RefinerTrainConfig(max_steps=2, warmup_steps=1, batch_size=4),
         downstream_train=steps,

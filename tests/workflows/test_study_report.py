@@ -28,8 +28,13 @@ def test_paired_differences_by_seed():
 
 def test_report_cells_and_verdicts(tmp_path):
     cfg = StudyConfig(output=str(tmp_path / "study"), report=str(tmp_path / "downstream.md"))
-    quality = {m: {"overall": {"n_tracks": 3, "mean_iou": 0.6, "rc@0.5": 0.8, "rc@0.7": 0.5, "rc@0.8": 0.1},
-                   "detection_ap": {"ap@0.7": 0.4}} for m in ("none", "labelformer")}  # fmt: skip
+    quality = {
+        m: {
+            "overall": {"n_tracks": 3, "mean_iou": 0.6, "rc@0.5": 0.8, "rc@0.7": 0.5, "rc@0.8": 0.1},
+            "detection_ap": {"ap@0.7": 0.4},
+        }
+        for m in ("none", "labelformer")
+    }
     text = write_report(cfg, RESULTS, quality, {"simulate-unlabelled": 120.0, "label-none": None}).read_text()
     # labelled only AP@0.7: mean 35.00, sample std 5.00 (values 30, 40, 35)
     assert "| labelled only | 60.00 +- 0.00 | 35.00 +- 5.00 |" in text

@@ -79,8 +79,10 @@ def test_job_writes_the_json_contract(logs, tmp_path):
     out = tmp_path / "rep" / "r.json"
     proc = subprocess.run(
         [sys.executable, "-m", "jobs.evaluate", f"labels={labels}", f"truth={truth}", f"report={out}"],
-        capture_output=True, text=True, check=True,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     rep = json.loads(out.read_text())
     assert set(rep) >= {"overall", "static", "dynamic", "detection_ap"}
     assert set(rep["overall"]) == {"mean_iou", "rc@0.5", "rc@0.6", "rc@0.7", "rc@0.8", "n_tracks"}

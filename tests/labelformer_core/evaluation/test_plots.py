@@ -1,6 +1,5 @@
 """BEV plots: a whole sweep with every box, and track close-ups, written as PNGs."""
 
-
 from labelformer_core.evaluation.plots import plot_scene_bev, plot_tracks_bev
 from labelformer_core.io.av2 import AV2Log, list_logs
 from labelformer_core.sim import simulate_snippet

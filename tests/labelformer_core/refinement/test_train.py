@@ -130,7 +130,11 @@ def test_every_refiner_handles_tracks_of_one_and_two_frames(method):
     from tests.labelformer_core.refinement.test_augment_and_refine import make_row
 
     torch.manual_seed(0)
-    model = {"labelformer": lambda: LabelFormer(TINY), "auto4d": lambda: Auto4D(TINY_AUTO4D), "3dal": lambda: ThreeDAL(TINY_3DAL)}[method]()  # fmt: skip
+    model = {
+        "labelformer": lambda: LabelFormer(TINY),
+        "auto4d": lambda: Auto4D(TINY_AUTO4D),
+        "3dal": lambda: ThreeDAL(TINY_3DAL),
+    }[method]()
     for p in model.parameters():
         torch.nn.init.normal_(p, 0, 0.05)  # not the zero-initialised heads: the output must move
     rows = [make_row(1, seed=0), make_row(2, seed=1), make_row(7, seed=2)]

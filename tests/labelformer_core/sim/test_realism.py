@@ -46,5 +46,8 @@ def test_elevation_bands_and_intensity_by_surface_by_hand():
     inten = np.r_[np.full(30, 7), np.full(30, 40)].astype(np.uint8)
     s = Sweep(0, xyz, inten, np.zeros(60, np.uint8), np.zeros(60, np.int32))
     stats = intensity_by_surface(s, np.array([[25.0, 0.0, 0.75, 4.5, 2.0, 1.5, 0.0]]))
-    assert tuple(stats[0, 1]) == (40.0, 40.0) and tuple(stats[1, 0]) == (7.0, 7.0)  # vehicle 20-40, ground 0-20
+    assert tuple(stats[0, 1]) == (40.0, 40.0) and tuple(stats[1, 0]) == (
+        7.0,
+        7.0,
+    )  # vehicle 20-40, ground 0-20
     assert np.isnan(stats[2]).all() and np.isnan(stats[0, 0]).all()  # nothing else, too few points

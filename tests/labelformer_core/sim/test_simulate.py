@@ -125,4 +125,5 @@ def test_actor_parts_zero_one_and_mixed_actors():
     assert sorted(mixed[:, 11].tolist()) == sorted(
         [rc.KIND_VEHICLE, rc.KIND_OTHER_ACTOR, rc.KIND_VEHICLE, rc.KIND_GLASS]
     )
-    assert prim_rows(1.0, 2.0, 0.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0, 1.0).shape == (1, 13)
+    one = dict(x=1.0, y=2.0, z_bottom=0.0, z_top=1.0, half_l=1.0, half_w=1.0, yaw=0.0, vx=0.0, vy=0.0)
+    assert prim_rows(**one, hit_prob=1.0, kind=0, reflectivity=1.0).shape == (1, 13)
