@@ -12,6 +12,7 @@ counts, timings), so a rerun can tell a snippet that is done from one that must 
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import posixpath
@@ -31,6 +32,7 @@ from labelformer_core.first_stage import (
 from labelformer_core.io.av2 import AV2Log, Cuboids
 from labelformer_core.io.fs import commit_dir, join, resolve, temp_sibling
 from labelformer_core.io.schemas import COMMIT_RECORD_FILE
+from labelformer_core.refinement.confidence import ConfidenceModel, box_features
 from labelformer_core.refinement.refine import refine_or_keep
 from labelformer_core.tracking.tracker import TrackerConfig
 from labelformer_core.tracks import TrackRow, build_track_rows, rows_to_table, table_to_rows
@@ -49,11 +51,18 @@ def refined_cuboids(
     log: AV2Log,
     *,
     method: str,
+    confidence: ConfidenceModel | None = None,
     batch_size: int = 16,
     max_frames_per_batch: int = 1200,
 ) -> Cuboids:
-    """Refine the rows (``None``: keep the first stage's boxes) -> AV2 cuboids in the ego frame."""
+    """Refine the rows (``None``: keep the first stage's boxes) -> AV2 cuboids in the ego frame,
+    each box's ``score`` its predicted IoU where a ``confidence`` model is given, else the tracker's."""
     refined = refine_or_keep(refiner, rows, batch_size=batch_size, max_frames_per_batch=max_frames_per_batch)
+    if confidence is not None:
+        refined = [
+            dataclasses.replace(r, scores=confidence.predict(box_features(a, r)))
+            for a, r in zip(rows, refined)
+        ]
     return track_rows_to_cuboids(refined, log.poses, method)
 
 

@@ -160,6 +160,7 @@ class RefineAndCommit:
         self.cfg, self.fault_plan = cfg, fault_plan
         self.device = _device(cfg.refine)
         self.refiner = cfg.refiner.load(cfg.domain, self.device)
+        self.confidence = cfg.refiner.load_confidence(cfg.domain)
         self.config_hash, self.code_version = label_hash, code_version()
 
     def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -198,6 +199,7 @@ class RefineAndCommit:
             track_rows,
             log,
             method=self.cfg.refiner.method,
+            confidence=self.confidence,
             batch_size=self.cfg.batch_size,
             max_frames_per_batch=self.cfg.max_frames_per_batch,
         )
@@ -223,10 +225,12 @@ def label_config_hash(cfg: AutolabelConfig) -> str:
     """What defines the labels (not where or how fast they are made): checkpoint digests, method,
     domain, tracker and refiner batching."""
     refiner = None if cfg.refiner.method == "none" else file_digest(cfg.refiner.path(cfg.domain))
+    confidence = cfg.refiner.confidence_path(cfg.domain)
     return config_hash(
         {
             "detector": file_digest(cfg.detector.path(cfg.domain)),
             "refiner": [cfg.refiner.method, refiner],
+            "confidence": None if confidence is None else file_digest(confidence),
             "tracker": to_dict(cfg.tracker),
             "batching": [cfg.batch_size, cfg.max_frames_per_batch],
             "initial_output": bool(cfg.initial_output),
@@ -285,6 +289,7 @@ def preflight(cfg: AutolabelConfig, uses_ray: bool) -> tuple[AutolabelConfig, Lo
         check_outputs_apart(cfg.output, cfg.initial_output, "output", "initial_output")
     load_detector(cfg.detector.path(cfg.domain))  # fail here, clearly, rather than in every actor
     cfg.refiner.load(cfg.domain)
+    cfg.refiner.load_confidence(cfg.domain)
     if uses_ray:
         check_ray_address(cfg.ray)
     for key, out in zip(keys, cfg.outputs()):
@@ -306,6 +311,8 @@ def _labelling_run(cfg: AutolabelConfig, execute: Execute, uses_ray: bool) -> li
         refiner = cfg.refiner.path(cfg.domain) if cfg.refiner.method != "none" else "first stage kept"
         detector = cfg.detector.path(cfg.domain)
         logger.info("autolabel: detector %s, refiner %s (%s)", detector, cfg.refiner.method, refiner)
+        confidence = cfg.refiner.confidence_path(cfg.domain)
+        logger.info("autolabel: box scores %s", confidence or "the tracker's (no confidence model)")
         for out in cfg.outputs():
             start_output(out)
         done = done_snippets(cfg, listing.logs, label_hash)

@@ -3,8 +3,10 @@
 Labels are AV2 ``annotations.feather`` files (ego-frame boxes at sweep timestamps, ``track_uuid``,
 ``score``). Each label track is associated with the ground truth (supp. C, in the ego frame of each
 timestamp: BEV IoU does not depend on the frame); false positives are left out of the track metrics
-and counted. Detection AP treats every label box as a detection with its ``score``.
-Only vehicles are evaluated: ground-truth categories in ``VEHICLE_CATEGORIES``.
+and counted. Detection AP treats every label box as a detection with its ``score``. The score's calibration: each
+label box in the region against its best BEV IoU with any vehicle at its timestamp (expected
+calibration error, reliability bins, and the boxes to review, least confident first, until 95 % are
+at IoU >= 0.7). Only vehicles are evaluated: ground-truth categories in ``VEHICLE_CATEGORIES``.
 """
 
 from __future__ import annotations
@@ -18,8 +20,12 @@ from labelformer_core.detection.infer import detect_frames
 from labelformer_core.detection.pointpillars import PointPillars
 from labelformer_core.evaluation.metrics import (
     RECALL_THRESHOLDS,
+    best_ious,
+    calibration_bins,
     detection_ap,
+    expected_calibration_error,
     is_static,
+    review_cost,
     summarize_tracks,
     track_iou,
 )
@@ -57,6 +63,8 @@ class LogResult:
     static: np.ndarray  # (K,) bool
     num_false_positive_tracks: int
     ap_frames: list  # (det_boxes, det_scores, gt_boxes) per truth frame
+    box_scores: np.ndarray  # (N,) the score of each label box in the region
+    box_ious: np.ndarray  # (N,) its best BEV IoU with a vehicle at its timestamp
 
 
 def evaluate_log(labels: Cuboids, truth_log: AV2Log, cfg: EvalConfig) -> LogResult:
@@ -88,12 +96,22 @@ def evaluate_log(labels: Cuboids, truth_log: AV2Log, cfg: EvalConfig) -> LogResu
         ious.append(track_iou(boxes, truth.trajectory(assoc.gt_uuid, ts)))
         static.append(is_static(np.array(city_of[assoc.gt_uuid])))
 
-    frames = []
+    frames, box_scores, box_ious = [], [], []
     for ts in np.unique(gt_all.timestamp_ns):
         d = labels.at(int(ts))
         d_keep = _in_roi(d.ego_boxes, cfg)
         frames.append((d.ego_boxes[d_keep], d.score[d_keep], _ap_truth(gt, int(ts), cfg)))
-    return LogResult(truth_log.log_id, np.array(ious), np.array(static, dtype=bool), fps, frames)
+        box_scores.append(d.score[d_keep])
+        box_ious.append(best_ious(d.ego_boxes[d_keep], gt.at(int(ts)).ego_boxes))
+    return LogResult(
+        truth_log.log_id,
+        np.array(ious),
+        np.array(static, dtype=bool),
+        fps,
+        frames,
+        np.concatenate(box_scores) if box_scores else np.zeros(0),
+        np.concatenate(box_ious) if box_ious else np.zeros(0),
+    )
 
 
 def _vehicles(gt_all: Cuboids) -> Cuboids:
@@ -161,6 +179,9 @@ def evaluate(labels_root: str, truth_root: str, cfg: EvalConfig = EvalConfig()) 
         "dynamic": summarize_tracks(ious[~static]),
         "detection_ap": detection_ap([f for r in results for f in r.ap_frames]),
         "n_false_positive_tracks": int(sum(r.num_false_positive_tracks for r in results)),
+        "calibration": calibration_report(
+            np.concatenate([r.box_scores for r in results]), np.concatenate([r.box_ious for r in results])
+        ),
         "n_logs": len(results),
         "coverage": {
             "n_truth_logs": len(truth_logs),
@@ -173,6 +194,17 @@ def evaluate(labels_root: str, truth_root: str, cfg: EvalConfig = EvalConfig()) 
         "evaluated %d logs: %d tracks, mean IoU %.4f", len(results), len(ious), report["overall"]["mean_iou"]
     )
     return report
+
+
+def calibration_report(score: np.ndarray, iou: np.ndarray) -> dict:
+    """How well the boxes' ``score`` predicts their IoU (module docstring)."""
+    return {
+        "n_boxes": int(len(score)),
+        "ece": expected_calibration_error(score, iou),
+        "bins": [{"mean_score": s, "mean_iou": i, "n_boxes": n} for s, i, n in calibration_bins(score, iou)],
+        "review_for_95_at_0.7": review_cost(score, iou),
+        "share_at_0.7": float((iou >= 0.7).mean()) if len(iou) else float("nan"),
+    }
 
 
 def format_report(report: dict, name: str = "labels") -> str:
@@ -188,6 +220,13 @@ def format_report(report: dict, name: str = "labels") -> str:
     ap = report["detection_ap"]
     det = f"\nDetection AP (BEV IoU): @0.5 {100 * ap['ap@0.5']:.2f}, @0.7 {100 * ap['ap@0.7']:.2f}, @0.8 {100 * ap['ap@0.8']:.2f}, mean {100 * ap['mean_ap']:.2f}"
     text = head + "\n" + rows + det + f"; false-positive tracks: {report['n_false_positive_tracks']}\n"
+    cal = report.get("calibration")
+    if cal and cal["n_boxes"]:
+        text += (
+            f"Score vs IoU: expected calibration error {cal['ece']:.3f}; {cal['share_at_0.7']:.1%} of "
+            f"{cal['n_boxes']} boxes at IoU >= 0.7, {cal['review_for_95_at_0.7']} to review "
+            "(least confident first) for 95 %\n"
+        )
     cov = report.get("coverage")
     if cov and cov["unlabelled_truth_logs"]:
         shown = ", ".join(cov["unlabelled_truth_logs"][:5])

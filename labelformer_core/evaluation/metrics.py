@@ -117,3 +117,45 @@ def detection_ap(
         )
     out["mean_ap"] = float(np.mean([out[f"ap@{t}"] for t in thresholds]))
     return out
+
+
+def best_ious(boxes: np.ndarray, gt_boxes: np.ndarray) -> np.ndarray:
+    """One frame: (D,) each box's highest BEV IoU with any ground-truth box (0 with none)."""
+    det = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
+    gt = np.asarray(gt_boxes, dtype=np.float64).reshape(-1, 7)
+    if len(det) == 0 or len(gt) == 0:
+        return np.zeros(len(det))
+    return bev_iou_matrix(det[:, _BEV], gt[:, _BEV]).max(axis=1)
+
+
+def calibration_bins(score: np.ndarray, iou: np.ndarray, bins: int = 10) -> list[tuple[float, float, int]]:
+    """Reliability diagram of a confidence against IoU: per score bin of width 1 / ``bins``, the
+    (mean score, mean IoU, boxes) of its boxes; empty bins left out."""
+    s, y = np.asarray(score, np.float64), np.asarray(iou, np.float64)
+    which = np.minimum((s * bins).astype(np.int64), bins - 1)
+    return [
+        (float(s[which == b].mean()), float(y[which == b].mean()), int((which == b).sum()))
+        for b in range(bins)
+        if (which == b).any()
+    ]
+
+
+def expected_calibration_error(score: np.ndarray, iou: np.ndarray, bins: int = 10) -> float:
+    """Sum over score bins of (share of boxes) x |mean score - mean IoU| (NaN without boxes)."""
+    n = len(np.asarray(score))
+    if n == 0:
+        return float("nan")
+    return float(sum(c / n * abs(ms - mi) for ms, mi, c in calibration_bins(score, iou, bins)))
+
+
+def review_cost(score: np.ndarray, iou: np.ndarray, good_iou: float = 0.7, target: float = 0.95) -> int:
+    """Boxes a reviewer must fix, least confident first, until ``target`` of all boxes are good
+    (IoU >= ``good_iou``; a reviewed box counts as good): the cost of routing by this score."""
+    s, y = np.asarray(score, np.float64), np.asarray(iou, np.float64)
+    n = len(s)
+    if n == 0:
+        return 0
+    bad_left = np.concatenate([[0], np.cumsum(y[np.argsort(s, kind="stable")] < good_iou)])  # (n + 1,)
+    bad_left = int(bad_left[-1]) - bad_left  # bad boxes not yet reviewed after k reviews
+    good_share = 1.0 - bad_left / n
+    return int(np.flatnonzero(good_share >= target - 1e-12)[0])

@@ -23,6 +23,7 @@ import torch
 from labelformer_core.assets import shipped_models_dir
 from labelformer_core.checkpoints import build_error, read_checkpoint
 from labelformer_core.refinement.batch import collate_rows
+from labelformer_core.refinement.confidence import ConfidenceModel, load_confidence
 from labelformer_core.refinement.methods import build_refiner, check_method, method_of
 from labelformer_core.tracks import TrackRow
 
@@ -86,9 +87,26 @@ class RefinerChoice:
     method: str = "labelformer"  # none | labelformer | auto4d | 3dal
     checkpoint: str = ""  # "": <models_dir>/<method>_<domain>.pt of the job's domain
     models_dir: str = ""  # "": the shipped checkpoints (labelformer_core.assets)
+    # each box's score: "auto" = <models_dir>/<method>_<domain>_confidence.json where there is one
+    # (the predicted IoU, ``confidence.py``), else the tracker's score; "none" = the tracker's score;
+    # or a confidence model's path
+    confidence: str = "auto"
 
     def __post_init__(self) -> None:
         check_method(self.method)
+
+    def confidence_path(self, domain: str) -> str | None:
+        """The confidence model's file, or None where the boxes keep the tracker's score."""
+        if self.confidence == "none":
+            return None
+        if self.confidence != "auto":
+            return self.confidence
+        path = Path(self.models_dir or shipped_models_dir()) / f"{self.method}_{domain}_confidence.json"
+        return str(path) if path.is_file() else None
+
+    def load_confidence(self, domain: str) -> ConfidenceModel | None:
+        path = self.confidence_path(domain)
+        return None if path is None else load_confidence(path)
 
     def path(self, domain: str) -> str:
         return self.checkpoint or str(

@@ -16,6 +16,7 @@ from workflows.simulate import SimulateConfig
 from workflows.study import StudyConfig
 from workflows.study_ablations import StudyAblationsConfig
 from workflows.study_refiners import StudyRefinersConfig
+from workflows.train_confidence import TrainConfidenceConfig
 from workflows.train_detector import TrainDetectorConfig
 from workflows.train_refiner import TrainRefinerConfig
 
@@ -29,6 +30,7 @@ JOBS = {
     "study": StudyConfig,
     "study-ablations": StudyAblationsConfig,
     "study-refiners": StudyRefinersConfig,
+    "train-confidence": TrainConfidenceConfig,
     "train-detector": TrainDetectorConfig,
     "train-refiner": TrainRefinerConfig,
 }

@@ -83,3 +83,28 @@ def test_association_majority_and_false_positive():
     assert weak.gt_uuid is None
     np.testing.assert_allclose(truth.trajectory("B", np.array([0, 100, 999]))[:2], b[:2])
     assert np.isnan(truth.trajectory("B", np.array([999]))).all()
+
+
+def test_best_ious_zero_boxes_and_a_box_at_the_origin():
+    from labelformer_core.evaluation.metrics import best_ious
+
+    car = np.array([[0.0, 0, 0, 4, 2, 1.5, np.pi / 2]])
+    half = car + [0, 1.0, 0, 0, 0, 0, 0]  # along its heading (y) by 1 m: 3 of 4 m overlap
+    np.testing.assert_allclose(best_ious(np.vstack([car, half]), car), [1.0, 6 / 10])
+    assert best_ious(np.zeros((0, 7)), car).shape == (0,)
+    np.testing.assert_allclose(best_ious(car, np.zeros((0, 7))), [0.0])
+
+
+def test_calibration_error_and_review_cost_by_hand():
+    from labelformer_core.evaluation.metrics import calibration_bins, expected_calibration_error, review_cost
+
+    score = np.array([0.05, 0.05, 0.95, 0.95])
+    iou = np.array([0.0, 0.1, 0.9, 1.0])
+    assert calibration_bins(score, iou) == [(0.05, 0.05, 2), (0.95, 0.95, 2)]
+    assert expected_calibration_error(score, iou) == pytest.approx(0.0)
+    assert expected_calibration_error(np.full(4, 0.5), iou) == pytest.approx(abs(0.5 - 0.5))
+    assert expected_calibration_error(np.full(4, 0.9), iou) == pytest.approx(0.4)
+    # 2 of 4 bad: ranking the bad ones first, 2 reviews reach 100 %; ranking them last needs all 4
+    assert review_cost(score, iou, good_iou=0.7, target=0.95) == 2
+    assert review_cost(1 - score, iou, good_iou=0.7, target=0.95) == 4
+    assert review_cost(score, np.ones(4)) == 0 and review_cost(np.zeros(0), np.zeros(0)) == 0

@@ -1,0 +1,85 @@
+"""The per-box confidence: features by hand, the fit on synthetic boxes, the isotonic map, files."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from labelformer_core.evaluation.metrics import expected_calibration_error
+from labelformer_core.refinement.confidence import (
+    FEATURES,
+    ConfidenceModel,
+    box_features,
+    fit_confidence,
+    isotonic,
+    load_confidence,
+    save_confidence,
+)
+from tests.labelformer_core.refinement.test_augment_and_refine import make_row
+
+
+def test_box_features_by_hand():
+    initial = make_row(5)  # centres x = -2..2, 5 points a frame, tracker score 0.9
+    boxes = initial.traj_boxes.copy()
+    boxes[2, :2] += (3.0, 4.0)  # refinement moves the middle box 5 m
+    boxes[4, 6] = np.pi  # and turns the last one around: the same axis, no heading change
+    boxes[0, 3] += 0.5  # and makes the first one 0.5 m longer
+    refined = dataclasses.replace(initial, traj_boxes=boxes)
+    f = box_features(initial, refined)
+    assert f.shape == (5, len(FEATURES))
+    np.testing.assert_allclose(f[:, 0], 0.9)
+    np.testing.assert_allclose(f[:, 2], np.log(6.0))
+    np.testing.assert_allclose(f[:, 3], np.log(5.0))
+    np.testing.assert_allclose(f[:, 4], [0, 0, 5, 0, 0])
+    np.testing.assert_allclose(f[:, 5], 0.0, atol=1e-12)
+    np.testing.assert_allclose(f[:, 6], [0.5, 0, 0, 0, 0])
+    np.testing.assert_allclose(f[:, 7], 0.0)  # the initial centres lie on a line
+    np.testing.assert_allclose(f[:, 8], [1, 0.5, 0, 0.5, 1])
+
+
+def test_one_frame_track():
+    row = make_row(1)
+    f = box_features(row, row)
+    assert f.shape == (1, len(FEATURES)) and np.isfinite(f).all() and f[0, 8] == 0.0
+
+
+def test_fit_recovers_a_calibrated_score():
+    # boxes whose IoU falls with the refinement shift: the fit must score them by it, calibrated
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(4000, len(FEATURES)))
+    x[:, 4] = rng.uniform(0, 3, 4000)
+    iou = np.clip(0.9 - 0.3 * x[:, 4] + rng.normal(0, 0.05, 4000), 0, 1)
+    model = fit_confidence(x[:2000], iou[:2000])
+    held_out = model.predict(x[2000:])
+    assert expected_calibration_error(held_out, iou[2000:]) < 0.03
+    assert np.corrcoef(held_out, iou[2000:])[0, 1] > 0.9
+    assert expected_calibration_error(np.full(2000, 0.9), iou[2000:]) > 0.3  # a constant score is not
+
+
+def test_isotonic_is_the_monotone_fit():
+    kx, ky = isotonic(np.array([0.1, 0.2, 0.3, 0.4]), np.array([0.2, 0.6, 0.4, 0.8]))
+    np.testing.assert_allclose(kx, [0.1, 0.25, 0.4])
+    np.testing.assert_allclose(ky, [0.2, 0.5, 0.8])
+
+
+def test_save_and_load(tmp_path):
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(100, len(FEATURES)))
+    model = fit_confidence(x, rng.uniform(0, 1, 100))
+    save_confidence(model, tmp_path / "c.json", {"command": "test"})
+    np.testing.assert_allclose(load_confidence(tmp_path / "c.json").predict(x), model.predict(x))
+
+
+def test_bad_inputs_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="features"):
+        fit_confidence(np.zeros((100, 3)), np.zeros(100))
+    x = np.zeros((100, len(FEATURES)))
+    x[0, 0] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        fit_confidence(x, np.zeros(100))
+    (tmp_path / "bad.json").write_text('{"features": ["track score"]}')
+    with pytest.raises(ValueError, match="bad.json: not a confidence model"):
+        load_confidence(tmp_path / "bad.json")
+    f = len(FEATURES)
+    with pytest.raises(ValueError, match="increasing"):
+        ConfidenceModel(np.zeros(f), np.ones(f), np.zeros(f), 0.0, np.array([0.5, 0.1]), np.array([0.1, 0.5]))
