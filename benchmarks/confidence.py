@@ -5,14 +5,17 @@
 
 Per DATA (labelled logs): the first stage + LabelFormer as ``labelformer autolabel`` runs them, then
 for every box its best BEV IoU with a vehicle at its timestamp, scored (a) by the confidence model,
-(b) by the tracker (what ``score`` holds without one). Rows: expected calibration error; the boxes
-to review, least confident first, until 95 % of all boxes are at IoU >= 0.7 (and that count's
-saving over the tracker's ranking); then the reliability diagram of (a), and of (b).
+(b) by the tracker (what ``score`` holds without one), (c) by the detection it came from (0 where
+the tracker coasted). Rows: expected calibration error of each; the boxes to review, least
+confident first, until 95 % of all boxes are at IoU >= 0.7, by each ranking, and the fewest any
+ranking could need; then the reliability diagram of each.
 """
 
 from __future__ import annotations
 
 import argparse
+
+import numpy as np
 
 from labelformer_core.detection.infer import DetectorChoice
 from labelformer_core.evaluation.metrics import calibration_bins, expected_calibration_error, review_cost
@@ -32,39 +35,25 @@ def main() -> None:
     cfg = TrainConfidenceConfig(detector=DetectorChoice(checkpoint=args.detector), threads=args.threads)
     print(f"confidence {args.confidence}, detector {cfg.detector.path(cfg.domain)}")
     diagrams = []
-    print(
-        "\n".join(
-            table_header(
-                [
-                    "DATA",
-                    "boxes",
-                    "at IoU >= 0.7",
-                    "ECE confidence / tracker",
-                    "review for 95 %: confidence / tracker",
-                    "saved",
-                ]
-            )
-        )
-    )
+    columns = ["DATA", "boxes", "at IoU >= 0.7", "ECE confidence / tracker / detector"]
+    columns += ["review for 95 %: confidence / tracker / detector", "fewest possible"]
+    print("\n".join(table_header(columns)))
     for data in args.data:
         samples, _ = collect_samples(cfg, (data,))
-        conf = model.predict(samples.features)
-        ece = [expected_calibration_error(s, samples.iou) for s in (conf, samples.tracker_score)]
-        cost = [review_cost(s, samples.iou) for s in (conf, samples.tracker_score)]
-        share = (samples.iou >= 0.7).mean()
-        cells = [
-            data,
-            len(samples.iou),
-            f"{share:.1%}",
-            f"{ece[0]:.3f} / {ece[1]:.3f}",
-            f"{cost[0]} / {cost[1]}",
-        ]
-        print(table_row([*cells, f"{1 - cost[0] / max(cost[1], 1):.0%}"]), flush=True)
-        diagrams.append(
-            (data, calibration_bins(conf, samples.iou), calibration_bins(samples.tracker_score, samples.iou))
-        )
-    for data, conf_bins, tracker_bins in diagrams:
-        for name, bins in (("confidence", conf_bins), ("tracker score", tracker_bins)):
+        scores = {
+            "confidence": model.predict(samples.features),
+            "tracker score": samples.tracker_score,
+            "detector score": samples.detector_score,
+        }
+        ece = " / ".join(f"{expected_calibration_error(s, samples.iou):.3f}" for s in scores.values())
+        cost = " / ".join(str(review_cost(s, samples.iou)) for s in scores.values())
+        bad = int((samples.iou < 0.7).sum())
+        fewest = max(0, int(np.ceil(bad - 0.05 * len(samples.iou) - 1e-9)))  # every review a bad box
+        cells = [data, len(samples.iou), f"{(samples.iou >= 0.7).mean():.1%}", ece, cost, fewest]
+        print(table_row(cells), flush=True)
+        diagrams.append((data, {n: calibration_bins(s, samples.iou) for n, s in scores.items()}))
+    for data, bins_of in diagrams:
+        for name, bins in bins_of.items():
             print(f"\n{data}, {name}: reliability")
             print("\n".join(table_header(["mean score", "mean IoU", "boxes"])))
             for s, i, n in bins:

@@ -61,7 +61,7 @@ def wheel(tmp_path_factory) -> Path:
 
 def test_the_wheel_carries_models_configs_and_the_size_table(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
-    for pt in (REPO / "models").glob("*.pt"):
+    for pt in [*(REPO / "models").glob("*.pt"), *(REPO / "models").glob("*.json")]:
         assert f"labelformer_models/{pt.name}" in names
         assert f"labelformer_models/{pt.stem}.md" in names  # the card travels with it
     for yaml in (REPO / "configs").glob("*.yaml"):

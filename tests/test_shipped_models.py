@@ -30,3 +30,15 @@ def test_checkpoint_is_small_loads_and_has_a_card(path: Path):
     assert "## Command" in text and "labelformer train-" in text, f"{card.name}: no training command"
     model = load_detector(path) if path.name.startswith("detector_") else load_refiner(path)
     assert sum(p.numel() for p in model.parameters()) > 0
+
+
+@pytest.mark.parametrize("path", sorted(MODELS.glob("*_confidence.json")), ids=lambda p: p.name)
+def test_confidence_model_loads_and_has_a_card(path: Path):
+    from labelformer_core.refinement.confidence import FEATURES, load_confidence
+
+    model = load_confidence(path)
+    card = path.with_suffix(".md").read_text()
+    assert "## Command" in card and "labelformer train-confidence" in card, (
+        f"{path.name}: no training command"
+    )
+    assert 0.0 <= model.predict(model.mean[None])[0] <= 1.0 and len(model.weights) == len(FEATURES)

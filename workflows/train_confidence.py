@@ -2,7 +2,7 @@
 fit the per-box confidence (``refinement/confidence.py``) of one detector + tracker + refiner.
 
 Per labelled log of ``train_data``, in this process, one after the other: the first stage
-(``detect_and_group``, as ``labelformer autolabel`` runs it), the refiner, each box's features and
+(as ``labelformer autolabel`` runs it), the refiner, each box's features and
 its best BEV IoU with a ground-truth vehicle at its timestamp; then one fit over all boxes, written
 as JSON with what made it (the checkpoints' digests, the logs, the tracker, the in-sample error).
 Fit it on labelled logs the validation does not hold: the boxes of the logs it is measured on
@@ -13,24 +13,25 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from labelformer_core.autolabel import detect_and_group
 from labelformer_core.config import to_dict
 from labelformer_core.detection.infer import DetectorChoice
+from labelformer_core.detection.inputs import SweepCache
 from labelformer_core.evaluation.metrics import best_ious, expected_calibration_error
+from labelformer_core.first_stage import first_stage_tracks
 from labelformer_core.geometry.transforms import SE3, transform_boxes
 from labelformer_core.io.av2 import AV2Log, list_logs
 from labelformer_core.io.schemas import VEHICLE_CATEGORIES
 from labelformer_core.provenance import code_version, file_digest
-from labelformer_core.refinement.confidence import box_features, fit_confidence, save_confidence
+from labelformer_core.refinement.confidence import FEATURES, box_features, fit_confidence, save_confidence
 from labelformer_core.refinement.refine import RefinerChoice, refine_or_keep
 from labelformer_core.tracking.tracker import TrackerConfig
-from labelformer_core.tracks import TrackRow, city_ground_truth
+from labelformer_core.tracks import TrackRow, build_track_rows, city_ground_truth
 
 logger = logging.getLogger(__name__)
 
@@ -53,6 +54,7 @@ class BoxSamples:
     features: np.ndarray  # (N, F)
     iou: np.ndarray  # (N,)
     tracker_score: np.ndarray  # (N,) the score the box would carry without a confidence model
+    detector_score: np.ndarray  # (N,) the score of the detection the box came from (0: coasted)
 
 
 def row_ious(row: TrackRow, truth_city) -> np.ndarray:
@@ -68,15 +70,18 @@ def row_ious(row: TrackRow, truth_city) -> np.ndarray:
 
 def log_samples(detector, refiner, log: AV2Log, tracker: TrackerConfig) -> BoxSamples:
     """The first stage and the refiner on one labelled log -> its boxes' samples."""
-    rows = detect_and_group(detector, log, tracker)
+    tracks = first_stage_tracks(detector, log, tracker, SweepCache(log))  # as ``detect_and_group``
+    rows = build_track_rows(log, tracks, SweepCache(log))
     refined = refine_or_keep(refiner, rows)
     truth = city_ground_truth(log, VEHICLE_CATEGORIES)
     if not rows:
-        return BoxSamples(np.zeros((0, 9)), np.zeros(0), np.zeros(0))
+        return BoxSamples(np.zeros((0, len(FEATURES))), np.zeros(0), np.zeros(0), np.zeros(0))
+    detections = {t.track_id: np.nan_to_num(t.detection_scores, nan=0.0) for t in tracks}
     return BoxSamples(
         np.concatenate([box_features(a, r) for a, r in zip(rows, refined)]),
         np.concatenate([row_ious(r, truth) for r in refined]),
         np.concatenate([a.scores for a in rows]),
+        np.concatenate([detections[a.track_id] for a in rows]),
     )
 
 
@@ -99,9 +104,7 @@ def collect_samples(cfg: TrainConfidenceConfig, roots: tuple[str, ...]) -> tuple
             len(parts[-1].iou),
             time.perf_counter() - start,
         )
-    samples = BoxSamples(
-        *(np.concatenate([getattr(p, n) for p in parts]) for n in ("features", "iou", "tracker_score"))
-    )
+    samples = BoxSamples(*(np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(BoxSamples)))
     return samples, [f"{root}/{log_id}" for root, log_id in logs]
 
 
