@@ -29,6 +29,7 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -221,6 +222,20 @@ class RefineAndCommit:
         row["seconds_write"] = time.perf_counter() - t1
 
 
+def _warn_if_fitted_for_others(confidence: str, detector: str, refiner: str) -> None:
+    """A confidence model predicts the IoU of one detector + refiner's boxes: say where it meets others."""
+    fitted = json.loads(Path(confidence).read_text()).get("provenance", {})
+    for name, path in (("detector", detector), ("refiner", refiner)):
+        if fitted.get(name) and fitted[name] != file_digest(path):
+            logger.warning(
+                "autolabel: %s was fitted for another %s than %s: its scores are less well calibrated "
+                "(labelformer train-confidence fits one for this pair)",
+                confidence,
+                name,
+                path,
+            )
+
+
 def label_config_hash(cfg: AutolabelConfig) -> str:
     """What defines the labels (not where or how fast they are made): checkpoint digests, method,
     domain, tracker and refiner batching."""
@@ -313,6 +328,8 @@ def _labelling_run(cfg: AutolabelConfig, execute: Execute, uses_ray: bool) -> li
         logger.info("autolabel: detector %s, refiner %s (%s)", detector, cfg.refiner.method, refiner)
         confidence = cfg.refiner.confidence_path(cfg.domain)
         logger.info("autolabel: box scores %s", confidence or "the tracker's (no confidence model)")
+        if confidence:
+            _warn_if_fitted_for_others(confidence, detector, cfg.refiner.path(cfg.domain))
         for out in cfg.outputs():
             start_output(out)
         done = done_snippets(cfg, listing.logs, label_hash)

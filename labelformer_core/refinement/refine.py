@@ -88,8 +88,8 @@ class RefinerChoice:
     checkpoint: str = ""  # "": <models_dir>/<method>_<domain>.pt of the job's domain
     models_dir: str = ""  # "": the shipped checkpoints (labelformer_core.assets)
     # each box's score: "auto" = <models_dir>/<method>_<domain>_confidence.json where there is one
-    # (the predicted IoU, ``confidence.py``), else the tracker's score; "none" = the tracker's score;
-    # or a confidence model's path
+    # and the refiner is that folder's too (the predicted IoU, ``confidence.py``), else the
+    # tracker's score; "none" = the tracker's score; or a confidence model's path
     confidence: str = "auto"
 
     def __post_init__(self) -> None:
@@ -101,6 +101,8 @@ class RefinerChoice:
             return None
         if self.confidence != "auto":
             return self.confidence
+        if self.checkpoint:  # a refiner of its own: a confidence fitted for another would mislead
+            return None
         path = Path(self.models_dir or shipped_models_dir()) / f"{self.method}_{domain}_confidence.json"
         return str(path) if path.is_file() else None
 

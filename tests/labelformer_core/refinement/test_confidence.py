@@ -83,3 +83,44 @@ def test_bad_inputs_are_refused(tmp_path):
     f = len(FEATURES)
     with pytest.raises(ValueError, match="increasing"):
         ConfidenceModel(np.zeros(f), np.ones(f), np.zeros(f), 0.0, np.array([0.5, 0.1]), np.array([0.1, 0.5]))
+
+
+def test_refined_cuboids_carry_the_predicted_iou_as_score():
+    from types import SimpleNamespace
+
+    from labelformer_core.autolabel import refined_cuboids
+    from labelformer_core.io.av2 import EgoPoses
+
+    rows = [make_row(5, seed=0), make_row(3, seed=1)]
+    poses = EgoPoses(
+        np.arange(5, dtype=np.int64) * 100_000_000, np.tile([1.0, 0, 0, 0], (5, 1)), np.zeros((5, 3))
+    )
+    log = SimpleNamespace(poses=poses)
+    rng = np.random.default_rng(2)
+    model = fit_confidence(rng.normal(size=(200, len(FEATURES))), rng.uniform(0, 1, 200))
+    plain = refined_cuboids(None, rows, log, method="none")
+    scored = refined_cuboids(None, rows, log, method="none", confidence=model)
+    np.testing.assert_allclose(plain.score, 0.9)  # the tracker's
+    expected = {r.track_id: model.predict(box_features(r, r)) for r in rows}
+    for k in range(len(scored)):
+        i = int(np.searchsorted(rows[0].timestamps_ns, scored.timestamp_ns[k]))
+        track = int(str(scored.track_uuid[k]).split("-")[1])
+        assert scored.score[k] == pytest.approx(expected[track][i])
+    np.testing.assert_allclose(scored.ego_boxes, plain.ego_boxes)
+
+
+def test_which_confidence_a_job_uses(tmp_path):
+    from labelformer_core.assets import shipped_models_dir
+    from labelformer_core.refinement.refine import RefinerChoice
+
+    shipped = shipped_models_dir() / "labelformer_urban_confidence.json"
+    assert RefinerChoice().confidence_path("urban") == (str(shipped) if shipped.is_file() else None)
+    assert RefinerChoice().confidence_path("highway") is None  # none fitted for it
+    assert RefinerChoice(confidence="none").confidence_path("urban") is None
+    assert RefinerChoice(checkpoint=str(tmp_path / "mine.pt")).confidence_path("urban") is None
+    mine = str(tmp_path / "mine.json")
+    assert (
+        RefinerChoice(checkpoint=str(tmp_path / "mine.pt"), confidence=mine).confidence_path("urban") == mine
+    )
+    with pytest.raises(ValueError, match="mine.json: not a confidence model"):
+        RefinerChoice(confidence=mine).load_confidence("urban")
