@@ -273,16 +273,20 @@ def done_snippets(cfg: AutolabelConfig, logs: list[str], label_hash: str) -> dic
 
 
 def _absolute(cfg: AutolabelConfig) -> AutolabelConfig:
-    """Local paths made absolute: Ray workers (and `ray job submit`) run in another directory."""
+    """Local paths made absolute: Ray workers (and `ray job submit`) run in another directory. The
+    files ``auto`` picks are pinned first (the confidence model before the refiner's checkpoint,
+    which decides it)."""
+    confidence = cfg.refiner.confidence_path(cfg.domain)
+    refiner = dataclasses.replace(cfg.refiner, confidence=absolute_url(confidence) if confidence else "none")
+    if cfg.refiner.method != "none":
+        refiner = dataclasses.replace(refiner, checkpoint=absolute_url(cfg.refiner.path(cfg.domain)))
     return dataclasses.replace(
         cfg,
         input=absolute_url(cfg.input),
         output=absolute_url(cfg.output),
         initial_output=absolute_url(cfg.initial_output) if cfg.initial_output else "",
         detector=dataclasses.replace(cfg.detector, checkpoint=absolute_url(cfg.detector.path(cfg.domain))),
-        refiner=dataclasses.replace(cfg.refiner, checkpoint=absolute_url(cfg.refiner.path(cfg.domain)))
-        if cfg.refiner.method != "none"
-        else cfg.refiner,
+        refiner=refiner,
     )
 
 

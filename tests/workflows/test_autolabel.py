@@ -130,3 +130,18 @@ def test_rerun_skips_committed_snippets_and_redoes_the_rest(local_ray, snippets,
     run_autolabel(dataclasses.replace(tiny_config(root, refiner, out), refiner=RefinerChoice(method="none")))
     assert (out / "s0" / "annotations.feather").stat().st_mtime_ns != kept
     assert set(AV2Log.open(str(out), "s0").annotations().refiner) == {"none"}
+
+
+def test_the_files_auto_picks_are_pinned_before_the_run(tmp_path):
+    # Ray workers get absolute paths; the confidence model auto picks must survive the refiner's
+    # checkpoint being pinned (a refiner checkpoint of one's own turns ``auto`` off)
+    from labelformer_core.assets import shipped_models_dir
+    from workflows.autolabel import AutolabelConfig, _absolute
+
+    shipped = shipped_models_dir() / "labelformer_urban_confidence.json"
+    pinned = _absolute(AutolabelConfig(input=str(tmp_path / "in"), output=str(tmp_path / "out")))
+    assert pinned.refiner.checkpoint == str(shipped_models_dir() / "labelformer_urban.pt")
+    assert pinned.refiner.confidence == (str(shipped) if shipped.is_file() else "none")
+    assert pinned.refiner.confidence_path("urban") == (str(shipped) if shipped.is_file() else None)
+    off = AutolabelConfig(input="in", output="out", refiner=RefinerChoice(confidence="none"))
+    assert _absolute(off).refiner.confidence_path("urban") is None
