@@ -66,6 +66,7 @@ def test_every_shipped_config_loads():
     from workflows.study import StudyConfig
     from workflows.study_ablations import StudyAblationsConfig
     from workflows.study_refiners import StudyRefinersConfig
+    from workflows.train_confidence import TrainConfidenceConfig
     from workflows.train_detector import TrainDetectorConfig
     from workflows.train_refiner import TrainRefinerConfig
 
