@@ -82,6 +82,7 @@ def test_every_shipped_config_loads():
         "autolabel": AutolabelConfig,
         "study": StudyConfig,
         "study_small": StudyConfig,
+        "train_confidence": TrainConfidenceConfig,
     }
     assert {p.stem for p in CONFIG_DIR.glob("*.yaml")} == set(pairs)
     for name, cls in pairs.items():
