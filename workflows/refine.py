@@ -1,7 +1,9 @@
 """``labelformer refine``: refine the first stage's track rows of every log (one Ray Data row per log)
 and write the refined auto-label logs, the input of ``labelformer evaluate``.
 
-The refiner is loaded once per actor; tracks are batched by length inside each log.
+The refiner is loaded once per actor; tracks are batched by length inside each log. Each box's
+``score`` follows ``refiner.confidence`` as in ``labelformer autolabel`` (the studies set it to
+``none``: they compare the refiners' boxes, each scored by the tracker).
 """
 
 from __future__ import annotations
@@ -13,10 +15,11 @@ from typing import Literal
 import numpy as np
 import torch
 
-from labelformer_core.first_stage import track_rows_to_cuboids, write_auto_labels
+from labelformer_core.autolabel import refined_cuboids
+from labelformer_core.first_stage import write_auto_labels
 from labelformer_core.io.av2 import AV2Log
 from labelformer_core.io.labelled_dataset import check_output_location
-from labelformer_core.refinement.refine import RefinerChoice, refine_or_keep
+from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.tracks import list_track_logs, read_track_rows
 from workflows.ray_env import RayConfig, StageResources, map_rows_with_actors
 
@@ -44,24 +47,23 @@ class RefineLogs:
         torch.set_num_threads(cfg.refine.threads_per_actor)
         self.cfg = cfg
         self.model = cfg.refiner.load(cfg.domain)
+        self.confidence = cfg.refiner.load_confidence(cfg.domain)
 
     def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         n_tracks = []
         for log_id in batch["log_id"]:
             rows = read_track_rows(self.cfg.input, str(log_id))
-            refined = refine_or_keep(
+            log = AV2Log.open(self.cfg.input, str(log_id))
+            cuboids = refined_cuboids(
                 self.model,
                 rows,
+                log,
+                method=self.cfg.refiner.method,
+                confidence=self.confidence,
                 batch_size=self.cfg.batch_size,
                 max_frames_per_batch=self.cfg.max_frames_per_batch,
             )
-            poses = AV2Log.open(self.cfg.input, str(log_id)).poses
-            write_auto_labels(
-                self.cfg.output,
-                str(log_id),
-                poses,
-                track_rows_to_cuboids(refined, poses, self.cfg.refiner.method),
-            )
+            write_auto_labels(self.cfg.output, str(log_id), log.poses, cuboids)
             n_tracks.append(len(rows))
         return {"log_id": batch["log_id"], "n_tracks": np.asarray(n_tracks)}
 
@@ -74,6 +76,7 @@ def run_refine(cfg: RefineConfig) -> list[dict]:
         )
     check_output_location(cfg.output, cfg.input, logs)  # it writes logs of the same ids
     cfg.refiner.load(cfg.domain)  # fail here, clearly, rather than in every actor
+    cfg.refiner.load_confidence(cfg.domain)
     rows = map_rows_with_actors(
         [{"log_id": lid} for lid in logs], RefineLogs, {"cfg": cfg}, cfg.ray, cfg.refine
     )

@@ -273,7 +273,8 @@ class Study:
 
         def make() -> dict:
             shutil.rmtree(path, ignore_errors=True)
-            choice = RefinerChoice(lab.method, checkpoint="" if refiner is None else refiner["path"])
+            checkpoint = "" if refiner is None else refiner["path"]
+            choice = RefinerChoice(lab.method, checkpoint=checkpoint, confidence="none")  # boxes compared
             run_refine(RefineConfig(input=tracks["path"], output=str(path), refiner=choice, ray=self.cfg.ray))
             return {"path": str(path)}
 

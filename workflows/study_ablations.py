@@ -138,7 +138,7 @@ def _run_row(cfg: StudyAblationsConfig, name: str, row: AblationRow) -> dict:
         RefineConfig(
             input=cfg.val_tracks,
             output=str(labels),
-            refiner=RefinerChoice(checkpoint=str(checkpoint)),
+            refiner=RefinerChoice(checkpoint=str(checkpoint), confidence="none"),
             ray=cfg.ray,
         )
     )

@@ -85,7 +85,7 @@ def _timing(cfg: StudyRefinersConfig, setting: Setting) -> dict[str, float]:
 
 def _refine_and_evaluate(cfg: StudyRefinersConfig, s: Setting, method: str) -> dict:
     """One method's evaluation report on one setting, or the stored one when nothing changed."""
-    refiner = RefinerChoice(method, models_dir=cfg.models_dir)
+    refiner = RefinerChoice(method, models_dir=cfg.models_dir, confidence="none")  # boxes compared
     settings = {
         "val_tracks": s.val_tracks,
         "truth": s.truth,

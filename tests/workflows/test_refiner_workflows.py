@@ -74,6 +74,27 @@ def test_train_refine_evaluate(local_ray, tmp_path, monkeypatch):
     assert len(refined) == sum(len(t) for t in tracks) and set(refined.refiner) == {"labelformer"}
     report = evaluate(str(labels), str(logs), EvalConfig())
     assert report["overall"]["n_tracks"] == len(tracks) and 0.3 < report["overall"]["mean_iou"] <= 1.0
+    # the same refiner with a confidence model: the same boxes, each scored by its predicted IoU
+    from labelformer_core.refinement.confidence import FEATURES, fit_confidence, save_confidence
+
+    rng = np.random.default_rng(3)
+    save_confidence(
+        fit_confidence(rng.normal(size=(100, len(FEATURES))), rng.uniform(0.2, 0.6, 100)),
+        tmp_path / "c.json",
+        {},
+    )
+    scored = tmp_path / "scored"
+    run_refine(
+        RefineConfig(
+            input=str(rows_dir),
+            output=str(scored),
+            refiner=RefinerChoice(checkpoint=str(out), confidence=str(tmp_path / "c.json")),
+            refine=StageResources(num_actors=1),
+        )
+    )
+    again = AV2Log.open(str(scored), "r0").annotations()
+    np.testing.assert_allclose(again.ego_boxes, refined.ego_boxes)
+    assert (again.score < 0.7).all() and not np.allclose(again.score, refined.score)
 
 
 def test_study_ablations_writes_the_table(local_ray, tmp_path):
