@@ -30,6 +30,7 @@ from labelformer_core.io.schemas import VEHICLE_CATEGORIES
 from labelformer_core.provenance import code_version, file_digest
 from labelformer_core.refinement.confidence import FEATURES, box_features, fit_confidence, save_confidence
 from labelformer_core.refinement.refine import RefinerChoice, refine_or_keep
+from labelformer_core.tracking.association import GroundTruthFrames
 from labelformer_core.tracking.tracker import TrackerConfig
 from labelformer_core.tracks import TrackRow, build_track_rows, city_ground_truth
 
@@ -57,7 +58,7 @@ class BoxSamples:
     detector_score: np.ndarray  # (N,) the score of the detection the box came from (0: coasted)
 
 
-def row_ious(row: TrackRow, truth_city) -> np.ndarray:
+def row_ious(row: TrackRow, truth_city: GroundTruthFrames) -> np.ndarray:
     """(M,) each frame's box (city frame) against the vehicles at its timestamp: the best BEV IoU."""
     city = transform_boxes(SE3.from_matrix(row.city_SE3_traj), row.traj_boxes)  # (M, 7)
     return np.array(
