@@ -29,23 +29,9 @@ from labelformer_core.geometry.transforms import SE3, city_SE3_traj_from_boxes, 
 from labelformer_core.io.av2 import AV2Log, check_log_id
 from labelformer_core.io.errors import AV2FormatError
 from labelformer_core.io.fs import join, read_feather, resolve, write_feather_atomic
+from labelformer_core.io.schemas import TRACK_ROW_SCHEMA, TRACK_ROWS_FILE
 from labelformer_core.tracking.association import GroundTruthFrames, associate
 from labelformer_core.tracking.tracker import Track
-
-TRACK_ROW_SCHEMA = pa.schema(
-    [
-        ("log_id", pa.string()),
-        ("track_id", pa.int64()),
-        ("timestamps_ns", pa.list_(pa.int64())),
-        ("traj_boxes", pa.list_(pa.float64())),
-        ("city_SE3_traj", pa.list_(pa.float64())),
-        ("scores", pa.list_(pa.float64())),
-        ("points", pa.list_(pa.float32())),
-        ("points_offsets", pa.list_(pa.int64())),
-        ("gt_uuid", pa.string()),
-        ("gt_traj_boxes", pa.list_(pa.float64())),
-    ]
-)
 
 
 @dataclass(frozen=True)
@@ -94,7 +80,6 @@ _LIST_COLUMNS = {  # column -> (dtype, per-row array shape after the first axis)
     "points_offsets": (np.int64, ()),
     "gt_traj_boxes": (np.float64, (7,)),
 }
-TRACK_ROWS_FILE = "track_rows.feather"
 
 
 def rows_to_table(rows: list[TrackRow]) -> pa.Table:

@@ -10,6 +10,9 @@ An auto-labelled dataset (``labelformer autolabel``'s output, ``labelled_dataset
 <root>/_SUCCESS                                        empty: the run that wrote the manifest ended
 <root>/_LEASE                                          while a run writes the folder (``lease.py``)
 <root>/<log_id>/autolabel_commit.json                  the commit record of the log's labels
+
+``labelformer first-stage track_rows=true`` adds per log:
+<root>/<log_id>/track_rows.feather                     TRACK_ROW_SCHEMA (fields: ``tracks.py``)
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ MANIFEST_FILE = "manifest.parquet"
 SUCCESS_FILE = "_SUCCESS"
 LEASE_FILE = "_LEASE"
 COMMIT_RECORD_FILE = "autolabel_commit.json"
+TRACK_ROWS_FILE = "track_rows.feather"
 RESERVED_LOG_IDS = (MANIFEST_FILE, SUCCESS_FILE, LEASE_FILE)  # and every hidden name
 
 LIDAR_SWEEP = pa.schema(
@@ -96,5 +100,21 @@ MANIFEST = pa.schema(
         ("seconds_detect", pa.float64()),
         ("seconds_refine", pa.float64()),
         ("seconds_write", pa.float64()),
+    ]
+)
+
+# one record per tracked object, its arrays flattened row-major (shapes: ``tracks.py``)
+TRACK_ROW_SCHEMA = pa.schema(
+    [
+        ("log_id", pa.string()),
+        ("track_id", pa.int64()),
+        ("timestamps_ns", pa.list_(pa.int64())),
+        ("traj_boxes", pa.list_(pa.float64())),
+        ("city_SE3_traj", pa.list_(pa.float64())),
+        ("scores", pa.list_(pa.float64())),
+        ("points", pa.list_(pa.float32())),
+        ("points_offsets", pa.list_(pa.int64())),
+        ("gt_uuid", pa.string()),
+        ("gt_traj_boxes", pa.list_(pa.float64())),
     ]
 )
