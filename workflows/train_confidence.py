@@ -19,11 +19,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from labelformer_core.autolabel import detect_track_and_group
 from labelformer_core.config import to_dict
 from labelformer_core.detection.infer import DetectorChoice
-from labelformer_core.detection.inputs import SweepCache
 from labelformer_core.evaluation.metrics import best_ious, expected_calibration_error
-from labelformer_core.first_stage import first_stage_tracks
 from labelformer_core.geometry.transforms import SE3, transform_boxes
 from labelformer_core.io.av2 import AV2Log, list_logs
 from labelformer_core.io.schemas import VEHICLE_CATEGORIES
@@ -32,7 +31,7 @@ from labelformer_core.refinement.confidence import FEATURES, box_features, fit_c
 from labelformer_core.refinement.refine import RefinerChoice, refine_or_keep
 from labelformer_core.tracking.association import GroundTruthFrames
 from labelformer_core.tracking.tracker import TrackerConfig
-from labelformer_core.tracks import TrackRow, build_track_rows, city_ground_truth
+from labelformer_core.tracks import TrackRow, city_ground_truth
 
 logger = logging.getLogger(__name__)
 
@@ -71,8 +70,7 @@ def row_ious(row: TrackRow, truth_city: GroundTruthFrames) -> np.ndarray:
 
 def log_samples(detector, refiner, log: AV2Log, tracker: TrackerConfig) -> BoxSamples:
     """The first stage and the refiner on one labelled log -> its boxes' samples."""
-    tracks = first_stage_tracks(detector, log, tracker, SweepCache(log))  # as ``detect_and_group``
-    rows = build_track_rows(log, tracks, SweepCache(log))
+    tracks, rows = detect_track_and_group(detector, log, tracker)
     refined = refine_or_keep(refiner, rows)
     truth = city_ground_truth(log, VEHICLE_CATEGORIES)
     if not rows:
