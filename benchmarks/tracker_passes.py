@@ -6,7 +6,8 @@
 DATA: labelled logs (e.g. ``labelformer simulate output=DATA preset=urban num_snippets=3 seed=700``,
 the snippets the defaults were chosen on; or the replay of the AV2 sample, to check them). Rows,
 cumulative: the online tracker alone (supp. B), + fragments stitched, + nested tracks suppressed,
-+ ``min_observed_frames``, + ``min_mean_score`` (the default ``TrackerConfig``). Columns, for the
++ ``min_observed_frames``, + ``min_mean_score``, + boxes smoothed along each track (the default
+``TrackerConfig``). Columns, for the
 label tracks associated with a ground-truth vehicle (supp. C, as ``labelformer evaluate``): their
 number, mean IoU and RC@0.7; the false-positive tracks; the vehicles with a track (recall of
 objects) and the label tracks per such vehicle (1.0: every object one whole track); the detection
@@ -34,10 +35,12 @@ from labelformer_core.io.av2 import AV2Log, list_logs
 from labelformer_core.io.schemas import VEHICLE_CATEGORIES
 from labelformer_core.tracking.association import GroundTruthFrames, associate
 from labelformer_core.tracking.offline import StitchConfig, mean_detection_score
+from labelformer_core.tracking.smoothing import SmoothConfig
 from labelformer_core.tracking.tracker import Track, TrackerConfig, track_objects
 
 DEFAULT = TrackerConfig()
-UNSCORED = replace(DEFAULT, min_mean_score=0.0)
+UNSMOOTHED = replace(DEFAULT, smooth=SmoothConfig(enabled=False))
+UNSCORED = replace(UNSMOOTHED, min_mean_score=0.0)
 ROWS = {
     "online (supp. B)": replace(
         UNSCORED,
@@ -48,7 +51,8 @@ ROWS = {
     "+ stitched": replace(UNSCORED, nested_overlap=0.0, min_observed_frames=1),
     "+ nested suppressed": replace(UNSCORED, min_observed_frames=1),
     f"+ min_observed_frames {DEFAULT.min_observed_frames}": UNSCORED,
-    f"+ min_mean_score {DEFAULT.min_mean_score} (default)": DEFAULT,
+    f"+ min_mean_score {DEFAULT.min_mean_score}": UNSMOOTHED,
+    "+ smoothed (default)": DEFAULT,
 }
 SCORE_BIN = 0.025
 

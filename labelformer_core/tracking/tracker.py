@@ -23,7 +23,8 @@ marked ``observed = False``. A finished track that travels 3 m or more heads alo
 
 ``track_objects`` runs this online pass, then the offline passes of ``tracking/offline.py``
 (fragments stitched; nested tracks, tracks with few observed frames and tracks with a low mean
-detection score dropped).
+detection score dropped), then ``tracking/smoothing.py`` (one size per track, one box per static
+track, moving centres and headings smoothed, coasted frames re-interpolated).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from labelformer_core.geometry.boxes import check_boxes
 from labelformer_core.geometry.nms import rotated_nms
 from labelformer_core.geometry.rotation import wrap_angle
 from labelformer_core.tracking.offline import StitchConfig, filter_tracks, stitch_fragments, suppress_nested
+from labelformer_core.tracking.smoothing import SmoothConfig, smooth_track
 from labelformer_core.tracking.track import Track, along, orient_track
 
 __all__ = ["FrameDetections", "Track", "TrackerConfig", "along", "orient_track", "track_objects"]
@@ -59,6 +61,7 @@ class TrackerConfig:
     # on the same snippets, tracks whose detections average below 0.4 are false positives more
     # often than vehicles (``benchmarks/tracker_passes.py --score-bins``)
     min_mean_score: float = 0.4
+    smooth: SmoothConfig = field(default_factory=SmoothConfig)  # last: one consistent box per object
 
     def __post_init__(self) -> None:
         if self.min_observed_frames < 1:
@@ -112,11 +115,13 @@ class _Tracklet:
 
 def track_objects(frames: Sequence[FrameDetections], cfg: TrackerConfig = TrackerConfig()) -> list[Track]:
     """The online tracker over consecutive frames, then the offline passes (fragments stitched,
-    nested, short and low-scoring tracks dropped); returns tracks sorted by id (order of birth)."""
+    nested, short and low-scoring tracks dropped, boxes made consistent along each track); returns
+    tracks sorted by id (order of birth)."""
     stamps = np.array([f.timestamp_ns for f in frames], dtype=np.int64)
     tracks = stitch_fragments(online_tracks(frames, cfg), stamps, cfg.stitch)
     tracks = suppress_nested(tracks, cfg.nested_overlap)
-    return filter_tracks(tracks, cfg.min_observed_frames, cfg.min_mean_score)
+    tracks = filter_tracks(tracks, cfg.min_observed_frames, cfg.min_mean_score)
+    return [smooth_track(t, cfg.smooth) for t in tracks]
 
 
 def online_tracks(frames: Sequence[FrameDetections], cfg: TrackerConfig = TrackerConfig()) -> list[Track]:
