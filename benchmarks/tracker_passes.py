@@ -44,7 +44,7 @@ UNSCORED = replace(UNSMOOTHED, min_mean_score=0.0)
 ROWS = {
     "online (supp. B)": replace(
         UNSCORED,
-        stitch=StitchConfig(max_gap_frames=0, max_overlap_frames=0),
+        stitch=StitchConfig(max_gap_frames=0, max_overlap_frames=0, max_static_gap_frames=0),
         nested_overlap=0.0,
         min_observed_frames=1,
     ),

@@ -40,17 +40,31 @@ MAX_SPEED_M_PER_FRAME = 5.0  # 180 km/h at 10 Hz: fragments farther apart are no
 
 @dataclass(frozen=True)
 class StitchConfig:
-    max_gap_frames: int = 10  # max_gap_frames = max_overlap_frames = 0: no stitching
+    max_gap_frames: int = (
+        10  # all three of max_gap_frames, max_overlap_frames, max_static_gap_frames 0: no stitching
+    )
     max_overlap_frames: int = 10
     gate_m: float = 2.0
     gate_per_frame_m: float = 0.2
     fit_frames: int = 5
+    # a parked object hidden for longer (a car passing in front of it) stays where it was: two static
+    # fragments join across up to this many frames when their mean centres agree within gate_m
+    max_static_gap_frames: int = 50
+    static_max_speed_m_per_frame: float = 0.1  # 1 m/s: what "static" means at both ends
 
     def __post_init__(self) -> None:
-        if self.max_gap_frames < 0 or self.max_overlap_frames < 0 or self.fit_frames < 1:
+        if (
+            min(self.max_gap_frames, self.max_overlap_frames, self.max_static_gap_frames) < 0
+            or self.fit_frames < 1
+        ):
             raise ValueError(
-                "tracker.stitch: max_gap_frames and max_overlap_frames must be >= 0, fit_frames >= 1, got "
-                f"{self.max_gap_frames}, {self.max_overlap_frames}, {self.fit_frames}"
+                "tracker.stitch: max_gap_frames, max_overlap_frames and max_static_gap_frames must be >= 0, "
+                f"fit_frames >= 1, got {self.max_gap_frames}, {self.max_overlap_frames}, "
+                f"{self.max_static_gap_frames}, {self.fit_frames}"
+            )
+        if self.static_max_speed_m_per_frame < 0:
+            raise ValueError(
+                f"tracker.stitch.static_max_speed_m_per_frame must be >= 0, got {self.static_max_speed_m_per_frame}"
             )
         if self.gate_m <= 0 or self.gate_per_frame_m < 0:
             raise ValueError(
@@ -58,14 +72,19 @@ class StitchConfig:
             )
 
 
+def _velocity(frame_index: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """(2,) m per frame of a constant-velocity least-squares fit to (K, 2) centres observed at (K,)
+    frames; one frame: zero."""
+    if len(frame_index) == 1:
+        return np.zeros(2)
+    t = frame_index.astype(np.float64) - frame_index.mean()
+    return (t[:, None] * (xy - xy.mean(axis=0))).sum(axis=0) / (t**2).sum()
+
+
 def _centre_at(frame_index: np.ndarray, xy: np.ndarray, at: int) -> np.ndarray:
     """(2,) the centre at frame ``at`` of a constant-velocity least-squares fit to (K, 2) centres
     observed at (K,) frames; one frame: that centre."""
-    if len(frame_index) == 1:
-        return xy[0]
-    t = frame_index.astype(np.float64) - frame_index.mean()
-    velocity = (t[:, None] * (xy - xy.mean(axis=0))).sum(axis=0) / (t**2).sum()  # (2,) per frame
-    return xy.mean(axis=0) + velocity * (at - frame_index.mean())
+    return xy.mean(axis=0) + _velocity(frame_index, xy) * (at - frame_index.mean())
 
 
 def junction_cost(a: Track, b: Track, cfg: StitchConfig) -> float:
@@ -75,7 +94,8 @@ def junction_cost(a: Track, b: Track, cfg: StitchConfig) -> float:
     least squares; a static object when that misses less), over the gate (<= 1: stitchable);
     ``inf`` where they cannot be one object."""
     gap = int(b.frame_index[0]) - int(a.frame_index[-1]) - 1  # < 0: frames both hold
-    if b.frame_index[-1] <= a.frame_index[-1] or not -cfg.max_overlap_frames <= gap <= cfg.max_gap_frames:
+    longest = max(cfg.max_gap_frames, cfg.max_static_gap_frames)
+    if b.frame_index[-1] <= a.frame_index[-1] or not -cfg.max_overlap_frames <= gap <= longest:
         return np.inf
     a_obs, b_obs = a.frame_index[a.observed], b.frame_index[b.observed]
     a_fit = a_obs[a_obs < b_obs[0]][-cfg.fit_frames :]  # a's last observed frames before b's first
@@ -90,6 +110,9 @@ def junction_cost(a: Track, b: Track, cfg: StitchConfig) -> float:
     forward = np.linalg.norm(_centre_at(a_fit, a_xy, fb) - b_xy[0])  # a carried on to b's first frame
     backward = np.linalg.norm(_centre_at(b_fit, b_xy, fa) - a_xy[-1])  # b carried back to a's last
     static = np.linalg.norm(a_xy.mean(axis=0) - b_xy.mean(axis=0))
+    if gap > cfg.max_gap_frames:  # only a parked object waits this long
+        slow = max(np.linalg.norm(_velocity(a_fit, a_xy)), np.linalg.norm(_velocity(b_fit, b_xy)))
+        return static / cfg.gate_m if slow <= cfg.static_max_speed_m_per_frame else np.inf
     return min(0.5 * (forward + backward), static) / (cfg.gate_m + cfg.gate_per_frame_m * (fb - fa - 1))
 
 
@@ -138,7 +161,7 @@ def merge_fragments(fragments: Sequence[Track], timestamps_ns: np.ndarray) -> Tr
 
 def stitch_fragments(tracks: Sequence[Track], timestamps_ns: np.ndarray, cfg: StitchConfig) -> list[Track]:
     """Join fragments of one object (module docstring, 1.); returns tracks sorted by id."""
-    if cfg.max_gap_frames == 0 and cfg.max_overlap_frames == 0:
+    if cfg.max_gap_frames == 0 and cfg.max_overlap_frames == 0 and cfg.max_static_gap_frames == 0:
         return sorted(tracks, key=lambda t: t.track_id)
     order = sorted(tracks, key=lambda t: (int(t.frame_index[0]), t.track_id))
     starts = np.array([int(t.frame_index[0]) for t in order])
@@ -147,7 +170,10 @@ def stitch_fragments(tracks: Sequence[Track], timestamps_ns: np.ndarray, cfg: St
     last_xy = np.array([t.city_boxes[-1, :2] for t in order]).reshape(-1, 2)
     pairs = []
     for i, a in enumerate(order):
-        lo, hi = ends[i] + 1 - cfg.max_overlap_frames, ends[i] + 1 + cfg.max_gap_frames
+        lo, hi = (
+            ends[i] + 1 - cfg.max_overlap_frames,
+            ends[i] + 1 + max(cfg.max_gap_frames, cfg.max_static_gap_frames),
+        )
         # across a gap, no faster than MAX_SPEED_M_PER_FRAME from a's last box to b's first: worth a fit
         reach = cfg.gate_m + (cfg.gate_per_frame_m + MAX_SPEED_M_PER_FRAME) * (np.abs(starts - ends[i]) + 1)
         close = (np.linalg.norm(first_xy - last_xy[i], axis=1) <= reach) | (

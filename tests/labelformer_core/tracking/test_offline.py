@@ -61,9 +61,22 @@ def test_beyond_the_gap_or_disabled_nothing_is_stitched():
     a = track(0, range(0, 5), 0.0)
     b = track(1, range(15, 20), 0.0)  # 10 frames between them: max_gap_frames 10 allows it
     assert len(stitch_fragments([a, b], STAMPS, StitchConfig())) == 1
-    assert len(stitch_fragments([a, b], STAMPS, StitchConfig(max_gap_frames=9))) == 2
-    off = StitchConfig(max_gap_frames=0, max_overlap_frames=0)
+    assert len(stitch_fragments([a, b], STAMPS, StitchConfig(max_gap_frames=9, max_static_gap_frames=0))) == 2
+    off = StitchConfig(max_gap_frames=0, max_overlap_frames=0, max_static_gap_frames=0)
     assert len(stitch_fragments([a, b], STAMPS, off)) == 2
+
+
+def test_a_parked_car_hidden_for_long_is_one_track_a_moving_one_or_its_neighbour_is_not():
+    a = track(0, range(0, 5), 0.0)
+    b = track(1, range(35, 40), 0.3)  # 30 frames hidden, 0.3 m from where it was
+    (merged,) = stitch_fragments([a, b], STAMPS, StitchConfig())
+    assert merged.frame_index.tolist() == list(range(40)) and merged.observed.sum() == 10
+    assert len(stitch_fragments([a, b], STAMPS, StitchConfig(max_static_gap_frames=29))) == 2
+    neighbour = track(1, range(35, 40), -5.0)  # the next parked car in the row
+    assert len(stitch_fragments([a, neighbour], STAMPS, StitchConfig())) == 2
+    # a car creeping at 0.15 m per frame (1.5 m/s) into b's place is not parked
+    creeping = track(0, range(0, 5), 0.15 * np.arange(5.0))
+    assert junction_cost(creeping, b, StitchConfig()) == np.inf
 
 
 def test_overlapping_fragments_keep_the_observed_box_of_each_frame():
@@ -153,7 +166,9 @@ def test_track_objects_stitches_a_missed_stretch():
             for i in range(40)
         ]
 
-    online = TrackerConfig(stitch=StitchConfig(max_gap_frames=0, max_overlap_frames=0))
+    online = TrackerConfig(
+        stitch=StitchConfig(max_gap_frames=0, max_overlap_frames=0, max_static_gap_frames=0)
+    )
     assert len(track_objects(dets(range(10, 35)), online)) == 2
     long_gap = TrackerConfig(stitch=StitchConfig(max_gap_frames=30, gate_per_frame_m=0.2))
     (t,) = track_objects(dets(range(10, 35)), long_gap)
@@ -161,7 +176,15 @@ def test_track_objects_stitches_a_missed_stretch():
 
 
 @pytest.mark.parametrize(
-    "bad", [dict(max_gap_frames=-1), dict(fit_frames=0), dict(gate_m=0.0), dict(gate_per_frame_m=-0.1)]
+    "bad",
+    [
+        dict(max_gap_frames=-1),
+        dict(fit_frames=0),
+        dict(gate_m=0.0),
+        dict(gate_per_frame_m=-0.1),
+        dict(max_static_gap_frames=-1),
+        dict(static_max_speed_m_per_frame=-0.1),
+    ],
 )
 def test_bad_stitch_settings_are_refused(bad):
     with pytest.raises(ValueError, match="tracker.stitch"):
