@@ -32,8 +32,8 @@ from workflows.ray_env import StageResources
 
 DEFAULT_SETUPS = [
     [
-        "default (weak detector + LabelFormer cpu)",
-        "models/detector_urban.pt",
+        "weak detector (y-mirror recipe) + LabelFormer cpu",
+        "models/detector_urban_mirror.pt",
         "labelformer",
         "models/labelformer_urban.pt",
     ],

@@ -1,6 +1,6 @@
 """What each offline tracker pass does, on one detector's detections (detected once, tracked per row).
 
-    python benchmarks/tracker_passes.py DATA [--detector models/detector_urban_aug.pt] [--threads 2]
+    python benchmarks/tracker_passes.py DATA [--detector models/detector_urban.pt] [--threads 2]
         [--score-bins]
 
 DATA: labelled logs (e.g. ``labelformer simulate output=DATA preset=urban num_snippets=3 seed=700``,
@@ -121,7 +121,7 @@ def print_score_bins(logs: list[AV2Log], detections: list[list]) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("data")
-    parser.add_argument("--detector", default="models/detector_urban_aug.pt")
+    parser.add_argument("--detector", default="models/detector_urban.pt")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--score-bins", action="store_true", help="the share of vehicles by track score")
     args = parser.parse_args()

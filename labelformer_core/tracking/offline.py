@@ -11,7 +11,9 @@ the tracklet NMS later ends the older. Offline the whole log is known, so:
    ``fit_frames`` observed frames at each end (or, where it misses less, a static object: the two
    ends' mean centres), mean of the two misses <= ``gate_m`` + ``gate_per_frame_m`` per frame
    between them. Where both fragments observed the same frame, their centres must agree within
-   ``gate_m`` (two objects side by side are not one). Pairs by miss over gate, then gap, each end
+   ``gate_m`` (two objects side by side are not one). A parked object hidden for longer (traffic
+   passing in front of it) joins across up to ``max_static_gap_frames``: both ends' fits slower than
+   ``static_max_speed_m_per_frame`` and the two ends' mean centres within ``gate_m``. Pairs by miss over gate, then gap, each end
    used once; chains merge. In a merged track every frame takes its observed box (of two: the
    higher detection score), the frames between fragments are interpolated (``observed = False``),
    the headings are made consistent and point along the travel again.
