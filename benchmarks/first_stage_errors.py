@@ -1,6 +1,7 @@
 """Where a first stage's track mean IoU goes: per detection and per track, against the ground truth.
 
     python benchmarks/first_stage_errors.py LABELS TRUTH [--frame-step 3] [--min-points 20]
+        [--against OTHER_LABELS]
 
 LABELS: auto-labels (``labelformer first-stage`` or ``benchmarks/generalization.py``'s
 ``<work>/<column>-labels``); TRUTH: the labelled logs they were made from. Prints
@@ -9,7 +10,10 @@ LABELS: auto-labels (``labelformer first-stage`` or ``benchmarks/generalization.
   percentiles (deg, modulo 180: BEV IoU does not see a flip) and the median BEV IoU;
 - per label track associated with a vehicle (supp. C, as ``labelformer evaluate``): the number of
   tracks and their mean IoU by track length (every track weighs the same in the mean), and the
-  label tracks per tracked vehicle (an object cut into fragments counts each).
+  label tracks per tracked vehicle (an object cut into fragments counts each);
+- with ``--against`` (another first stage's labels of the same logs): both first stages' mean IoU
+  over the label tracks of only the vehicles both track, so a first stage that also tracks hard
+  vehicles the other misses is compared on equal terms.
 """
 
 from __future__ import annotations
@@ -73,6 +77,7 @@ def main() -> None:
     parser.add_argument("truth")
     parser.add_argument("--frame-step", type=int, default=3)
     parser.add_argument("--min-points", type=int, default=20)
+    parser.add_argument("--against", help="another first stage's labels: compare on the vehicles both track")
     args = parser.parse_args()
     errors, ious, tracks = [], [], []
     for log_id in list_logs(args.labels):
@@ -102,6 +107,22 @@ def main() -> None:
             print(
                 f"| {lo}-{hi if hi < 10**6 else ''} | {m.sum()} | {100 * s[m].mean():.1f} | {m.sum() / len(s):.2f} |"
             )
+    if args.against:
+        compare_on_common_vehicles(tracks, args.against, args.truth)
+
+
+def compare_on_common_vehicles(tracks: list, other_labels: str, truth: str) -> None:
+    """Both first stages' mean IoU over the label tracks of the vehicles both track."""
+    other = []
+    for log_id in list_logs(other_labels):
+        other += track_scores(AV2Log.open(other_labels, log_id), AV2Log.open(truth, log_id))
+    common = {t[0] for t in tracks} & {t[0] for t in other}
+    print(
+        f"on the {len(common)} vehicles both track (of {len({t[0] for t in tracks})} / {len({t[0] for t in other})}):"
+    )
+    for name, rows in (("these labels", tracks), (other_labels, other)):
+        s = np.array([t[2] for t in rows if t[0] in common])
+        print(f"  {name}: {len(s)} label tracks, mean IoU {100 * s.mean():.1f}")
 
 
 if __name__ == "__main__":

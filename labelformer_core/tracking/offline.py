@@ -178,6 +178,8 @@ def stitch_fragments(tracks: Sequence[Track], timestamps_ns: np.ndarray, cfg: St
         )
         # across a gap, no faster than MAX_SPEED_M_PER_FRAME from a's last box to b's first: worth a fit
         reach = cfg.gate_m + (cfg.gate_per_frame_m + MAX_SPEED_M_PER_FRAME) * (np.abs(starts - ends[i]) + 1)
+        # past max_gap_frames only a parked object joins: its boxes end about where they start
+        reach = np.where(starts - ends[i] - 1 > cfg.max_gap_frames, 2 * cfg.gate_m, reach)
         close = (np.linalg.norm(first_xy - last_xy[i], axis=1) <= reach) | (
             starts <= ends[i]
         )  # overlaps: all
