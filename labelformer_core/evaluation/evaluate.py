@@ -6,7 +6,10 @@ timestamp: BEV IoU does not depend on the frame); false positives are left out o
 and counted. Detection AP treats every label box as a detection with its ``score``. The score's calibration: each
 label box in the region against its best BEV IoU with any vehicle at its timestamp (expected
 calibration error, reliability bins, and the boxes to review, least confident first, until 95 % are
-at IoU >= 0.7). Only vehicles are evaluated: ground-truth categories in ``VEHICLE_CATEGORIES``.
+at IoU >= 0.7). Identity: per sweep, label boxes paired with vehicles (BEV IoU >= 0.3, highest
+first, one-to-one); a vehicle's ID switches are the sweeps where the label track covering it differs
+from the last one that did, its fragments the distinct label tracks that ever covered it. Only
+vehicles are evaluated: ground-truth categories in ``VEHICLE_CATEGORIES``.
 """
 
 from __future__ import annotations
@@ -24,6 +27,8 @@ from labelformer_core.evaluation.metrics import (
     calibration_bins,
     detection_ap,
     expected_calibration_error,
+    identity_matches,
+    identity_summary,
     is_static,
     review_cost,
     summarize_tracks,
@@ -65,6 +70,7 @@ class LogResult:
     ap_frames: list  # (det_boxes, det_scores, gt_boxes) per truth frame
     box_scores: np.ndarray  # (N,) the score of each label box in the region
     box_ious: np.ndarray  # (N,) its best BEV IoU with a vehicle at its timestamp
+    identity: dict  # ``identity_summary`` of the log: ID switches, label tracks per covered vehicle
 
 
 def evaluate_log(labels: Cuboids, truth_log: AV2Log, cfg: EvalConfig) -> LogResult:
@@ -96,13 +102,15 @@ def evaluate_log(labels: Cuboids, truth_log: AV2Log, cfg: EvalConfig) -> LogResu
         ious.append(track_iou(boxes, truth.trajectory(assoc.gt_uuid, ts)))
         static.append(is_static(np.array(city_of[assoc.gt_uuid])))
 
-    frames, box_scores, box_ious = [], [], []
+    frames, box_scores, box_ious, identity = [], [], [], []
     for ts in np.unique(gt_all.timestamp_ns):
         d = labels.at(int(ts))
+        at = gt.at(int(ts))
+        identity.append(identity_matches(d.track_uuid, d.ego_boxes, at.track_uuid, at.ego_boxes))
         d_keep = _in_roi(d.ego_boxes, cfg)
         frames.append((d.ego_boxes[d_keep], d.score[d_keep], _ap_truth(gt, int(ts), cfg)))
         box_scores.append(d.score[d_keep])
-        box_ious.append(best_ious(d.ego_boxes[d_keep], gt.at(int(ts)).ego_boxes))
+        box_ious.append(best_ious(d.ego_boxes[d_keep], at.ego_boxes))
     return LogResult(
         truth_log.log_id,
         np.array(ious),
@@ -111,6 +119,7 @@ def evaluate_log(labels: Cuboids, truth_log: AV2Log, cfg: EvalConfig) -> LogResu
         frames,
         np.concatenate(box_scores) if box_scores else np.zeros(0),
         np.concatenate(box_ious) if box_ious else np.zeros(0),
+        identity_summary(identity),
     )
 
 
@@ -182,6 +191,7 @@ def evaluate(labels_root: str, truth_root: str, cfg: EvalConfig = EvalConfig()) 
         "calibration": calibration_report(
             np.concatenate([r.box_scores for r in results]), np.concatenate([r.box_ious for r in results])
         ),
+        "identity": _pooled_identity([r.identity for r in results]),
         "n_logs": len(results),
         "coverage": {
             "n_truth_logs": len(truth_logs),
@@ -194,6 +204,17 @@ def evaluate(labels_root: str, truth_root: str, cfg: EvalConfig = EvalConfig()) 
         "evaluated %d logs: %d tracks, mean IoU %.4f", len(results), len(ious), report["overall"]["mean_iou"]
     )
     return report
+
+
+def _pooled_identity(per_log: list[dict]) -> dict:
+    """The logs' ``identity_summary`` pooled: switches summed, label tracks per vehicle over all."""
+    n = sum(r["n_vehicles"] for r in per_log)
+    fragments = sum(r["fragments_per_vehicle"] * r["n_vehicles"] for r in per_log if r["n_vehicles"])
+    return {
+        "id_switches": int(sum(r["id_switches"] for r in per_log)),
+        "fragments_per_vehicle": fragments / n if n else float("nan"),
+        "n_vehicles": n,
+    }
 
 
 def calibration_report(score: np.ndarray, iou: np.ndarray) -> dict:
@@ -226,6 +247,12 @@ def format_report(report: dict, name: str = "labels") -> str:
             f"Score vs IoU: expected calibration error {cal['ece']:.3f}; {cal['share_at_0.7']:.1%} of "
             f"{cal['n_boxes']} boxes at IoU >= 0.7, {cal['review_for_95_at_0.7']} to review "
             "(least confident first) for 95 %\n"
+        )
+    ident = report.get("identity")
+    if ident and ident["n_vehicles"]:
+        text += (
+            f"Identity (label box on a vehicle at BEV IoU >= 0.3): {ident['n_vehicles']} vehicles, "
+            f"{ident['fragments_per_vehicle']:.2f} label tracks each, {ident['id_switches']} ID switches\n"
         )
     cov = report.get("coverage")
     if cov and cov["unlabelled_truth_logs"]:

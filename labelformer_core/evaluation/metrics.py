@@ -159,3 +159,49 @@ def review_cost(score: np.ndarray, iou: np.ndarray, good_iou: float = 0.7, targe
     bad_left = int(bad_left[-1]) - bad_left  # bad boxes not yet reviewed after k reviews
     good_share = 1.0 - bad_left / n
     return int(np.flatnonzero(good_share >= target - 1e-12)[0])
+
+
+IDENTITY_IOU = 0.3
+
+
+def identity_matches(
+    track_ids: np.ndarray, boxes: np.ndarray, gt_uuids: np.ndarray, gt_boxes: np.ndarray
+) -> dict[str, str]:
+    """One frame: {ground-truth uuid: the label track whose box covers it}, pairs by BEV IoU,
+    highest first, one-to-one, at IoU >= ``IDENTITY_IOU``."""
+    det = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
+    gt = np.asarray(gt_boxes, dtype=np.float64).reshape(-1, 7)
+    if len(det) == 0 or len(gt) == 0:
+        return {}
+    iou = bev_iou_matrix(gt[:, _BEV], det[:, _BEV])  # (G, D)
+    out: dict[str, str] = {}
+    used = set()
+    for flat in np.argsort(-iou, axis=None, kind="stable"):
+        g, d = divmod(int(flat), iou.shape[1])
+        if iou[g, d] < IDENTITY_IOU:
+            break
+        if str(gt_uuids[g]) not in out and d not in used:
+            out[str(gt_uuids[g])] = str(track_ids[d])
+            used.add(d)
+    return out
+
+
+def identity_summary(frames: Sequence[dict]) -> dict[str, float]:
+    """Frames in time order, each {ground-truth uuid: label track} (``identity_matches``) ->
+    {"id_switches": times a vehicle's covering track changes from the last one that covered it,
+    "fragments_per_vehicle": distinct label tracks per covered vehicle, "n_vehicles": covered
+    vehicles} (CLEAR-MOT's identity switches, with IoU as the match)."""
+    last: dict[str, str] = {}
+    seen: dict[str, set] = {}
+    switches = 0
+    for frame in frames:
+        for uuid, track in frame.items():
+            switches += uuid in last and last[uuid] != track
+            last[uuid] = track
+            seen.setdefault(uuid, set()).add(track)
+    n = len(seen)
+    return {
+        "id_switches": int(switches),
+        "fragments_per_vehicle": float(np.mean([len(t) for t in seen.values()])) if n else float("nan"),
+        "n_vehicles": n,
+    }

@@ -71,7 +71,27 @@ def test_report_numbers_by_hand(logs):
     # at 0.7 only the moving vehicle's boxes match: scores 0.9 (FP x5), 0.8 (TP x5), 0.1 (FP x5)
     # precision at recall 0.5 = 5 / 10 -> AP = 0.5 * 0.5 = 0.25
     assert ap["ap@0.7"] == pytest.approx(0.25)
-    assert "mean IoU" in format_report(r)
+    # each vehicle covered by one label track in every sweep; the pedestrian is not a vehicle
+    assert r["identity"] == {"id_switches": 0, "fragments_per_vehicle": 1.0, "n_vehicles": 2}
+    assert "mean IoU" in format_report(r) and "0 ID switches" in format_report(r)
+
+
+def test_a_vehicle_handed_between_two_tracks_counts_one_switch(tmp_path):
+    parked, _ = _gt_boxes()
+    truth, labels = str(tmp_path / "truth"), str(tmp_path / "labels")
+    _write(truth, "log", [("P", "REGULAR_VEHICLE", parked)])
+    # track a covers the car in sweeps 0-2, then b (1 m off) in sweeps 3-4; a's later boxes are 30 m away
+    a = parked.copy()
+    a[3:, 1] += 30.0
+    b = parked + [0.0, 30.0, 0, 0, 0, 0, 0]
+    b[3:, 0] += 1.0
+    b[3:, 1] -= 30.0
+    _write(labels, "log", [("a", "VEHICLE", a), ("b", "VEHICLE", b)], score=[0.9, 0.8])
+    assert evaluate(labels, truth)["identity"] == {
+        "id_switches": 1,
+        "fragments_per_vehicle": 2.0,
+        "n_vehicles": 1,
+    }
 
 
 def test_job_writes_the_json_contract(logs, tmp_path):

@@ -8,6 +8,7 @@ from labelformer_core.evaluation import (
     summarize_tracks,
     track_iou,
 )
+from labelformer_core.evaluation.metrics import identity_matches, identity_summary
 from labelformer_core.tracking.association import GroundTruthFrames, associate
 
 
@@ -108,3 +109,28 @@ def test_calibration_error_and_review_cost_by_hand():
     assert review_cost(score, iou, good_iou=0.7, target=0.95) == 2
     assert review_cost(1 - score, iou, good_iou=0.7, target=0.95) == 4
     assert review_cost(score, np.ones(4)) == 0 and review_cost(np.zeros(0), np.zeros(0)) == 0
+
+
+def test_identity_matches_pair_highest_iou_first_one_to_one():
+    car = np.array([[0.0, 0.0, 0.8, 4.5, 2.0, 1.6, np.pi / 2]])
+    near = car + [0.2, 0.0, 0, 0, 0, 0, 0]  # 0.2 m across the car's width: IoU 0.8
+    far = car + [1.0, 0.0, 0, 0, 0, 0, 0]  # 1 m across: IoU 1 / 3
+    boxes = np.concatenate([far, near])
+    assert identity_matches(np.array(["t-far", "t-near"]), boxes, np.array(["v"]), car) == {"v": "t-near"}
+    # the near box taken by the first car, the far one still covers a second car beside it
+    beside = car + [1.2, 0.0, 0, 0, 0, 0, 0]
+    out = identity_matches(
+        np.array(["a", "b"]), np.concatenate([near, far]), np.array(["v", "w"]), np.concatenate([car, beside])
+    )
+    assert out == {"v": "a", "w": "b"}
+    assert identity_matches(np.array([]), np.zeros((0, 7)), np.array(["v"]), car) == {}
+    # 2 m across a 2 m wide car: no overlap, no match
+    assert identity_matches(np.array(["x"]), car + [2.0, 0, 0, 0, 0, 0, 0], np.array(["v"]), car) == {}
+
+
+def test_identity_summary_counts_switches_and_fragments():
+    # vehicle v: track a, a, (missed), b, a -> 2 switches (a -> b, b -> a), 2 fragments; w: c throughout
+    frames = [{"v": "a", "w": "c"}, {"v": "a", "w": "c"}, {"w": "c"}, {"v": "b"}, {"v": "a", "w": "c"}]
+    assert identity_summary(frames) == {"id_switches": 2, "fragments_per_vehicle": 1.5, "n_vehicles": 2}
+    empty = identity_summary([])
+    assert empty["id_switches"] == 0 and empty["n_vehicles"] == 0 and np.isnan(empty["fragments_per_vehicle"])
