@@ -59,12 +59,20 @@ def refined_cuboids(
     *,
     method: str,
     confidence: ConfidenceModel | None = None,
+    min_track_frames: int = 0,
     batch_size: int = 16,
     max_frames_per_batch: int = 1200,
 ) -> Cuboids:
-    """Refine the rows (``None``: keep the first stage's boxes) -> AV2 cuboids in the ego frame,
-    each box's ``score`` its predicted IoU where a ``confidence`` model is given, else the tracker's."""
-    refined = refine_or_keep(refiner, rows, batch_size=batch_size, max_frames_per_batch=max_frames_per_batch)
+    """Refine the rows (``None``: keep the first stage's boxes; so do tracks of fewer than
+    ``min_track_frames`` frames) -> AV2 cuboids in the ego frame, each box's ``score`` its predicted
+    IoU where a ``confidence`` model is given, else the tracker's."""
+    refined = refine_or_keep(
+        refiner,
+        rows,
+        min_track_frames=min_track_frames,
+        batch_size=batch_size,
+        max_frames_per_batch=max_frames_per_batch,
+    )
     if confidence is not None:
         refined = [
             dataclasses.replace(r, scores=confidence.predict(box_features(a, r)))

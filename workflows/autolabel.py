@@ -201,6 +201,7 @@ class RefineAndCommit:
             log,
             method=self.cfg.refiner.method,
             confidence=self.confidence,
+            min_track_frames=self.cfg.refiner.min_track_frames,
             batch_size=self.cfg.batch_size,
             max_frames_per_batch=self.cfg.max_frames_per_batch,
         )
@@ -244,7 +245,7 @@ def label_config_hash(cfg: AutolabelConfig) -> str:
     return config_hash(
         {
             "detector": file_digest(cfg.detector.path(cfg.domain)),
-            "refiner": [cfg.refiner.method, refiner],
+            "refiner": [cfg.refiner.method, refiner, cfg.refiner.min_track_frames],
             "confidence": None if confidence is None else file_digest(confidence),
             "tracker": to_dict(cfg.tracker),
             "batching": [cfg.batch_size, cfg.max_frames_per_batch],

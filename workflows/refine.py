@@ -60,6 +60,7 @@ class RefineLogs:
                 log,
                 method=self.cfg.refiner.method,
                 confidence=self.confidence,
+                min_track_frames=self.cfg.refiner.min_track_frames,
                 batch_size=self.cfg.batch_size,
                 max_frames_per_batch=self.cfg.max_frames_per_batch,
             )

@@ -91,9 +91,15 @@ class RefinerChoice:
     # and the refiner is that folder's too (the predicted IoU, ``confidence.py``), else the
     # tracker's score; "none" = the tracker's score; or a confidence model's path
     confidence: str = "auto"
+    # a track of fewer frames keeps its first-stage boxes (the paper's failure mode, short tracks);
+    # 0 refines every track: with the defaults, tracks of 1-9 frames gain on both validation sets
+    # (docs/results.md, "Where refinement helps")
+    min_track_frames: int = 0
 
     def __post_init__(self) -> None:
         check_method(self.method)
+        if self.min_track_frames < 0:
+            raise ValueError(f"refiner.min_track_frames must be >= 0, got {self.min_track_frames}")
 
     def confidence_path(self, domain: str) -> str | None:
         """The confidence model's file, or None where the boxes keep the tracker's score."""
@@ -127,9 +133,16 @@ class RefinerChoice:
         return model
 
 
-def refine_or_keep(model: torch.nn.Module | None, rows: Sequence[TrackRow], **batching) -> list[TrackRow]:
-    """``refine`` with a model; the first stage's rows unchanged with ``None`` (method ``none``)."""
-    return list(rows) if model is None else refine(model, rows, **batching)
+def refine_or_keep(
+    model: torch.nn.Module | None, rows: Sequence[TrackRow], *, min_track_frames: int = 0, **batching
+) -> list[TrackRow]:
+    """``refine`` with a model, in the input order; the first stage's rows unchanged with ``None``
+    (method ``none``) and for the tracks of fewer than ``min_track_frames`` frames."""
+    if model is None:
+        return list(rows)
+    kept = [len(r.timestamps_ns) < min_track_frames for r in rows]
+    refined = iter(refine(model, [r for r, k in zip(rows, kept) if not k], **batching))
+    return [r if k else next(refined) for r, k in zip(rows, kept)]
 
 
 @torch.inference_mode()

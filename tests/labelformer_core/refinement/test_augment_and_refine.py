@@ -1,12 +1,13 @@
 """Augmentations (sub-sequence re-centring, perturbation bounds), length batching, the refine API."""
 
 import numpy as np
+import pytest
 import torch
 
 from labelformer_core.geometry.transforms import SE3, transform_boxes
 from labelformer_core.refinement.augment import AugmentConfig, perturb_boxes, subsequence
 from labelformer_core.refinement.labelformer import LabelFormer
-from labelformer_core.refinement.refine import length_sorted_batches, refine
+from labelformer_core.refinement.refine import RefinerChoice, length_sorted_batches, refine, refine_or_keep
 from labelformer_core.refinement.train import length_batches, true_positive_tracks
 from labelformer_core.tracks import TrackRow
 from tests.labelformer_core.refinement.test_labelformer import TINY
@@ -92,6 +93,20 @@ def test_refine_keeps_order_and_false_positives_are_excluded_from_training():
         np.testing.assert_allclose(o.traj_boxes, alone.traj_boxes, atol=1e-5)
         assert o.track_id == r.track_id and o.points is r.points
     assert [r.track_id for r in true_positive_tracks([make_row(3, ""), make_row(3, "a", seed=1)])] == [1]
+
+
+def test_tracks_shorter_than_the_gate_keep_their_first_stage_boxes():
+    rows = [make_row(m, seed=i) for i, m in enumerate((1, 12, 3))]
+    model = LabelFormer(TINY).eval()
+    for p in model.parameters():
+        torch.nn.init.normal_(p, 0, 0.05)
+    out = refine_or_keep(model, rows, min_track_frames=4)
+    assert out[0] is rows[0] and out[2] is rows[2]  # the one-frame and the 3-frame track as detected
+    np.testing.assert_allclose(out[1].traj_boxes, refine(model, [rows[1]])[0].traj_boxes, atol=1e-5)
+    assert not np.allclose(out[1].traj_boxes, rows[1].traj_boxes)
+    assert all(a is not b for a, b in zip(refine_or_keep(model, rows), rows))  # 0: every track refined
+    with pytest.raises(ValueError, match="min_track_frames"):
+        RefinerChoice(min_track_frames=-1)
 
 
 def test_frame_transform_keeps_points_in_their_boxes_and_the_offsets_to_ground_truth():
