@@ -15,7 +15,6 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
-import posixpath
 from collections.abc import Callable, Sequence
 
 import pyarrow as pa
@@ -30,7 +29,7 @@ from labelformer_core.first_stage import (
     write_auto_labels,
 )
 from labelformer_core.io.av2 import AV2Log, Cuboids
-from labelformer_core.io.fs import commit_dir, join, resolve, temp_sibling
+from labelformer_core.io.fs import committed_dir, join, resolve
 from labelformer_core.io.schemas import COMMIT_RECORD_FILE
 from labelformer_core.refinement.confidence import ConfidenceModel, box_features
 from labelformer_core.refinement.refine import refine_or_keep
@@ -92,19 +91,13 @@ def commit_auto_labels(
     replacing an older one, all or nothing. ``on_written`` runs when the hidden temporary folder is
     complete, just before it is moved into place (the fault-injection tests crash there)."""
     fs, root = resolve(out_url)
-    final = join(root, log.log_id)
-    tmp = temp_sibling(final)
-    try:
-        write_auto_labels(out_url, posixpath.basename(tmp), sweep_poses(log), cuboids)
+    with committed_dir(out_url, log.log_id) as tmp:
+        write_auto_labels(out_url, tmp, sweep_poses(log), cuboids)
         if record is not None:
-            with fs.open(join(tmp, COMMIT_RECORD_FILE), "w") as f:
+            with fs.open(join(root, tmp, COMMIT_RECORD_FILE), "w") as f:
                 json.dump(record, f, sort_keys=True)
         if on_written is not None:
             on_written()
-        commit_dir(fs, tmp, final)
-    finally:
-        if fs.exists(tmp):
-            fs.rm(tmp, recursive=True)
 
 
 def read_commit_record(out_url: str, log_id: str) -> dict | None:

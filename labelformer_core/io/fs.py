@@ -6,6 +6,8 @@ import os
 import posixpath
 import re
 import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import fsspec
 import pyarrow as pa
@@ -75,6 +77,22 @@ def commit_dir(fs: AbstractFileSystem, tmp_path: str, final_path: str) -> None:
     if fs.exists(final_path):
         fs.rm(final_path, recursive=True)
     fs.mv(tmp_path, final_path, recursive=True)
+
+
+@contextmanager
+def committed_dir(url: str, name: str) -> Iterator[str]:
+    """Write the folder ``<url>/<name>`` all or nothing: yields the base name of a hidden sibling to
+    write into (under ``url``), moves it into place (replacing an older one) when the block ends
+    without an error, and removes it whatever happens."""
+    fs, root = resolve(url)
+    final = join(root, name)
+    tmp = temp_sibling(final)
+    try:
+        yield posixpath.basename(tmp)
+        commit_dir(fs, tmp, final)
+    finally:
+        if fs.exists(tmp):
+            fs.rm(tmp, recursive=True)
 
 
 def temp_sibling(path: str) -> str:

@@ -1,55 +1,7 @@
-"""LiDAR simulator: procedural (``urban``, ``highway``) and AV2-replay snippets written as labelled AV2 logs."""
+"""LiDAR simulator: procedural (``urban``, ``highway``) and AV2-replay snippets written as labelled AV2 logs
+(``simulate_snippet``, ``snippet.py``)."""
 
-from __future__ import annotations
-
-import posixpath
-from dataclasses import dataclass
-
-from labelformer_core.io.av2 import AV2Log, check_log_id
-from labelformer_core.io.fs import commit_dir, join, resolve, temp_sibling
-from labelformer_core.sim.replay import replay_scenario
-from labelformer_core.sim.scenes import make_scenario
 from labelformer_core.sim.sensor import LidarRig, av2_rig, highway128_rig, rig_by_name
-from labelformer_core.sim.simulate import simulate_log
+from labelformer_core.sim.snippet import SnippetResult, simulate_snippet
 
 __all__ = ["LidarRig", "SnippetResult", "av2_rig", "highway128_rig", "rig_by_name", "simulate_snippet"]
-
-
-@dataclass(frozen=True)
-class SnippetResult:
-    log_id: str
-    num_sweeps: int
-    num_points: int
-    num_actors: int
-
-
-def simulate_snippet(
-    out_url: str,
-    log_id: str,
-    seed: int,
-    *,
-    preset: str = "urban",
-    sensor: str | None = None,
-    duration_s: float = 15.0,
-    replay_root: str | None = None,
-    replay_log_id: str | None = None,
-) -> SnippetResult:
-    """Simulate one snippet into ``out_url/log_id``. ``sensor`` defaults to ``av2`` for urban and
-    replay, ``highway128`` for highway. With ``replay_root`` the actors come from that real log."""
-    check_log_id(log_id)
-    rig = rig_by_name(sensor or ("highway128" if preset == "highway" and replay_root is None else "av2"))
-    if replay_root is not None:
-        scenario = replay_scenario(AV2Log.open(replay_root, replay_log_id or log_id), seed, log_id=log_id)
-    else:
-        scenario = make_scenario(preset, seed, duration_s, log_id)
-    # write into a hidden folder, then move it into place: a crash leaves no half-written log
-    fs, root = resolve(out_url)
-    final = join(root, log_id)
-    tmp = temp_sibling(final)
-    try:
-        points = simulate_log(scenario, rig, out_url, folder=posixpath.basename(tmp))
-        commit_dir(fs, tmp, final)
-    finally:
-        if fs.exists(tmp):
-            fs.rm(tmp, recursive=True)
-    return SnippetResult(log_id, len(scenario.timestamps_ns), points, len(scenario.actors.track_uuid))

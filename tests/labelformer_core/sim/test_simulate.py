@@ -77,11 +77,12 @@ def test_replay_keeps_timestamps_uuids_and_cuboids(av2_sample, tmp_path):
 
 def test_failed_snippet_leaves_nothing(tmp_path, monkeypatch):
     import labelformer_core.sim as sim
+    import labelformer_core.sim.snippet as snippet
 
     def boom(*args, **kwargs):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(sim, "simulate_log", boom)
+    monkeypatch.setattr(snippet, "simulate_log", boom)
     with pytest.raises(RuntimeError):
         sim.simulate_snippet(str(tmp_path), "snip", 1, duration_s=0.1)
     assert list(tmp_path.iterdir()) == []
