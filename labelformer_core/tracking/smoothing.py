@@ -78,19 +78,29 @@ def is_static(track: Track, cfg: SmoothConfig) -> bool:
 
 
 def local_line(x: np.ndarray, y: np.ndarray, w: np.ndarray, half_window: int) -> np.ndarray:
-    """(K,) frame numbers, (K, C) values, (K,) weights -> (K, C): at each x, the weighted
+    """(K,) increasing frame numbers, (K, C) values, (K,) weights -> (K, C): at each x, the weighted
     least-squares line through the points within ``half_window`` frames, evaluated there (the
-    weighted mean where those points share one x)."""
-    out = y.copy()
-    for i, xi in enumerate(x):
-        near = np.abs(x - xi) <= half_window
-        dx, wi = (x[near] - xi).astype(np.float64), w[near]
-        s0, s1, s2 = wi.sum(), wi @ dx, wi @ dx**2
-        t0, t1 = wi @ y[near], (wi * dx) @ y[near]  # (C,) each
-        det = s0 * s2 - s1**2
-        # the line's value at dx = 0: (s2 t0 - s1 t1) / det
-        out[i] = (s2 * t0 - s1 * t1) / det if det > 1e-9 * max(s0 * s2, 1e-12) else t0 / s0
-    return out
+    weighted mean where those points share one x). Window sums from prefix sums: O(K)."""
+    y0 = y.mean(axis=0)  # city coordinates are large: sums of offsets keep the precision
+    y = y - y0
+    xf = x.astype(np.float64) - x.mean()
+    lo = np.searchsorted(x, x - half_window, side="left")  # (K,) each window [lo, hi)
+    hi = np.searchsorted(x, x + half_window, side="right")
+
+    def window_sum(v: np.ndarray) -> np.ndarray:  # (K, ...) -> (K, ...) sums over each window
+        c = np.concatenate([np.zeros((1, *v.shape[1:])), np.cumsum(v, axis=0)])
+        return c[hi] - c[lo]
+
+    s0, sx, sxx = window_sum(w), window_sum(w * xf), window_sum(w * xf**2)  # (K,) each
+    sy, sxy = window_sum(w[:, None] * y), window_sum((w * xf)[:, None] * y)  # (K, C) each
+    # about each window's own frame xi: s1 = sum w dx, s2 = sum w dx^2, t1 = sum w dx y
+    s1, s2 = sx - xf * s0, sxx - 2 * xf * sx + xf**2 * s0
+    t1 = sxy - xf[:, None] * sy
+    det = s0 * s2 - s1**2
+    line = det > 1e-9 * np.maximum(s0 * s2, 1e-12)
+    safe = np.where(line, det, 1.0)[:, None]
+    # the line's value at dx = 0: (s2 t0 - s1 t1) / det; the weighted mean where the x are all one
+    return y0 + np.where(line[:, None], (s2[:, None] * sy - s1[:, None] * t1) / safe, sy / s0[:, None])
 
 
 def running_median(x: np.ndarray, y: np.ndarray, half_window: int) -> np.ndarray:
