@@ -12,9 +12,9 @@ the tracklet NMS later ends the older. Offline the whole log is known, so:
    ends' mean centres), mean of the two misses <= ``gate_m`` + ``gate_per_frame_m`` per frame
    between them. Where both fragments observed the same frame, their centres must agree within
    ``gate_m`` (two objects side by side are not one). A parked object hidden for longer (traffic
-   passing in front of it) joins across up to ``max_static_gap_frames``: both ends' fits slower than
-   ``static_max_speed_m_per_frame`` and the two ends' mean centres within ``gate_m``. Pairs by miss over gate, then gap, each end
-   used once; chains merge. In a merged track every frame takes its observed box (of two: the
+   passing in front of it) joins across up to ``max_static_gap_frames``: both ends' fits slower
+   than ``static_max_speed_m_per_frame`` and the two ends' mean centres within ``gate_m``. Pairs by
+   miss over gate, then gap, each end used once; chains merge. In a merged track every frame takes its observed box (of two: the
    higher detection score), the frames between fragments are interpolated (``observed = False``),
    the headings are made consistent and point along the travel again.
 2. ``suppress_nested`` drops a track lying inside one observed more often (a large vehicle's end
@@ -42,9 +42,8 @@ MAX_SPEED_M_PER_FRAME = 5.0  # 180 km/h at 10 Hz: fragments farther apart are no
 
 @dataclass(frozen=True)
 class StitchConfig:
-    max_gap_frames: int = (
-        10  # all three of max_gap_frames, max_overlap_frames, max_static_gap_frames 0: no stitching
-    )
+    # max_gap_frames, max_overlap_frames and max_static_gap_frames all 0: no stitching
+    max_gap_frames: int = 10
     max_overlap_frames: int = 10
     gate_m: float = 2.0
     gate_per_frame_m: float = 0.2
