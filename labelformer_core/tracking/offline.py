@@ -33,8 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from labelformer_core.geometry.iou import bev_iou_pairs
-from labelformer_core.geometry.rotation import wrap_angle
-from labelformer_core.tracking.track import Track, along, orient_track
+from labelformer_core.tracking.track import Track, along, interpolate_boxes, orient_track
 
 _BEV = [0, 1, 3, 4, 6]
 MAX_SPEED_M_PER_FRAME = 5.0  # 180 km/h at 10 Hz: fragments farther apart are not one object
@@ -144,10 +143,7 @@ def merge_fragments(fragments: Sequence[Track], timestamps_ns: np.ndarray) -> Tr
     have = np.flatnonzero(~np.isnan(boxes[:, 0]))
     for i in range(1, len(have)):  # headings consistent along the track before interpolating
         boxes[have[i]] = along(boxes[have[i]], boxes[have[i - 1], 6])
-    yaw = np.unwrap(boxes[have, 6])
-    for c in (0, 1, 2, 3, 4, 5):
-        boxes[:, c] = np.interp(np.arange(n), have, boxes[have, c])
-    boxes[:, 6] = wrap_angle(np.interp(np.arange(n), have, yaw))
+    boxes = interpolate_boxes(boxes, have)
     track_scores = np.interp(np.arange(n), have, track_scores[have])
     return Track(
         track_id=fragments[0].track_id,

@@ -29,7 +29,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from labelformer_core.geometry.rotation import wrap_angle
-from labelformer_core.tracking.track import Track, along
+from labelformer_core.tracking.track import Track, along, interpolate_boxes
 
 
 @dataclass(frozen=True)
@@ -114,13 +114,7 @@ def interpolate_coasted(track: Track) -> Track:
     obs = np.flatnonzero(track.observed)
     if len(obs) == len(track) or len(obs) < 2:
         return track
-    boxes = track.city_boxes.copy()  # (M, 7)
-    frames = np.arange(len(track))
-    for c in range(6):
-        boxes[:, c] = np.interp(frames, obs, track.city_boxes[obs, c])
-    boxes[:, 6] = wrap_angle(np.interp(frames, obs, np.unwrap(track.city_boxes[obs, 6])))
-    boxes[obs] = track.city_boxes[obs]
-    return replace(track, city_boxes=boxes)
+    return replace(track, city_boxes=interpolate_boxes(track.city_boxes, obs))
 
 
 def smooth_track(track: Track, cfg: SmoothConfig = SmoothConfig()) -> Track:

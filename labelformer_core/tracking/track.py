@@ -46,3 +46,16 @@ def orient_track(city_boxes: np.ndarray, min_travel_m: float = 3.0) -> np.ndarra
     out = city_boxes.copy()
     out[:, 6] = wrap_angle(out[:, 6] + np.pi)
     return out
+
+
+def interpolate_boxes(boxes: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """(M, 7) boxes of one track, (K,) increasing indices of the rows that hold a box -> (M, 7):
+    every other row linearly interpolated between the known rows on either side (centre and size;
+    the heading unwrapped first), held constant beyond the first and last; the known rows kept."""
+    out = boxes.copy()
+    frames = np.arange(len(boxes))
+    for c in range(6):
+        out[:, c] = np.interp(frames, known, boxes[known, c])
+    out[:, 6] = wrap_angle(np.interp(frames, known, np.unwrap(boxes[known, 6])))
+    out[known] = boxes[known]
+    return out
