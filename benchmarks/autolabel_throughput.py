@@ -21,19 +21,20 @@ from pathlib import Path
 import numpy as np
 
 from labelformer_core.io import list_logs
+from labelformer_core.io.labelled_dataset import ManifestRow
 from workflows.autolabel import AutolabelConfig, autolabel_in_process, run_autolabel
 from workflows.ray_env import RayConfig, StageResources, init_ray
 from workflows.simulate import SimulateConfig, run_simulate
 
 
-def per_stage(manifest: list[dict]) -> str:
-    ok = [r for r in manifest if r["status"] == "ok"]
+def per_stage(manifest: list[ManifestRow]) -> str:
+    ok = [r for r in manifest if r.ok]
     return (
         ", ".join(
-            f"{k.removeprefix('seconds_')} {np.mean([r[k] for r in ok]):.2f} s"
+            f"{k.removeprefix('seconds_')} {np.mean([getattr(r, k) for r in ok]):.2f} s"
             for k in ("seconds_detect", "seconds_refine", "seconds_write")
         )
-        + f" per snippet ({len(ok)}/{len(manifest)} ok, {sum(r['n_tracks'] for r in ok)} tracks)"
+        + f" per snippet ({len(ok)}/{len(manifest)} ok, {sum(r.n_tracks for r in ok)} tracks)"
     )
 
 
@@ -92,7 +93,7 @@ def main() -> None:
     if ref:
         print(f"ratio ray / in-process wall: {t_ray / t_ref:.3f}")
         stage = {
-            k: np.mean([r[k] for r in got]) / np.mean([r[k] for r in ref])
+            k: np.mean([getattr(r, k) for r in got]) / np.mean([getattr(r, k) for r in ref])
             for k in ("seconds_detect", "seconds_refine")
         }
         print(

@@ -87,10 +87,10 @@ def main() -> None:
             refine=resources,
         )
         manifest = autolabel_in_process(cfg)
-        failed = [r["log_id"] for r in manifest if r["status"] != "ok"]
+        failed = [r.log_id for r in manifest if not r.ok]
         if failed:
             raise SystemExit(f"{name}: snippets failed: {failed}")
-        sec = {s: float(np.mean([r[s] for r in manifest])) for s in STAGES}
+        sec = {s: float(np.mean([getattr(r, s) for r in manifest])) for s in STAGES}
         total = sum(sec.values())
         pipeline = max(total / 2, sec["seconds_refine"] + sec["seconds_write"])
         report = evaluate(str(out), args.data)

@@ -11,7 +11,7 @@ from workflows.autolabel import AutolabelConfig, run_autolabel
 
 def _run(cfg: AutolabelConfig) -> int:
     manifest = run_autolabel(cfg)
-    return 0 if all(r["status"] == "ok" for r in manifest) else 1
+    return 0 if all(r.ok for r in manifest) else 1
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -48,6 +48,7 @@ from labelformer_core.config import require_at_least, to_dict
 from labelformer_core.detection.infer import DetectorChoice, load_detector
 from labelformer_core.io.av2 import AV2Log, LogListing, discover_logs
 from labelformer_core.io.labelled_dataset import (
+    ManifestRow,
     check_output_is_own,
     check_output_location,
     check_outputs_apart,
@@ -59,6 +60,7 @@ from labelformer_core.io.lease import OutputLease
 from labelformer_core.io.schemas import MANIFEST as MANIFEST_SCHEMA
 from labelformer_core.io.schemas import POSES_FILE
 from labelformer_core.provenance import (
+    Fingerprint,
     code_version,
     config_hash,
     file_digest,
@@ -121,7 +123,42 @@ def _failure(err: BaseException) -> str:
     return f"{type(err).__name__}: {err}"
 
 
-DETECT_COLUMNS = ("log_id", "status", "error", "fingerprint", "rows", "n_tracks", "seconds_detect")
+@dataclass(frozen=True)
+class DetectedSnippet:
+    """What the detect stage hands the refine stage for one snippet (a Ray Data row: the track rows
+    travel as Arrow IPC bytes, the fingerprint as JSON; ``to_batch`` / ``from_batch`` convert)."""
+
+    log_id: str
+    status: Literal["ok", "failed"] = "ok"
+    error: str = ""  # which stage failed and why
+    fingerprint: Fingerprint | None = None  # the input's, taken before its sweeps were read
+    rows_ipc: bytes = b""  # ``rows_to_ipc`` of the snippet's track rows
+    n_tracks: int = 0
+    seconds_detect: float = 0.0
+
+    @staticmethod
+    def to_batch(items: list[DetectedSnippet]) -> dict[str, np.ndarray]:
+        cols = {f.name: [getattr(d, f.name) for d in items] for f in dataclasses.fields(DetectedSnippet)}
+        cols["fingerprint"] = [json.dumps(to_record(f)) if f is not None else "" for f in cols["fingerprint"]]
+        return {k: np.asarray(v, dtype=object if k == "rows_ipc" else None) for k, v in cols.items()}
+
+    @staticmethod
+    def from_batch(batch: dict[str, np.ndarray]) -> list[DetectedSnippet]:
+        items = []
+        for i in range(len(batch["log_id"])):
+            fingerprint = str(batch["fingerprint"][i])
+            items.append(
+                DetectedSnippet(
+                    log_id=str(batch["log_id"][i]),
+                    status=str(batch["status"][i]),
+                    error=str(batch["error"][i]),
+                    fingerprint=fingerprint_from_record(json.loads(fingerprint)) if fingerprint else None,
+                    rows_ipc=bytes(batch["rows_ipc"][i]),
+                    n_tracks=int(batch["n_tracks"][i]),
+                    seconds_detect=float(batch["seconds_detect"][i]),
+                )
+            )
+        return items
 
 
 class DetectAndGroup:
@@ -134,23 +171,28 @@ class DetectAndGroup:
         self.detector = load_detector(cfg.detector.path(cfg.domain))
 
     def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        out: dict[str, list] = {k: [] for k in DETECT_COLUMNS}
-        for log_id in batch["log_id"]:
-            t0 = time.perf_counter()
-            status, error, fingerprint, data, n = "ok", "", "", b"", 0
-            try:
-                log = AV2Log.open(self.cfg.input, str(log_id))
-                fingerprint = json.dumps(to_record(input_fingerprint(log)))  # before the sweeps are read
-                rows = detect_and_group(self.detector, log, self.cfg.tracker)
-                data, n = rows_to_ipc(rows), len(rows)
-            except Exception as err:  # recorded in the manifest; the other snippets go on
-                status, error = "failed", f"detect: {_failure(err)}"
-                logger.warning("snippet %s failed in detect + track: %s", log_id, error)
-            for k, v in zip(
-                out, (str(log_id), status, error, fingerprint, data, n, time.perf_counter() - t0)
-            ):
-                out[k].append(v)
-        return {k: np.asarray(v, dtype=object if k in ("rows",) else None) for k, v in out.items()}
+        return DetectedSnippet.to_batch([self.detect(str(log_id)) for log_id in batch["log_id"]])
+
+    def detect(self, log_id: str) -> DetectedSnippet:
+        t0 = time.perf_counter()
+        fingerprint = None
+        try:
+            log = AV2Log.open(self.cfg.input, log_id)
+            fingerprint = input_fingerprint(log)  # before the sweeps are read
+            rows = detect_and_group(self.detector, log, self.cfg.tracker)
+            return DetectedSnippet(
+                log_id,
+                fingerprint=fingerprint,
+                rows_ipc=rows_to_ipc(rows),
+                n_tracks=len(rows),
+                seconds_detect=time.perf_counter() - t0,
+            )
+        except Exception as err:  # recorded in the manifest; the other snippets go on
+            error = f"detect: {_failure(err)}"
+            logger.warning("snippet %s failed in detect + track: %s", log_id, error)
+            return DetectedSnippet(
+                log_id, "failed", error, fingerprint, seconds_detect=time.perf_counter() - t0
+            )
 
 
 class RefineAndCommit:
@@ -165,35 +207,35 @@ class RefineAndCommit:
         self.config_hash, self.code_version = label_hash, code_version()
 
     def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        rows_out = []
-        for i, log_id in enumerate(batch["log_id"]):
-            fingerprint = json.loads(str(batch["fingerprint"][i]) or "{}")
-            row = dict(
-                log_id=str(log_id),
-                status=str(batch["status"][i]),
-                error=str(batch["error"][i]),
-                n_tracks=int(batch["n_tracks"][i]),
-                n_boxes=0,
-                input_fingerprint=fingerprint.get("input_fingerprint", ""),
-                config_hash=self.config_hash,
-                code_version=self.code_version,
-                seconds_detect=float(batch["seconds_detect"][i]),
-                seconds_refine=0.0,
-                seconds_write=0.0,
-            )
-            if row["status"] == "ok":
-                try:
-                    self._refine_and_commit(row, rows_from_ipc(batch["rows"][i]), fingerprint)
-                except Exception as err:
-                    row.update(status="failed", error=f"refine: {_failure(err)}", n_boxes=0)
-                    logger.warning("snippet %s failed in refine + write: %s", log_id, row["error"])
-            rows_out.append(row)
-        return {name: np.asarray([r[name] for r in rows_out]) for name in MANIFEST_SCHEMA.names}
+        rows = [self.refine_and_commit(d) for d in DetectedSnippet.from_batch(batch)]
+        return {name: np.asarray([getattr(r, name) for r in rows]) for name in MANIFEST_SCHEMA.names}
 
-    def _refine_and_commit(self, row: dict, track_rows: list, fingerprint: dict) -> None:
-        """Refine ``track_rows``, commit (with the manifest ``row`` and the input's ``fingerprint`` as
-        the commit record), and fill in ``row``'s counts and times."""
-        log = AV2Log.open(self.cfg.input, row["log_id"])
+    def refine_and_commit(self, detected: DetectedSnippet) -> ManifestRow:
+        row = ManifestRow(
+            log_id=detected.log_id,
+            status=detected.status,
+            error=detected.error,
+            n_tracks=detected.n_tracks,
+            input_fingerprint=detected.fingerprint.digest if detected.fingerprint else "",
+            config_hash=self.config_hash,
+            code_version=self.code_version,
+            seconds_detect=detected.seconds_detect,
+            seconds_refine=0.0,
+            seconds_write=0.0,
+        )
+        if not row.ok:
+            return row
+        try:
+            return self._refine_and_commit(row, rows_from_ipc(detected.rows_ipc), detected.fingerprint)
+        except Exception as err:
+            row = dataclasses.replace(row, status="failed", error=f"refine: {_failure(err)}", n_boxes=0)
+            logger.warning("snippet %s failed in refine + write: %s", row.log_id, row.error)
+            return row
+
+    def _refine_and_commit(self, row: ManifestRow, track_rows: list, fingerprint: Fingerprint) -> ManifestRow:
+        """Refine ``track_rows`` and commit them (with the manifest ``row`` and the input's
+        ``fingerprint`` as the commit record) -> ``row`` with its counts and times."""
+        log = AV2Log.open(self.cfg.input, row.log_id)
         t0 = time.perf_counter()
         cuboids = refined_cuboids(
             self.refiner,
@@ -206,9 +248,9 @@ class RefineAndCommit:
             max_frames_per_batch=self.cfg.max_frames_per_batch,
         )
         t1 = time.perf_counter()
-        row.update(n_boxes=len(cuboids), seconds_refine=t1 - t0)
+        row = dataclasses.replace(row, n_boxes=len(cuboids), seconds_refine=t1 - t0)
         # a resumed run reports the write as unknown: it is measured only after the record is written
-        record = {**row, **fingerprint, "seconds_write": None}
+        record = {**row.to_record(), **to_record(fingerprint), "seconds_write": None}
         if self.cfg.initial_output:  # before the labels: a committed snippet has both
             initial = refined_cuboids(None, track_rows, log, method="none")
             commit_auto_labels(self.cfg.initial_output, log, initial, {**record, "n_boxes": len(initial)})
@@ -217,10 +259,10 @@ class RefineAndCommit:
             log,
             cuboids,
             record,
-            on_written=lambda: faults.on_written(self.fault_plan, row["log_id"]),
+            on_written=lambda: faults.on_written(self.fault_plan, row.log_id),
         )
-        faults.on_committed(self.fault_plan, row["log_id"])
-        row["seconds_write"] = time.perf_counter() - t1
+        faults.on_committed(self.fault_plan, row.log_id)
+        return dataclasses.replace(row, seconds_write=time.perf_counter() - t1)
 
 
 def _warn_if_fitted_for_others(confidence: str, detector: str, refiner: str) -> None:
@@ -254,7 +296,7 @@ def label_config_hash(cfg: AutolabelConfig) -> str:
     )
 
 
-def done_snippets(cfg: AutolabelConfig, logs: list[str], label_hash: str) -> dict[str, dict]:
+def done_snippets(cfg: AutolabelConfig, logs: list[str], label_hash: str) -> dict[str, ManifestRow]:
     """log id -> its commit record, for the snippets already committed (in every output) with this
     config and the same input content (files unchanged since they were hashed are not re-read)."""
     done = {}
@@ -269,7 +311,7 @@ def done_snippets(cfg: AutolabelConfig, logs: list[str], label_hash: str) -> dic
         except Exception:  # a broken input is redone, and fails with its message
             continue
         if all(r.get("input_fingerprint") == fingerprint.digest for r in records):
-            done[log_id] = {k: record.get(k) for k in MANIFEST_SCHEMA.names}
+            done[log_id] = ManifestRow.from_record(record)
     return done
 
 
@@ -317,10 +359,10 @@ def preflight(cfg: AutolabelConfig, uses_ray: bool) -> tuple[AutolabelConfig, Lo
     return cfg, listing
 
 
-Execute = Callable[[AutolabelConfig, str, list[str]], list[dict]]
+Execute = Callable[[AutolabelConfig, str, list[str]], list[ManifestRow]]
 
 
-def _labelling_run(cfg: AutolabelConfig, execute: Execute, uses_ray: bool) -> list[dict]:
+def _labelling_run(cfg: AutolabelConfig, execute: Execute, uses_ray: bool) -> list[ManifestRow]:
     """Pre-flight, lease the outputs, skip what is done, ``execute`` the rest, then make each output
     tell the truth (``finish_output``); returns the manifest rows (sorted by log id)."""
     cfg, listing = preflight(cfg, uses_ray)
@@ -348,28 +390,18 @@ def _labelling_run(cfg: AutolabelConfig, execute: Execute, uses_ray: bool) -> li
         )
         t0 = time.perf_counter()
         rows = execute(cfg, label_hash, todo) if todo else []
-        rejected = [_rejected_row(lid, why, label_hash) for lid, why in listing.rejected.items()]
-        manifest = sorted(rows + list(done.values()) + rejected, key=lambda r: r["log_id"])
+        rejected = [
+            ManifestRow(lid, "failed", f"open: {why}", config_hash=label_hash)
+            for lid, why in listing.rejected.items()
+        ]
+        manifest = sorted(rows + list(done.values()) + rejected, key=lambda r: r.log_id)
         for out in cfg.outputs():
             finish_output(out, manifest)
     _log_summary(manifest, time.perf_counter() - t0)
     return manifest
 
 
-def _rejected_row(log_id: str, why: str, label_hash: str) -> dict:
-    row = {name: None for name in MANIFEST_SCHEMA.names}
-    return {
-        **row,
-        "log_id": log_id,
-        "status": "failed",
-        "error": f"open: {why}",
-        "n_tracks": 0,
-        "n_boxes": 0,
-        "config_hash": label_hash,
-    }
-
-
-def _on_ray(cfg: AutolabelConfig, label_hash: str, todo: list[str]) -> list[dict]:
+def _on_ray(cfg: AutolabelConfig, label_hash: str, todo: list[str]) -> list[ManifestRow]:
     plan = FaultPlan.from_env()  # None unless a fault-injection test set it
     plan = dataclasses.replace(plan, driver_pid=os.getpid()) if plan is not None else None
     init_ray(cfg.ray)
@@ -378,24 +410,20 @@ def _on_ray(cfg: AutolabelConfig, label_hash: str, todo: list[str]) -> list[dict
     ds = actor_pool(ds, DetectAndGroup, {"cfg": cfg, "fault_plan": plan}, cfg.detect, len(todo))
     refine_kwargs = {"cfg": cfg, "label_hash": label_hash, "fault_plan": plan}
     ds = actor_pool(ds, RefineAndCommit, refine_kwargs, cfg.refine, len(todo))
-    return ds.take_all()
+    return [ManifestRow.from_record(r) for r in ds.take_all()]
 
 
-def _in_process(cfg: AutolabelConfig, label_hash: str, todo: list[str]) -> list[dict]:
+def _in_process(cfg: AutolabelConfig, label_hash: str, todo: list[str]) -> list[ManifestRow]:
     detect, refine = DetectAndGroup(cfg), RefineAndCommit(cfg, label_hash)
-    rows = []
-    for log_id in todo:
-        out = refine(detect({"log_id": np.asarray([log_id])}))
-        rows.append({k: v[0].item() if hasattr(v[0], "item") else v[0] for k, v in out.items()})
-    return rows
+    return [refine.refine_and_commit(detect.detect(log_id)) for log_id in todo]
 
 
-def run_autolabel(cfg: AutolabelConfig) -> list[dict]:
+def run_autolabel(cfg: AutolabelConfig) -> list[ManifestRow]:
     """The Ray Data pipeline; returns the manifest rows (sorted by log id)."""
     return _labelling_run(cfg, _on_ray, uses_ray=True)
 
 
-def autolabel_in_process(cfg: AutolabelConfig) -> list[dict]:
+def autolabel_in_process(cfg: AutolabelConfig) -> list[ManifestRow]:
     """The same stages in this process, one snippet after the other, no Ray (the reference run)."""
     return _labelling_run(cfg, _in_process, uses_ray=False)
 
@@ -405,18 +433,18 @@ def _mean(values: list) -> float:
     return float(np.mean(finite)) if finite else float("nan")
 
 
-def _log_summary(manifest: list[dict], seconds: float) -> None:
-    ok = [r for r in manifest if r["status"] == "ok"]
+def _log_summary(manifest: list[ManifestRow], seconds: float) -> None:
+    ok = [r for r in manifest if r.ok]
     logger.info(
         "autolabel: %d snippets (%d failed), %d tracks, %d boxes in %.1f s; per snippet: detect %.1f s, "
         "refine %.1f s, write %.2f s",
         len(manifest),
         len(manifest) - len(ok),
-        sum(r["n_tracks"] for r in ok),
-        sum(r["n_boxes"] for r in ok),
+        sum(r.n_tracks for r in ok),
+        sum(r.n_boxes for r in ok),
         seconds,
-        *(_mean([r[k] for r in ok]) for k in ("seconds_detect", "seconds_refine", "seconds_write")),
+        *(_mean([getattr(r, k) for r in ok]) for k in ("seconds_detect", "seconds_refine", "seconds_write")),
     )
     for r in manifest:
-        if r["status"] != "ok":
-            logger.warning("failed snippet %s: %s", r["log_id"], r["error"])
+        if not r.ok:
+            logger.warning("failed snippet %s: %s", r.log_id, r.error)

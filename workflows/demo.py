@@ -66,7 +66,7 @@ def run_demo(cfg: DemoConfig) -> str:
             ray=cfg.ray,
         )
     )
-    failed = [r["log_id"] for r in manifest if r["status"] != "ok"]
+    failed = [r.log_id for r in manifest if not r.ok]
     if failed:
         raise RuntimeError(f"autolabel failed on {failed}: see {labels}/manifest.parquet")
     report = [

@@ -140,6 +140,19 @@ class StudyConfig:
                 raise ValueError(f"labeller {lab.method} needs max_steps > 0")
 
 
+@dataclass(frozen=True)
+class Artifact:
+    """What a study step made and what it depends on. ``settings`` are the settings of the step that
+    made it (its upstream steps' included); a later step's settings embed them, so a change upstream
+    redoes everything downstream of it."""
+
+    path: str  # a folder of AV2 logs, of track rows or labels, or a checkpoint file
+    settings: dict
+    digest: str = ""  # a checkpoint's content digest (what later steps' settings name it by)
+    has_truth: bool = False  # a data set: its logs hold annotations
+    quality: dict | None = None  # auto-labels: ``evaluate`` against the set's truth (None: no truth)
+
+
 class Study:
     """The steps of one study, in order; each reuses its stored result when its settings match."""
 
@@ -164,12 +177,12 @@ class Study:
         logger.info("study: %s took %.0f s", name, self.seconds[name])
         return result
 
-    def data_set(self, name: str, spec: int | str, seed: int, labelled: bool) -> dict:
+    def data_set(self, name: str, spec: int | str, seed: int, labelled: bool) -> Artifact:
         """One of the study's sets: ``spec`` a folder / URL of AV2 logs (used as it is) or a number of
         snippets to simulate."""
         return self.simulate(name, spec, seed) if isinstance(spec, int) else folder_set(spec, name, labelled)
 
-    def simulate(self, name: str, count: int, seed: int) -> dict:
+    def simulate(self, name: str, count: int, seed: int) -> Artifact:
         d = self.cfg.data
         path = self.out / "data" / name
         settings = {"preset": d.preset, "duration_s": d.duration_s, "count": count, "seed": seed}
@@ -187,9 +200,12 @@ class Study:
             run_simulate(cfg)
             return {"path": str(path)}
 
-        return {"settings": settings, "has_truth": True, **self._once(f"simulate-{name}", settings, make)}
+        made = self._once(f"simulate-{name}", settings, make)
+        return Artifact(made["path"], settings, has_truth=True)
 
-    def train_detector(self, name: str, settings: dict, train: DetectorTrainConfig, auto: tuple = ()) -> dict:
+    def train_detector(
+        self, name: str, settings: dict, train: DetectorTrainConfig, auto: tuple = ()
+    ) -> Artifact:
         """A detector on the labelled train set (+ ``auto``: AutoLabelled sets), exported to models/."""
         path = self.out / "models" / f"{name}.pt"
         settings = {**settings, "detector": self.cfg.detector.preset, "train": to_dict(train)}
@@ -213,20 +229,21 @@ class Study:
             )
             return {"path": str(path), "digest": file_digest(path)}
 
-        return {"settings": settings, **self._once(f"train-{name}", settings, make)}
+        made = self._once(f"train-{name}", settings, make)
+        return Artifact(made["path"], settings, digest=made["digest"])
 
-    def first_stage(self, name: str, data: dict, detector: dict, labelled: bool) -> dict:
+    def first_stage(self, name: str, data: Artifact, detector: Artifact, labelled: bool) -> Artifact:
         """Track rows of ``data`` (with their associated ground truth when ``labelled``)."""
         path = self.out / "first_stage" / name
-        settings = {"data": data["settings"], "detector": detector["digest"], "labelled": labelled}
+        settings = {"data": data.settings, "detector": detector.digest, "labelled": labelled}
 
         def make() -> dict:
             shutil.rmtree(path, ignore_errors=True)
             run_first_stage(
                 FirstStageConfig(
-                    input=data["path"],
+                    input=data.path,
                     output=str(path),
-                    detector=DetectorChoice(checkpoint=detector["path"]),
+                    detector=DetectorChoice(checkpoint=detector.path),
                     track_rows=True,
                     associate=labelled,
                     ray=self.cfg.ray,
@@ -234,13 +251,13 @@ class Study:
             )
             return {"path": str(path)}
 
-        return {"settings": settings, **self._once(f"first-stage-{name}", settings, make)}
+        return Artifact(self._once(f"first-stage-{name}", settings, make)["path"], settings)
 
-    def train_refiner(self, lab: Labeller, tracks: dict) -> dict:
+    def train_refiner(self, lab: Labeller, tracks: Artifact) -> Artifact:
         path = self.out / "models" / f"{lab.method}.pt"
         train = dataclasses.replace(self.cfg.refiner_train, max_steps=lab.max_steps)
         settings = {
-            "tracks": tracks["settings"],
+            "tracks": tracks.settings,
             "labeller": to_dict(lab),
             "model": self.cfg.refiner_model,
             "train": to_dict(train),
@@ -250,7 +267,7 @@ class Study:
             shutil.rmtree(self.out / "runs" / f"refiner-{lab.method}", ignore_errors=True)
             run_train_refiner(
                 TrainRefinerConfig(
-                    train_data=(tracks["path"],),
+                    train_data=(tracks.path,),
                     method=lab.method,
                     model=self.cfg.refiner_model,
                     dynamic_only=lab.dynamic_only,
@@ -264,51 +281,61 @@ class Study:
             )
             return {"path": str(path), "digest": file_digest(path)}
 
-        return {"settings": settings, **self._once(f"train-refiner-{lab.method}", settings, make)}
+        made = self._once(f"train-refiner-{lab.method}", settings, make)
+        return Artifact(made["path"], settings, digest=made["digest"])
 
-    def label(self, lab: Labeller, tracks: dict, refiner: dict | None, unlabelled: dict) -> dict:
+    def label(
+        self, lab: Labeller, tracks: Artifact, refiner: Artifact | None, unlabelled: Artifact
+    ) -> Artifact:
         """The unlabelled set's auto-labels by ``lab``, and their quality against its truth (when it has one)."""
         path = self.out / "labels" / lab.method
-        settings = {"tracks": tracks["settings"], "refiner": None if refiner is None else refiner["digest"]}
+        settings = {"tracks": tracks.settings, "refiner": None if refiner is None else refiner.digest}
 
         def make() -> dict:
             shutil.rmtree(path, ignore_errors=True)
-            checkpoint = "" if refiner is None else refiner["path"]
+            checkpoint = "" if refiner is None else refiner.path
             choice = RefinerChoice(lab.method, checkpoint=checkpoint, confidence="none")  # boxes compared
-            run_refine(RefineConfig(input=tracks["path"], output=str(path), refiner=choice, ray=self.cfg.ray))
+            run_refine(RefineConfig(input=tracks.path, output=str(path), refiner=choice, ray=self.cfg.ray))
             return {"path": str(path)}
 
-        labels = {"settings": settings, **self._once(f"label-{lab.method}", settings, make)}
+        labels = Artifact(self._once(f"label-{lab.method}", settings, make)["path"], settings)
         quality_settings = {"labels": settings, "eval": to_dict(self.cfg.eval)}
-        if not unlabelled["has_truth"]:  # a user's unlabelled logs: nothing to score the labels against
-            return {**labels, "quality": None}
+        if not unlabelled.has_truth:  # a user's unlabelled logs: nothing to score the labels against
+            return labels
         quality = self._once(
             f"quality-{lab.method}",
             quality_settings,
-            lambda: evaluate(str(path), unlabelled["path"], self.cfg.eval),
+            lambda: evaluate(str(path), unlabelled.path, self.cfg.eval),
         )
-        return {**labels, "quality": quality}
+        return dataclasses.replace(labels, quality=quality)
 
     def downstream(
-        self, variant: str, seed: int, *, base: dict, labels: dict | None, unlabelled: dict, val: dict
+        self,
+        variant: str,
+        seed: int,
+        *,
+        base: dict,
+        labels: Artifact | None,
+        unlabelled: Artifact,
+        val: Artifact,
     ) -> dict:
         """One downstream detector (labelled + ``labels``; labelled only when None) and its validation AP."""
         name = f"downstream-{variant.replace(' ', '-')}-seed{seed}"
-        auto = () if labels is None else (AutoLabelled(logs=unlabelled["path"], labels=labels["path"]),)
-        settings = {**base, "labels": None if labels is None else labels["settings"], "seed": seed}
+        auto = () if labels is None else (AutoLabelled(logs=unlabelled.path, labels=labels.path),)
+        settings = {**base, "labels": None if labels is None else labels.settings, "seed": seed}
         train = dataclasses.replace(self.cfg.downstream_train, seed=seed)
         model = self.train_detector(name, settings, train, auto)
         stride = self.cfg.eval_frame_stride
         ap_settings = {
-            "model": model["digest"],
-            "val": val["settings"],
+            "model": model.digest,
+            "val": val.settings,
             "eval": to_dict(self.cfg.eval),
             "frame_stride": stride,
         }
         return self._once(
             f"evaluate-{name}",
             ap_settings,
-            lambda: evaluate_detector(load_detector(model["path"]), val["path"], self.cfg.eval, stride),
+            lambda: evaluate_detector(load_detector(model.path), val.path, self.cfg.eval, stride),
         )
 
 
@@ -318,7 +345,7 @@ def _describe(spec: int | str, d: StudyData, what: str) -> str:
     return f"{spec} {what} simulated {d.preset} snippets of {d.duration_s:g} s"
 
 
-def folder_set(url: str, name: str, labelled: bool) -> dict:
+def folder_set(url: str, name: str, labelled: bool) -> Artifact:
     """A set given as a folder or URL of AV2 logs; its settings (what later steps depend on) are its
     location, log ids and a digest of its files' sizes and times. Labelled sets must hold ground truth."""
     path = absolute_url(url)
@@ -333,7 +360,7 @@ def folder_set(url: str, name: str, labelled: bool) -> dict:
                 f"have no annotations.feather (e.g. {missing[0]})"
             )
     settings = {"folder": path, "logs": logs, "files": listing_digest(path)}
-    return {"path": path, "settings": settings, "has_truth": not missing}
+    return Artifact(path, settings, has_truth=not missing)
 
 
 def run_study(cfg: StudyConfig) -> Path:
@@ -342,10 +369,10 @@ def run_study(cfg: StudyConfig) -> Path:
     train_set = study.data_set("labelled-train", d.labelled_train, d.seed, labelled=True)
     val = study.data_set("labelled-val", d.labelled_val, d.seed + 10_000, labelled=True)
     unlabelled = study.data_set("unlabelled", d.unlabelled, d.seed + 20_000, labelled=False)
-    base = {"train_set": {"path": train_set["path"], **train_set["settings"]}}
+    base = {"train_set": {"path": train_set.path, **train_set.settings}}
     if cfg.detector.checkpoint:  # absolute: Ray workers run in another directory
         path = absolute_url(cfg.detector.checkpoint)
-        detector = {"path": path, "digest": file_digest(path)}
+        detector = Artifact(path, {}, digest=file_digest(path))
     else:
         detector = study.train_detector("first-stage-detector", base, cfg.first_stage_train)
     train_tracks = study.first_stage("labelled-train", train_set, detector, labelled=True)
@@ -360,7 +387,7 @@ def run_study(cfg: StudyConfig) -> Path:
         results[LABELLED_ONLY].append(study.downstream(LABELLED_ONLY, seed, labels=None, **sets))
         for method, lab in labels.items():
             results.setdefault(method, []).append(study.downstream(method, seed, labels=lab, **sets))
-    return write_report(cfg, results, {m: lab["quality"] for m, lab in labels.items()}, study.seconds)
+    return write_report(cfg, results, {m: lab.quality for m, lab in labels.items()}, study.seconds)
 
 
 def _mean_std(values: list[float]) -> tuple[float, float]:

@@ -16,8 +16,9 @@ from __future__ import annotations
 import logging
 import os
 import posixpath
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, fields
+from typing import Literal
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -41,6 +42,41 @@ OWN_FILES = (MANIFEST_FILE, SUCCESS_FILE, LEASE_FILE)
 
 class OutputError(ValueError):
     """An output location the job must not (or cannot) write."""
+
+
+@dataclass(frozen=True)
+class ManifestRow:
+    """One snippet's outcome in a run: a row of ``manifest.parquet`` (``schemas.MANIFEST``, field for
+    field, in its order). A failed row's ``error`` says which stage failed and why; counts and times
+    are None where they were never measured (a log that could not be opened, a resumed write)."""
+
+    log_id: str
+    status: Literal["ok", "failed"]
+    error: str = ""
+    n_tracks: int | None = 0
+    n_boxes: int | None = 0
+    input_fingerprint: str | None = None  # the input's content digest (``provenance.py``)
+    config_hash: str | None = None  # what defines the labels (checkpoints, method, tracker)
+    code_version: str | None = None
+    seconds_detect: float | None = None
+    seconds_refine: float | None = None
+    seconds_write: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.status not in ("ok", "failed"):
+            raise ValueError(f"manifest row {self.log_id}: status must be ok or failed, got '{self.status}'")
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    @classmethod
+    def from_record(cls, record: Mapping) -> ManifestRow:
+        """The row from a mapping holding (at least) every manifest column, e.g. a commit record."""
+        return cls(**{f.name: record.get(f.name) for f in fields(cls)})
+
+    def to_record(self) -> dict:
+        return asdict(self)
 
 
 def _location(url: str) -> str:
@@ -149,13 +185,13 @@ def _remove_stale_temps(fs, root: str) -> None:
         logger.info("removed %s: the uncommitted output of a writer that crashed", name)
 
 
-def finish_output(output_url: str, manifest: Sequence[dict]) -> None:
+def finish_output(output_url: str, manifest: Sequence[ManifestRow]) -> None:
     """At the end of a run (under its lease): remove every committed log folder that is not an
     ``ok`` row (it failed in this run, or its input log is gone), then write the manifest, then
     ``_SUCCESS``. Raises if an ``ok`` row's folder is missing."""
     fs, root = resolve(output_url)
     _remove_stale_temps(fs, root)  # an actor killed mid-commit in this run (its snippet was redone)
-    status = {r["log_id"]: r["status"] for r in manifest}
+    status = {r.log_id: r.status for r in manifest}
     committed = committed_logs(output_url)
     for log_id in committed:
         if status.get(log_id) != "ok":
@@ -165,7 +201,7 @@ def finish_output(output_url: str, manifest: Sequence[dict]) -> None:
     missing = sorted({lid for lid, s in status.items() if s == "ok"} - set(committed))
     if missing:
         raise RuntimeError(f"{output_url}: labels of {missing[:5]} were committed but are gone")
-    table = pa.Table.from_pylist([{k: r[k] for k in MANIFEST.names} for r in manifest], schema=MANIFEST)
+    table = pa.Table.from_pylist([r.to_record() for r in manifest], schema=MANIFEST)
     path = join(root, MANIFEST_FILE)
     tmp = temp_sibling(path)
     with fs.open(tmp, "wb") as f:
@@ -175,7 +211,7 @@ def finish_output(output_url: str, manifest: Sequence[dict]) -> None:
         f.write(b"")
 
 
-def read_manifest(output_url: str) -> list[dict]:
+def read_manifest(output_url: str) -> list[ManifestRow]:
     fs, root = resolve(output_url)
     path = join(root, MANIFEST_FILE)
     try:
@@ -186,7 +222,13 @@ def read_manifest(output_url: str) -> list[dict]:
     missing = [c for c in MANIFEST.names if c not in table.column_names]
     if missing:
         raise AV2FormatError(fs.unstrip_protocol(path), f"manifest lacks columns {missing}")
-    return table.to_pylist()
+    rows = []
+    for i, record in enumerate(table.to_pylist()):
+        try:
+            rows.append(ManifestRow.from_record(record))
+        except ValueError as err:
+            raise AV2FormatError(fs.unstrip_protocol(path), f"row {i}: {err}") from err
+    return rows
 
 
 @dataclass(frozen=True)
@@ -210,10 +252,10 @@ def labelled_logs(labels_url: str) -> LabelledLogs:
             f"incomplete auto-labels: the run that writes them {state} (no {SUCCESS_FILE}); rerun it",
         )
     rows = read_manifest(labels_url)
-    ok = sorted(r["log_id"] for r in rows if r["status"] == "ok")
+    ok = sorted(r.log_id for r in rows if r.ok)
     gone = [lid for lid in ok if not fs.isdir(join(root, lid))]
     if gone:
         raise AV2FormatError(
             labels_url, f"the manifest lists {gone[:5]} as labelled, but their folders are missing"
         )
-    return LabelledLogs(ok, {r["log_id"]: r["error"] for r in rows if r["status"] != "ok"})
+    return LabelledLogs(ok, {r.log_id: r.error for r in rows if not r.ok})

@@ -11,10 +11,11 @@ import pytest
 from labelformer_core.detection.infer import DetectorChoice
 from labelformer_core.io import AV2Log
 from labelformer_core.io.schemas import MANIFEST as MANIFEST_SCHEMA
+from labelformer_core.provenance import Fingerprint
 from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.sim import simulate_snippet
 from tests.workflows.autolabel_inputs import DETECTOR, simulated_inputs, tiny_config
-from workflows.autolabel import AutolabelConfig, autolabel_in_process, run_autolabel
+from workflows.autolabel import AutolabelConfig, DetectedSnippet, autolabel_in_process, run_autolabel
 
 
 @pytest.fixture(scope="module")
@@ -26,8 +27,8 @@ def test_ray_pipeline_equals_the_in_process_run(local_ray, snippets, tmp_path):
     root, refiner = snippets
     ray_manifest = run_autolabel(tiny_config(root, refiner, tmp_path / "ray"))
     ref_manifest = autolabel_in_process(tiny_config(root, refiner, tmp_path / "ref"))
-    assert [r["log_id"] for r in ray_manifest] == ["s0", "s1"] == [r["log_id"] for r in ref_manifest]
-    assert all(r["status"] == "ok" for r in ray_manifest + ref_manifest)
+    assert [r.log_id for r in ray_manifest] == ["s0", "s1"] == [r.log_id for r in ref_manifest]
+    assert all(r.ok for r in ray_manifest + ref_manifest)
     for log_id in ("s0", "s1"):
         a = AV2Log.open(str(tmp_path / "ray"), log_id).annotations()
         b = AV2Log.open(str(tmp_path / "ref"), log_id).annotations()
@@ -52,7 +53,7 @@ def test_a_broken_snippet_is_recorded_and_the_others_written(local_ray, snippets
     sweep = sorted((bad / "sensors" / "lidar").iterdir())[2]
     sweep.write_bytes(sweep.read_bytes()[:100])  # truncated mid-file
     manifest = run_autolabel(tiny_config(broken, refiner, tmp_path / "out"))
-    status = {r["log_id"]: (r["status"], r["error"]) for r in manifest}
+    status = {r.log_id: (r.status, r.error) for r in manifest}
     assert status["s0"][0] == status["s1"][0] == "ok"
     assert status["s2"][0] == "failed" and sweep.name in status["s2"][1]
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
@@ -124,8 +125,8 @@ def test_rerun_skips_committed_snippets_and_redoes_the_rest(local_ray, snippets,
     assert (out / "s0" / "annotations.feather").stat().st_mtime_ns == kept  # skipped, not rewritten
     redone = AV2Log.open(str(out), "s1").annotations()
     np.testing.assert_allclose(redone.ego_boxes, reference.ego_boxes, atol=1e-9)
-    assert [r["log_id"] for r in again] == ["s0", "s1"] and again[0]["n_boxes"] == first[0]["n_boxes"]
-    assert again[0]["seconds_write"] is None or np.isnan(again[0]["seconds_write"])  # from the commit record
+    assert [r.log_id for r in again] == ["s0", "s1"] and again[0].n_boxes == first[0].n_boxes
+    assert again[0].seconds_write is None or np.isnan(again[0].seconds_write)  # from the commit record
     # another labelling config: nothing is skipped
     run_autolabel(dataclasses.replace(tiny_config(root, refiner, out), refiner=RefinerChoice(method="none")))
     assert (out / "s0" / "annotations.feather").stat().st_mtime_ns != kept
@@ -145,3 +146,14 @@ def test_the_files_auto_picks_are_pinned_before_the_run(tmp_path):
     assert pinned.refiner.confidence_path("urban") == (str(shipped) if shipped.is_file() else None)
     off = AutolabelConfig(input="in", output="out", refiner=RefinerChoice(confidence="none"))
     assert _absolute(off).refiner.confidence_path("urban") is None
+
+
+def test_the_detect_stage_output_survives_the_trip_as_a_ray_data_batch():
+    fingerprint = Fingerprint("0123456789abcdef", {"a.feather": [10, 1.5, "ff"]}, 1700000000.0)
+    items = [
+        DetectedSnippet("s0", fingerprint=fingerprint, rows_ipc=b"\x00rows", n_tracks=2, seconds_detect=1.5),
+        DetectedSnippet("s1", "failed", "detect: OSError: truncated", seconds_detect=0.1),
+    ]
+    batch = DetectedSnippet.to_batch(items)
+    assert all(isinstance(v, np.ndarray) and len(v) == 2 for v in batch.values())  # what Ray Data carries
+    assert DetectedSnippet.from_batch(batch) == items

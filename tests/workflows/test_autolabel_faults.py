@@ -33,7 +33,7 @@ def inputs(tmp_path_factory):
 def clean(local_ray, inputs, tmp_path_factory):
     root, refiner = inputs
     out = tmp_path_factory.mktemp("clean")
-    assert all(r["status"] == "ok" for r in run_autolabel(tiny_config(root, refiner, out)))
+    assert all(r.ok for r in run_autolabel(tiny_config(root, refiner, out)))
     return out
 
 

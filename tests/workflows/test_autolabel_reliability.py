@@ -17,7 +17,7 @@ import pytest
 
 from jobs import autolabel as autolabel_job
 from jobs import evaluate as evaluate_job
-from labelformer_core.io.labelled_dataset import labelled_logs
+from labelformer_core.io.labelled_dataset import ManifestRow, labelled_logs
 from labelformer_core.io.lease import OutputLease
 from labelformer_core.io.schemas import COMMIT_RECORD_FILE
 from tests.workflows.autolabel_inputs import DETECTOR, simulated_inputs, tiny_config
@@ -31,7 +31,7 @@ def labelled(tmp_path_factory):
     """Three 1 s snippets and their auto-labels (one in-process run)."""
     root, refiner = simulated_inputs(tmp_path_factory.mktemp("inputs") / "raw", LOGS, 40)
     out = root.parent / "out"
-    assert all(r["status"] == "ok" for r in autolabel_in_process(tiny_config(root, refiner, out)))
+    assert all(r.ok for r in autolabel_in_process(tiny_config(root, refiner, out)))
     return root, refiner, out
 
 
@@ -42,8 +42,8 @@ def _copy(labelled, tmp_path) -> tuple[Path, Path, Path]:
     return tmp_path / "raw", refiner, tmp_path / "out"
 
 
-def _rerun(raw: Path, refiner: Path, out: Path) -> dict[str, dict]:
-    return {r["log_id"]: r for r in autolabel_in_process(tiny_config(raw, refiner, out))}
+def _rerun(raw: Path, refiner: Path, out: Path) -> dict[str, ManifestRow]:
+    return {r.log_id: r for r in autolabel_in_process(tiny_config(raw, refiner, out))}
 
 
 def _job(capsys, *args: str) -> tuple[int, str]:
@@ -100,7 +100,7 @@ def test_a_snippet_that_fails_on_a_rerun_loses_its_earlier_labels(labelled, tmp_
     sweep = sorted((raw / "s1" / "sensors" / "lidar").iterdir())[2]
     sweep.write_bytes(sweep.read_bytes()[:300])  # truncated
     rows = _rerun(raw, refiner, out)
-    assert rows["s1"]["status"] == "failed" and sweep.name in rows["s1"]["error"]
+    assert rows["s1"].status == "failed" and sweep.name in rows["s1"].error
     assert not (out / "s1").exists()  # no stale labels for any folder-listing reader
     assert labelled_logs(str(out)).logs == ["s0", "s2"]
     assert sorted(p.name for p in out.iterdir()) == ["_SUCCESS", "manifest.parquet", "s0", "s2"]
@@ -145,10 +145,9 @@ def test_a_log_folder_without_poses_and_a_reserved_log_id_are_failed_rows(labell
     (raw / "s1" / "city_SE3_egovehicle.feather").unlink()
     shutil.copytree(raw / "s2", raw / "manifest.parquet")
     rows = _rerun(raw, refiner, out)
-    assert rows["s1"]["status"] == "failed" and "no city_SE3_egovehicle.feather" in rows["s1"]["error"]
+    assert rows["s1"].status == "failed" and "no city_SE3_egovehicle.feather" in rows["s1"].error
     assert (
-        rows["manifest.parquet"]["status"] == "failed"
-        and "cannot be a log id" in rows["manifest.parquet"]["error"]
+        rows["manifest.parquet"].status == "failed" and "cannot be a log id" in rows["manifest.parquet"].error
     )
     assert (out / "manifest.parquet").is_file() and (out / "_SUCCESS").is_file()
     assert sorted(p.name for p in out.iterdir()) == ["_SUCCESS", "manifest.parquet", "s0", "s2"]

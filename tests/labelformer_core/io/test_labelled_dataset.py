@@ -1,12 +1,16 @@
 """The auto-labelled dataset's rules on hand-made folders: where an output may be, what it may hold,
 what finishing a run leaves, and what a reader is given."""
 
+import dataclasses
+
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
 from labelformer_core.io.av2 import discover_logs
 from labelformer_core.io.errors import AV2FormatError
 from labelformer_core.io.labelled_dataset import (
+    ManifestRow,
     OutputError,
     check_output_is_own,
     check_output_location,
@@ -14,13 +18,14 @@ from labelformer_core.io.labelled_dataset import (
     check_writable,
     finish_output,
     labelled_logs,
+    read_manifest,
     start_output,
 )
 from labelformer_core.io.schemas import COMMIT_RECORD_FILE, LEASE_FILE, MANIFEST, POSES_FILE
 
 
-def _row(log_id: str, status: str = "ok") -> dict:
-    return {name: None for name in MANIFEST.names} | {"log_id": log_id, "status": status, "error": ""}
+def _row(log_id: str, status: str = "ok") -> ManifestRow:
+    return ManifestRow(log_id, status)
 
 
 def _committed(root, log_id: str) -> None:
@@ -85,9 +90,25 @@ def test_finishing_keeps_exactly_the_ok_logs_and_readers_see_only_them(tmp_path)
     assert pq.read_table(out / "manifest.parquet").schema.equals(MANIFEST)
     got = labelled_logs(str(out))
     assert got.logs == ["ok-1"] and list(got.failed) == ["failed-now"]
+    assert read_manifest(str(out)) == manifest  # the rows as written, field for field
     start_output(str(out))  # the next run starts: readers are refused until it ends
     with pytest.raises(AV2FormatError, match="no _SUCCESS"):
         labelled_logs(str(out))
+
+
+def test_a_manifest_row_is_the_manifest_schema_field_for_field():
+    assert [f.name for f in dataclasses.fields(ManifestRow)] == MANIFEST.names
+    row = ManifestRow.from_record({**ManifestRow("s0", "ok", n_boxes=3).to_record(), "extra": 1})
+    assert row == ManifestRow("s0", "ok", n_boxes=3)
+    with pytest.raises(ValueError, match="s0: status must be ok or failed, got 'done'"):
+        ManifestRow("s0", "done")
+
+
+def test_a_manifest_with_a_bad_status_is_refused_naming_its_row(tmp_path):
+    rows = [ManifestRow("s0", "ok").to_record(), {**ManifestRow("s1", "ok").to_record(), "status": "done"}]
+    pq.write_table(pa.Table.from_pylist(rows, schema=MANIFEST), tmp_path / "manifest.parquet")
+    with pytest.raises(AV2FormatError, match="manifest.parquet.*row 1: manifest row s1: status must be"):
+        read_manifest(str(tmp_path))
 
 
 def test_finishing_refuses_a_manifest_that_names_a_missing_folder(tmp_path):
