@@ -211,7 +211,7 @@ def table(results: dict[str, ColumnResult]) -> tuple[str, float]:
     return "\n".join(lines) + "\n", ratio
 
 
-def main() -> int:
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--detector", type=Path, default=REPO / "models/detector_urban.pt")
     ap.add_argument("--sample", default=DEFAULT_SAMPLE)
@@ -223,6 +223,33 @@ def main() -> int:
     ap.add_argument("--no-tracks", action="store_true", help="skip the track rows (first stage + evaluate)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     ap.add_argument("--json", type=Path, default=None)
+    return ap
+
+
+def _payload(args, results: dict, made_by: dict, ratio: float, wall_s: float, t_sim: float) -> dict:
+    """The ``--json`` file: every column's metrics, with what made the data and the detector."""
+    return {
+        "detector": {"path": str(args.detector), "sha256_prefix": sha256_prefix(args.detector)},
+        "frame_stride": args.frame_stride,
+        "sim_digest": {"now": sim_digest(), **{f"{k}_data": v for k, v in made_by.items()}},
+        "columns": {
+            k: {
+                "name": COLUMNS[k],
+                "num_logs": r.num_logs,
+                "seconds": r.seconds,
+                **r.metrics.to_dict(),
+                "tracks": r.tracks,
+            }
+            for k, r in results.items()
+        },
+        "real_replay_ap50_ratio": None if math.isnan(ratio) else ratio,
+        "wall_s": wall_s,
+        "simulation_s": t_sim,
+    }
+
+
+def main() -> int:
+    ap = _parser()
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     if args.frame_stride < 1:
@@ -270,24 +297,7 @@ def main() -> int:
     print(f"- wall {wall_s:.0f} s (simulation {t_sim:.0f} s)\n")
     print(text, end="")
     if args.json:
-        out = {
-            "detector": {"path": str(args.detector), "sha256_prefix": sha},
-            "frame_stride": args.frame_stride,
-            "sim_digest": {"now": sim_digest(), **{f"{k}_data": v for k, v in made_by.items()}},
-            "columns": {
-                k: {
-                    "name": COLUMNS[k],
-                    "num_logs": r.num_logs,
-                    "seconds": r.seconds,
-                    **r.metrics.to_dict(),
-                    "tracks": r.tracks,
-                }
-                for k, r in results.items()
-            },
-            "real_replay_ap50_ratio": None if math.isnan(ratio) else ratio,
-            "wall_s": wall_s,
-            "simulation_s": t_sim,
-        }
+        out = _payload(args, results, made_by, ratio, wall_s, t_sim)
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=2, allow_nan=False, default=float))
         print(f"\nwritten: {args.json}")

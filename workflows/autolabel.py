@@ -81,6 +81,7 @@ from workflows.ray_env import (
     init_ray,
     tolerate_actor_init_failures,
 )
+from workflows.refine import refine_log
 
 logger = logging.getLogger(__name__)
 
@@ -237,16 +238,7 @@ class RefineAndCommit:
         ``fingerprint`` as the commit record) -> ``row`` with its counts and times."""
         log = AV2Log.open(self.cfg.input, row.log_id)
         t0 = time.perf_counter()
-        cuboids = refined_cuboids(
-            self.refiner,
-            track_rows,
-            log,
-            method=self.cfg.refiner.method,
-            confidence=self.confidence,
-            min_track_frames=self.cfg.refiner.min_track_frames,
-            batch_size=self.cfg.batch_size,
-            max_frames_per_batch=self.cfg.max_frames_per_batch,
-        )
+        cuboids = refine_log(self.cfg, self.refiner, self.confidence, track_rows, log)
         t1 = time.perf_counter()
         row = dataclasses.replace(row, n_boxes=len(cuboids), seconds_refine=t1 - t0)
         # a resumed run reports the write as unknown: it is measured only after the record is written

@@ -9,18 +9,20 @@ The refiner is loaded once per actor; tracks are batched by length inside each l
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, Protocol
 
 import numpy as np
 import torch
 
 from labelformer_core.autolabel import refined_cuboids
 from labelformer_core.first_stage import write_auto_labels
-from labelformer_core.io.av2 import AV2Log
+from labelformer_core.io.av2 import AV2Log, Cuboids
 from labelformer_core.io.labelled_dataset import check_output_location
+from labelformer_core.refinement.confidence import ConfidenceModel
 from labelformer_core.refinement.refine import RefinerChoice
-from labelformer_core.tracks import list_track_logs, read_track_rows
+from labelformer_core.tracks import TrackRow, list_track_logs, read_track_rows
 from workflows.ray_env import RayConfig, StageResources, map_rows_with_actors
 
 logger = logging.getLogger(__name__)
@@ -40,6 +42,35 @@ class RefineConfig:
     ray: RayConfig = field(default_factory=RayConfig)
 
 
+class RefinesTracks(Protocol):
+    """A job config that refines track rows (``labelformer refine``, ``labelformer autolabel``)."""
+
+    refiner: RefinerChoice
+    batch_size: int
+    max_frames_per_batch: int
+
+
+def refine_log(
+    cfg: RefinesTracks,
+    model: torch.nn.Module | None,
+    confidence: ConfidenceModel | None,
+    rows: Sequence[TrackRow],
+    log: AV2Log,
+) -> Cuboids:
+    """One log's refined boxes with a job's refiner settings and batching (``model`` and
+    ``confidence`` are what ``cfg.refiner`` loaded)."""
+    return refined_cuboids(
+        model,
+        rows,
+        log,
+        method=cfg.refiner.method,
+        confidence=confidence,
+        min_track_frames=cfg.refiner.min_track_frames,
+        batch_size=cfg.batch_size,
+        max_frames_per_batch=cfg.max_frames_per_batch,
+    )
+
+
 class RefineLogs:
     """Ray Data UDF: the refiner is loaded once; one core call per log."""
 
@@ -54,16 +85,7 @@ class RefineLogs:
         for log_id in batch["log_id"]:
             rows = read_track_rows(self.cfg.input, str(log_id))
             log = AV2Log.open(self.cfg.input, str(log_id))
-            cuboids = refined_cuboids(
-                self.model,
-                rows,
-                log,
-                method=self.cfg.refiner.method,
-                confidence=self.confidence,
-                min_track_frames=self.cfg.refiner.min_track_frames,
-                batch_size=self.cfg.batch_size,
-                max_frames_per_batch=self.cfg.max_frames_per_batch,
-            )
+            cuboids = refine_log(self.cfg, self.model, self.confidence, rows, log)
             write_auto_labels(self.cfg.output, str(log_id), log.poses, cuboids)
             n_tracks.append(len(rows))
         return {"log_id": batch["log_id"], "n_tracks": np.asarray(n_tracks)}
