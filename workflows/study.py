@@ -177,7 +177,7 @@ class Study:
         logger.info("study: %s took %.0f s", name, self.seconds[name])
         return result
 
-    def data_set(self, name: str, spec: int | str, seed: int, labelled: bool) -> Artifact:
+    def data_set(self, name: str, spec: int | str, *, seed: int, labelled: bool) -> Artifact:
         """One of the study's sets: ``spec`` a folder / URL of AV2 logs (used as it is) or a number of
         snippets to simulate."""
         return self.simulate(name, spec, seed) if isinstance(spec, int) else folder_set(spec, name, labelled)
@@ -204,7 +204,7 @@ class Study:
         return Artifact(made["path"], settings, has_truth=True)
 
     def train_detector(
-        self, name: str, settings: dict, train: DetectorTrainConfig, auto: tuple = ()
+        self, name: str, settings: dict, *, train: DetectorTrainConfig, auto: tuple = ()
     ) -> Artifact:
         """A detector on the labelled train set (+ ``auto``: AutoLabelled sets), exported to models/."""
         path = self.out / "models" / f"{name}.pt"
@@ -232,7 +232,7 @@ class Study:
         made = self._once(f"train-{name}", settings, make)
         return Artifact(made["path"], settings, digest=made["digest"])
 
-    def first_stage(self, name: str, data: Artifact, detector: Artifact, labelled: bool) -> Artifact:
+    def first_stage(self, name: str, data: Artifact, *, detector: Artifact, labelled: bool) -> Artifact:
         """Track rows of ``data`` (with their associated ground truth when ``labelled``)."""
         path = self.out / "first_stage" / name
         settings = {"data": data.settings, "detector": detector.digest, "labelled": labelled}
@@ -285,7 +285,7 @@ class Study:
         return Artifact(made["path"], settings, digest=made["digest"])
 
     def label(
-        self, lab: Labeller, tracks: Artifact, refiner: Artifact | None, unlabelled: Artifact
+        self, lab: Labeller, *, tracks: Artifact, refiner: Artifact | None, unlabelled: Artifact
     ) -> Artifact:
         """The unlabelled set's auto-labels by ``lab``, and their quality against its truth (when it has one)."""
         path = self.out / "labels" / lab.method
@@ -324,7 +324,7 @@ class Study:
         auto = () if labels is None else (AutoLabelled(logs=unlabelled.path, labels=labels.path),)
         settings = {**base, "labels": None if labels is None else labels.settings, "seed": seed}
         train = dataclasses.replace(self.cfg.downstream_train, seed=seed)
-        model = self.train_detector(name, settings, train, auto)
+        model = self.train_detector(name, settings, train=train, auto=auto)
         stride = self.cfg.eval_frame_stride
         ap_settings = {
             "model": model.digest,
@@ -366,21 +366,23 @@ def folder_set(url: str, name: str, labelled: bool) -> Artifact:
 def run_study(cfg: StudyConfig) -> Path:
     """The whole study; returns the report's path."""
     study, d = Study(cfg), cfg.data
-    train_set = study.data_set("labelled-train", d.labelled_train, d.seed, labelled=True)
-    val = study.data_set("labelled-val", d.labelled_val, d.seed + 10_000, labelled=True)
-    unlabelled = study.data_set("unlabelled", d.unlabelled, d.seed + 20_000, labelled=False)
+    train_set = study.data_set("labelled-train", d.labelled_train, seed=d.seed, labelled=True)
+    val = study.data_set("labelled-val", d.labelled_val, seed=d.seed + 10_000, labelled=True)
+    unlabelled = study.data_set("unlabelled", d.unlabelled, seed=d.seed + 20_000, labelled=False)
     base = {"train_set": {"path": train_set.path, **train_set.settings}}
     if cfg.detector.checkpoint:  # absolute: Ray workers run in another directory
         path = absolute_url(cfg.detector.checkpoint)
         detector = Artifact(path, {}, digest=file_digest(path))
     else:
-        detector = study.train_detector("first-stage-detector", base, cfg.first_stage_train)
-    train_tracks = study.first_stage("labelled-train", train_set, detector, labelled=True)
-    unlabelled_tracks = study.first_stage("unlabelled", unlabelled, detector, labelled=False)
+        detector = study.train_detector("first-stage-detector", base, train=cfg.first_stage_train)
+    train_tracks = study.first_stage("labelled-train", train_set, detector=detector, labelled=True)
+    unlabelled_tracks = study.first_stage("unlabelled", unlabelled, detector=detector, labelled=False)
     labels = {}
     for lab in cfg.labellers:
         refiner = None if lab.method == "none" else study.train_refiner(lab, train_tracks)
-        labels[lab.method] = study.label(lab, unlabelled_tracks, refiner, unlabelled)
+        labels[lab.method] = study.label(
+            lab, tracks=unlabelled_tracks, refiner=refiner, unlabelled=unlabelled
+        )
     results: dict[str, list[dict]] = {LABELLED_ONLY: []}
     for seed in cfg.seeds:
         sets = dict(base=base, unlabelled=unlabelled, val=val)
