@@ -1,7 +1,7 @@
 """Where a refiner's remaining box error is: per-frame errors of the initial and the refined boxes
 against the associated ground truth, in each ground-truth box's frame, on first-stage track rows.
 
-    python benchmarks/refiner_errors.py out/fs/urban-val-strong models/labelformer_urban.pt [--threads 2]
+    python benchmarks/refiner_errors.py out/fs/urban-val-default models/labelformer_urban.pt [--threads 2]
 
 Columns: along-heading and across-heading offset (m), length and width error (m), heading error
 (deg, modulo 180: the metric's IoU does not see a flip). "mean" is signed (a bias), "mean abs" the mean

@@ -9,7 +9,7 @@ threads. Prints per snippet the seconds of each stage (from the manifest), the c
 what the default pipeline of two detect actors and one refine actor gives at best on two cores (the
 larger of total / 2, both cores busy all the time, and the refine stage alone), and the labels'
 accuracy against the truth (mean IoU, RC@0.8, AP@0.7). ``benchmarks/autolabel_throughput.py``
-measures the pipeline's wall time itself. Without ``--setup``: the shipped urban default (weak detector +
+measures the pipeline's wall time itself. Without ``--setup``: the shipped urban default (``detector_urban.pt`` +
 LabelFormer) and the strong detector + LabelFormer.
 """
 
@@ -32,8 +32,8 @@ from workflows.ray_env import StageResources
 
 DEFAULT_SETUPS = [
     [
-        "weak detector (y-mirror recipe) + LabelFormer cpu",
-        "models/detector_urban_mirror.pt",
+        "default detector + LabelFormer cpu",
+        "models/detector_urban.pt",
         "labelformer",
         "models/labelformer_urban.pt",
     ],
