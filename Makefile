@@ -21,7 +21,7 @@ demo: $(STAMP)
 	$(PY) -m jobs.demo output=$(DEMO_OUT)
 
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadfile
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow

@@ -11,6 +11,11 @@ import pytest
 REPO = Path(__file__).resolve().parent.parent
 AV2_SAMPLE = Path(os.environ.get("LABELFORMER_AV2_SAMPLE", REPO.parent / "shared" / "data" / "av2_sample"))
 
+# Ray Train's controller checks its workers every 2 s, and a run's start and end each wait for a check:
+# the tests' trainings last a few steps, so that wait is most of their time (set before any ray.init;
+# the jobs' subprocesses inherit it).
+os.environ.setdefault("RAY_TRAIN_HEALTH_CHECK_INTERVAL_S", "0.2")
+
 
 @pytest.fixture(scope="session")
 def av2_sample() -> Path:

@@ -27,7 +27,7 @@ def _tiny(tmp_path, **changes) -> StudyConfig:
         labellers=(Labeller("none"), Labeller("labelformer", 2)),
         refiner_train=RefinerTrainConfig(max_steps=2, warmup_steps=1, batch_size=4),
         downstream_train=steps,
-        seeds=(0, 1),
+        seeds=(0,),  # the report over several seeds: test_study_report.py
         resources=TrainerResources(threads=1),
     )
     return StudyConfig(**{**settings, **changes})
@@ -46,11 +46,11 @@ def test_tiny_study_end_to_end_and_rerun(local_ray, tmp_path):
     data = json.loads(report.with_suffix(".json").read_text())
     assert set(data["results"]) == {"labelled only", "none", "labelformer"}
     for runs in data["results"].values():
-        assert len(runs) == 2 and all(0.0 <= r["ap@0.5"] <= 1.0 and r["n_frames"] == 10 for r in runs)
-    assert data["config"]["seeds"] == [0, 1] and set(data["label_quality"]) == {"none", "labelformer"}
+        assert len(runs) == 1 and all(0.0 <= r["ap@0.5"] <= 1.0 and r["n_frames"] == 10 for r in runs)
+    assert data["config"]["seeds"] == [0] and set(data["label_quality"]) == {"none", "labelformer"}
     assert data["label_quality"]["labelformer"]["overall"]["n_tracks"] > 0  # the labels were scored
     mtimes = _mtimes(tmp_path)
-    assert len(mtimes) == 3 + 2 + 1 + 2 * 2 + 2 * 3 * 2  # simulate, first stages, refiner, labels, downstream
+    assert len(mtimes) == 3 + 2 + 1 + 2 * 2 + 3 * 2  # simulate, first stages, refiner, labels, downstream
     assert set(data["seconds"]) == {p.removesuffix(".json") for p in mtimes}  # every step timed
     assert all(s > 0 for s in data["seconds"].values()) and "## Wall time per step" in text
 
@@ -62,9 +62,8 @@ def test_tiny_study_end_to_end_and_rerun(local_ray, tmp_path):
     run_study(_tiny(tmp_path, eval=wider))
     changed = {name for name, t in _mtimes(tmp_path).items() if t != mtimes[name]}
     assert changed == {"quality-none.json", "quality-labelformer.json"} | {
-        f"evaluate-downstream-{v}-seed{s}.json"
+        f"evaluate-downstream-{v}-seed0.json"
         for v in ("labelled-only", "none", "labelformer")
-        for s in (0, 1)
     }
 
 
