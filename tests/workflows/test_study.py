@@ -62,8 +62,7 @@ def test_tiny_study_end_to_end_and_rerun(local_ray, tmp_path):
     run_study(_tiny(tmp_path, eval=wider))
     changed = {name for name, t in _mtimes(tmp_path).items() if t != mtimes[name]}
     assert changed == {"quality-none.json", "quality-labelformer.json"} | {
-        f"evaluate-downstream-{v}-seed0.json"
-        for v in ("labelled-only", "none", "labelformer")
+        f"evaluate-downstream-{v}-seed0.json" for v in ("labelled-only", "none", "labelformer")
     }
 
 
