@@ -5,12 +5,15 @@
 
 DATA: labelled logs (e.g. ``labelformer simulate output=DATA preset=urban num_snippets=3 seed=700``,
 the snippets the defaults were chosen on; or the replay of the AV2 sample, to check them). Rows,
-cumulative: the online tracker alone (supp. B), + fragments stitched, + nested tracks suppressed,
+cumulative: the online tracker alone (supp. B), + its tracks cut where the same tracker run
+backwards disagrees, + fragments stitched, + nested tracks suppressed,
 + ``min_observed_frames``, + ``min_mean_score``, + boxes smoothed along each track (the default
-``TrackerConfig``). Columns, for the
+``TrackerConfig``); last, the default without the backward check. Columns, for the
 label tracks associated with a ground-truth vehicle (supp. C, as ``labelformer evaluate``): their
 number, mean IoU and RC@0.7; the false-positive tracks; the vehicles with a track (recall of
-objects) and the label tracks per such vehicle (1.0: every object one whole track); the detection
+objects) and the label tracks per such vehicle (1.0: every object one whole track); identity as
+``labelformer evaluate`` counts it (per sweep, label boxes paired with vehicles at BEV IoU >= 0.3):
+ID switches and the label tracks that ever covered a vehicle, per covered vehicle; the detection
 AP of the first-stage labels (``labelformer evaluate``'s, which counts the vehicles a filter loses);
 the tracker's seconds per log. ``--score-bins`` adds, for the tracks before the score filter, the share associated
 with a vehicle per bin of their mean detection score (where that share passes one half is the
@@ -41,18 +44,22 @@ from labelformer_core.tracking.tracker import Track, TrackerConfig, track_object
 DEFAULT = TrackerConfig()
 UNSMOOTHED = replace(DEFAULT, smooth=SmoothConfig(enabled=False))
 UNSCORED = replace(UNSMOOTHED, min_mean_score=0.0)
+ONLINE = replace(
+    UNSCORED,
+    backward_check=False,
+    stitch=StitchConfig(max_gap_frames=0, max_overlap_frames=0, max_static_gap_frames=0),
+    nested_overlap=0.0,
+    min_observed_frames=1,
+)
 ROWS = {
-    "online (supp. B)": replace(
-        UNSCORED,
-        stitch=StitchConfig(max_gap_frames=0, max_overlap_frames=0, max_static_gap_frames=0),
-        nested_overlap=0.0,
-        min_observed_frames=1,
-    ),
+    "online (supp. B)": ONLINE,
+    "+ backward check": replace(ONLINE, backward_check=True),
     "+ stitched": replace(UNSCORED, nested_overlap=0.0, min_observed_frames=1),
     "+ nested suppressed": replace(UNSCORED, min_observed_frames=1),
     f"+ min_observed_frames {DEFAULT.min_observed_frames}": UNSCORED,
     f"+ min_mean_score {DEFAULT.min_mean_score}": UNSMOOTHED,
     "+ smoothed (default)": DEFAULT,
+    "the default without the backward check": replace(DEFAULT, backward_check=False),
 }
 SCORE_BIN = 0.025
 
@@ -87,6 +94,7 @@ class Scored:
     false_positives: int = 0
     seconds: float = 0.0  # in the tracker
     ap_frames: list = field(default_factory=list)  # (label boxes, scores, truth boxes) per sweep
+    identity: list = field(default_factory=list)  # ``identity_summary`` per log
 
     def add(self, log: AV2Log, frames: list, cfg: TrackerConfig) -> None:
         start = time.perf_counter()
@@ -99,7 +107,17 @@ class Scored:
                 self.uuids.append(uuid)
                 self.ious.append(iou)
         labels = tracks_to_cuboids(tracks, sweep_poses(log))
-        self.ap_frames += evaluate_log(labels, log, EvalConfig()).ap_frames
+        result = evaluate_log(labels, log, EvalConfig())
+        self.ap_frames += result.ap_frames
+        self.identity.append(result.identity)
+
+    def identity_cells(self) -> list[str]:
+        """ID switches and label tracks per covered vehicle, over the logs (``labelformer evaluate``'s)."""
+        n = sum(r["n_vehicles"] for r in self.identity)
+        fragments = sum(
+            r["fragments_per_vehicle"] * r["n_vehicles"] for r in self.identity if r["n_vehicles"]
+        )
+        return [str(sum(r["id_switches"] for r in self.identity)), f"{fragments / max(n, 1):.2f}"]
 
 
 def print_score_bins(logs: list[AV2Log], detections: list[list]) -> None:
@@ -134,7 +152,8 @@ def main() -> None:
         f"{args.detector} on {len(logs)} logs of {args.data}: detected in {time.perf_counter() - start:.0f} s"
     )
     columns = ["tracker", "tracks", "mean IoU (%)", "RC@0.7 (%)", "false-positive tracks", "vehicles tracked"]
-    columns += ["tracks per vehicle", "labels AP@0.5 / AP@0.7 (%)", "tracker s per log"]
+    columns += ["tracks per vehicle", "ID switches", "label tracks per covered vehicle"]
+    columns += ["labels AP@0.5 / AP@0.7 (%)", "tracker s per log"]
     print("\n".join(table_header(columns)))
     for name, cfg in ROWS.items():
         row = Scored()
@@ -147,6 +166,7 @@ def main() -> None:
         cells += [
             vehicles,
             f"{len(s) / max(vehicles, 1):.2f}",
+            *row.identity_cells(),
             f"{100 * ap['ap@0.5']:.1f} / {100 * ap['ap@0.7']:.1f}",
         ]
         print(table_row([name, *cells, f"{row.seconds / len(logs):.2f}"]), flush=True)

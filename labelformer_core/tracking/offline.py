@@ -12,9 +12,10 @@ the tracklet NMS later ends the older. Offline the whole log is known, so:
    ends' mean centres), mean of the two misses <= ``gate_m`` + ``gate_per_frame_m`` per frame
    between them. Where both fragments observed the same frame, their centres must agree within
    ``gate_m`` (two objects side by side are not one). A parked object hidden for longer (traffic
-   passing in front of it) joins across up to ``max_static_gap_frames``: both ends' fits slower
-   than ``static_max_speed_m_per_frame`` and the two ends' mean centres within ``gate_m``. Pairs by
-   miss over gate, then gap, each end used once; chains merge. In a merged track every frame takes its observed box (of two: the
+   passing in front of it) joins across up to ``max_static_gap_frames``: both fragments slower
+   than ``static_max_speed_m_per_frame`` (a fit over all of each one's observed frames) and the two
+   ends' mean centres within ``gate_m``. Pairs by miss over gate, then gap, each end used once, none
+   of the ``apart`` pairs; chains merge. In a merged track every frame takes its observed box (of two: the
    higher detection score), the frames between fragments are interpolated (``observed = False``),
    the headings are made consistent and point along the travel again.
 2. ``suppress_nested`` drops a track lying inside one observed more often (a large vehicle's end
@@ -50,7 +51,7 @@ class StitchConfig:
     # a parked object hidden for longer (a car passing in front of it) stays where it was: two static
     # fragments join across up to this many frames when their mean centres agree within gate_m
     max_static_gap_frames: int = 50
-    static_max_speed_m_per_frame: float = 0.1  # 1 m/s: what "static" means at both ends
+    static_max_speed_m_per_frame: float = 0.1  # 1 m/s: what "static" means for both fragments
 
     def __post_init__(self) -> None:
         if (
@@ -111,7 +112,12 @@ def junction_cost(a: Track, b: Track, cfg: StitchConfig) -> float:
     backward = np.linalg.norm(_centre_at(b_fit, b_xy, fa) - a_xy[-1])  # b carried back to a's last
     static = np.linalg.norm(a_xy.mean(axis=0) - b_xy.mean(axis=0))
     if gap > cfg.max_gap_frames:  # only a parked object waits this long
-        slow = max(np.linalg.norm(_velocity(a_fit, a_xy)), np.linalg.norm(_velocity(b_fit, b_xy)))
+        # its speed from all of each fragment's observed frames: a 5-frame fit of noisy detections
+        # is too unsure to tell 1 m/s from standing still
+        slow = max(
+            np.linalg.norm(_velocity(a_obs, _centres(a, a_obs))),
+            np.linalg.norm(_velocity(b_obs, _centres(b, b_obs))),
+        )
         return static / cfg.gate_m if slow <= cfg.static_max_speed_m_per_frame else np.inf
     return min(0.5 * (forward + backward), static) / (cfg.gate_m + cfg.gate_per_frame_m * (fb - fa - 1))
 
@@ -156,8 +162,14 @@ def merge_fragments(fragments: Sequence[Track], timestamps_ns: np.ndarray) -> Tr
     )
 
 
-def stitch_fragments(tracks: Sequence[Track], timestamps_ns: np.ndarray, cfg: StitchConfig) -> list[Track]:
-    """Join fragments of one object (module docstring, 1.); returns tracks sorted by id."""
+def stitch_fragments(
+    tracks: Sequence[Track],
+    timestamps_ns: np.ndarray,
+    cfg: StitchConfig,
+    apart: frozenset[tuple[int, int]] = frozenset(),
+) -> list[Track]:
+    """Join fragments of one object (module docstring, 1.); ``apart``: (earlier, later) track ids
+    never joined (the backward pass's disputed links). Returns tracks sorted by id."""
     if cfg.max_gap_frames == 0 and cfg.max_overlap_frames == 0 and cfg.max_static_gap_frames == 0:
         return sorted(tracks, key=lambda t: t.track_id)
     order = sorted(tracks, key=lambda t: (int(t.frame_index[0]), t.track_id))
@@ -179,7 +191,7 @@ def stitch_fragments(tracks: Sequence[Track], timestamps_ns: np.ndarray, cfg: St
             starts <= ends[i]
         )  # overlaps: all
         for j in np.flatnonzero((starts >= max(lo, starts[i])) & (starts <= hi) & close):
-            if j != i:
+            if j != i and (a.track_id, order[j].track_id) not in apart:
                 cost = junction_cost(a, order[j], cfg)
                 if cost <= 1:
                     pairs.append((cost, starts[j] - ends[i], i, int(j)))  # ties: the shorter gap

@@ -21,8 +21,9 @@ Frames a track coasted through after its last detection (step 5 until it ended) 
 the returned track: they carry no observation. Coasted frames between detections are kept and
 marked ``observed = False``. A finished track that travels 3 m or more heads along its travel.
 
-``track_objects`` runs this online pass, then the offline passes of ``tracking/offline.py``
-(fragments stitched; nested tracks, tracks with few observed frames and tracks with a low mean
+``track_objects`` runs this online pass, then the offline passes: the same tracker backwards in
+time, each forward track cut where the two disagree (``tracking/bidirectional.py``), then those of
+``tracking/offline.py`` (fragments stitched, before the filters and again after them; nested tracks, tracks with few observed frames and tracks with a low mean
 detection score dropped), then ``tracking/smoothing.py`` (one size per track, one box per static
 track, moving centres and headings smoothed, coasted frames re-interpolated).
 """
@@ -37,6 +38,7 @@ import numpy as np
 from labelformer_core.geometry.boxes import check_boxes
 from labelformer_core.geometry.nms import rotated_nms
 from labelformer_core.geometry.rotation import wrap_angle
+from labelformer_core.tracking.bidirectional import backward_links, reverse_track, split_disputed
 from labelformer_core.tracking.offline import StitchConfig, filter_tracks, stitch_fragments, suppress_nested
 from labelformer_core.tracking.smoothing import SmoothConfig, smooth_track
 from labelformer_core.tracking.track import Track, along, orient_track
@@ -54,7 +56,10 @@ class TrackerConfig:
     match_distance_m: float = 5.0
     decay: float = 0.9  # both the score decay of a coasting tracklet and the base of w
     min_score: float = 0.1
-    # the offline passes over the online tracks (``tracking/offline.py``), in this order
+    # the offline passes over the online tracks, in this order: the backward pass's check
+    # (``tracking/bidirectional.py``; chosen on procedural tuning snippets: fewer ID switches,
+    # tracks cut where it disagrees and stitched again), then ``tracking/offline.py``
+    backward_check: bool = True
     stitch: StitchConfig = field(default_factory=StitchConfig)
     min_observed_frames: int = 3  # chosen on procedural tuning snippets: halves false-positive tracks
     nested_overlap: float = 0.2  # chosen on the same snippets: 0.1 starts dropping neighbours
@@ -114,13 +119,21 @@ class _Tracklet:
 
 
 def track_objects(frames: Sequence[FrameDetections], cfg: TrackerConfig = TrackerConfig()) -> list[Track]:
-    """The online tracker over consecutive frames, then the offline passes (fragments stitched,
-    nested, short and low-scoring tracks dropped, boxes made consistent along each track); returns
-    tracks sorted by id (order of birth)."""
+    """The online tracker over consecutive frames, then the offline passes (links the backward pass
+    disputes cut, fragments stitched, nested, short and low-scoring tracks dropped, fragments
+    stitched again, boxes made consistent along each track); returns tracks sorted by id."""
     stamps = np.array([f.timestamp_ns for f in frames], dtype=np.int64)
-    tracks = stitch_fragments(online_tracks(frames, cfg), stamps, cfg.stitch)
+    tracks, apart = online_tracks(frames, cfg), frozenset()
+    if cfg.backward_check:
+        backward = [reverse_track(t, len(frames), stamps) for t in online_tracks(list(frames)[::-1], cfg)]
+        first_new_id = max((t.track_id for t in tracks), default=-1) + 1
+        links = backward_links(backward)
+        tracks, apart = split_disputed(tracks, links, first_new_id, cfg.stitch.fit_frames)
+    tracks = stitch_fragments(tracks, stamps, cfg.stitch, apart)
     tracks = suppress_nested(tracks, cfg.nested_overlap)
     tracks = filter_tracks(tracks, cfg.min_observed_frames, cfg.min_mean_score)
+    # again: a fragment whose end went to a piece the filters then dropped
+    tracks = stitch_fragments(tracks, stamps, cfg.stitch, apart)
     return [smooth_track(t, cfg.smooth) for t in tracks]
 
 

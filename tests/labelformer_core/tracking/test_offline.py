@@ -79,6 +79,24 @@ def test_a_parked_car_hidden_for_long_is_one_track_a_moving_one_or_its_neighbour
     assert junction_cost(creeping, b, StitchConfig()) == np.inf
 
 
+def test_a_parked_car_whose_last_detections_wander_is_still_parked():
+    # 10 frames in place, then 5 detections drifting 0.15 m a frame (the viewpoint changes as the
+    # ego passes), then hidden for 12 frames: a 5-frame fit says 1.5 m/s, the whole fragment 0.5
+    x = np.r_[np.zeros(10), 0.15 * np.arange(1, 6)]
+    a = track(0, range(0, 15), x)
+    b = track(1, range(27, 40), 0.2)
+    assert np.hypot(*np.polyfit(np.arange(5.0), np.c_[x[-5:], np.zeros(5)], 1)[0]) > 0.1
+    (merged,) = stitch_fragments([a, b], STAMPS, StitchConfig())
+    assert merged.frame_index.tolist() == list(range(40))
+
+
+def test_pairs_kept_apart_are_not_stitched():
+    a = track(0, range(0, 5), np.arange(0, 5.0))
+    b = track(7, range(8, 15), np.arange(8, 15.0))
+    assert len(stitch_fragments([a, b], STAMPS, StitchConfig(), apart=frozenset({(0, 7)}))) == 2
+    assert len(stitch_fragments([a, b], STAMPS, StitchConfig(), apart=frozenset({(7, 0)}))) == 1
+
+
 def test_overlapping_fragments_keep_the_observed_box_of_each_frame():
     # a coasts through frames 5-6 (its prediction drifted to x = 3), b observes the car there
     a = track(0, range(0, 7), [0, 0, 0, 0, 0, 3, 3], observed=[1, 1, 1, 1, 1, 0, 0])
