@@ -111,7 +111,8 @@ def ensure_simulated(out: Path, args: list[str]) -> str | None:
         return made_by
     partial = out.with_name(out.name + ".partial")
     shutil.rmtree(partial, ignore_errors=True)
-    cmd = ["labelformer", "simulate", f"output={partial}", *args]
+    # this interpreter's own job, so that it runs from a venv that is not activated
+    cmd = [sys.executable, "-m", "jobs.simulate", f"output={partial}", *args]
     print(f"simulating: {' '.join(cmd)}", file=sys.stderr, flush=True)
     subprocess.run(cmd, check=True, cwd=REPO)
     (partial / SIM_STAMP).write_text(json.dumps({"command": cmd, "sim_digest": now}))
