@@ -1,4 +1,4 @@
-"""Speed against accuracy of auto-labelling configurations, measured in one run (issue 7's table).
+"""Speed against accuracy of auto-labelling configurations, measured in one run.
 
     python benchmarks/speed_accuracy.py [--data data/urban-val] [--snippets 6] [--threads 1]
         [--setup NAME DETECTOR_CKPT REFINER_METHOD REFINER_CKPT ...]
