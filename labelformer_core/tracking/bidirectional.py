@@ -7,8 +7,9 @@ one object becomes two fragments, and one fragment holds two objects. Offline th
 known, so the same tracker also runs backwards in time, with other histories and so other
 predictions, and a forward link is kept only where the backward pass made it too:
 
-1. ``backward_tracks``: the online tracker over the frames in reverse order, its tracks turned back
-   into forward time (frame indices, boxes, scores; headings made to point along the travel again).
+1. The online tracker runs over the frames in reverse order; ``reverse_track`` turns each of its
+   tracks back into forward time (frame indices, boxes, scores; headings along the travel again),
+   and ``backward_links`` says which detection follows which on them.
 2. ``split_disputed``: each forward track is cut between two consecutive observed detections the
    backward pass did not link to each other (its track holding the later detection does not hold the
    earlier one as its next observation). The coasted frames between them go with neither piece. The
@@ -84,11 +85,13 @@ def split_disputed(
         starts = [0, *(k + 1 for k in cuts)]
         ends = [*cuts, len(keys) - 1]
         for n, (s, e) in enumerate(zip(starts, ends)):
-            piece = _piece(track, slice(obs[s], obs[e] + 1), track.track_id if n == 0 else next_id)
-            if n and min(int(out[-1].observed.sum()), int(piece.observed.sum())) < min_fit_frames:
+            rows = slice(obs[s], obs[e] + 1)
+            if n == 0:
+                out.append(_piece(track, rows, track.track_id))
+                continue
+            piece, next_id = _piece(track, rows, next_id), next_id + 1
+            if min(int(out[-1].observed.sum()), int(piece.observed.sum())) < min_fit_frames:
                 cut_pairs.add((out[-1].track_id, piece.track_id))
-            if n:
-                next_id += 1
             out.append(piece)
     return sorted(out, key=lambda t: t.track_id), frozenset(cut_pairs)
 
