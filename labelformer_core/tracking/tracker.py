@@ -24,8 +24,9 @@ marked ``observed = False``. A finished track that travels 3 m or more heads alo
 ``track_objects`` runs this online pass, then the offline passes: the same tracker backwards in
 time, each forward track cut where the two disagree (``tracking/bidirectional.py``), then those of
 ``tracking/offline.py`` (fragments stitched, before the filters and again after them; nested
-tracks, tracks with few observed frames and tracks with a low mean detection score dropped), then ``tracking/smoothing.py`` (one size per track, one box per static
-track, moving centres and headings smoothed, coasted frames re-interpolated).
+tracks, tracks with few observed frames and tracks with a low mean detection score dropped), then
+``tracking/smoothing.py`` (one size per track, one box per static track, moving centres and
+headings smoothed, coasted frames re-interpolated).
 """
 
 from __future__ import annotations
