@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from labelformer_core.detection.infer import detect_log, load_detector
-from labelformer_core.evaluation.evaluate import EvalConfig, evaluate_log
+from labelformer_core.evaluation.evaluate import EvalConfig, evaluate_log, pooled_identity
 from labelformer_core.evaluation.metrics import detection_ap, track_iou
 from labelformer_core.evaluation.tables import table_header, table_row
 from labelformer_core.first_stage import sweep_poses, tracks_to_cuboids
@@ -113,11 +113,8 @@ class Scored:
 
     def identity_cells(self) -> list[str]:
         """ID switches and label tracks per covered vehicle, over the logs (``labelformer evaluate``'s)."""
-        n = sum(r["n_vehicles"] for r in self.identity)
-        fragments = sum(
-            r["fragments_per_vehicle"] * r["n_vehicles"] for r in self.identity if r["n_vehicles"]
-        )
-        return [str(sum(r["id_switches"] for r in self.identity)), f"{fragments / max(n, 1):.2f}"]
+        pooled = pooled_identity(self.identity)
+        return [str(pooled["id_switches"]), f"{pooled['fragments_per_vehicle']:.2f}"]
 
 
 def print_score_bins(logs: list[AV2Log], detections: list[list]) -> None:

@@ -191,7 +191,7 @@ def evaluate(labels_root: str, truth_root: str, cfg: EvalConfig = EvalConfig()) 
         "calibration": calibration_report(
             np.concatenate([r.box_scores for r in results]), np.concatenate([r.box_ious for r in results])
         ),
-        "identity": _pooled_identity([r.identity for r in results]),
+        "identity": pooled_identity([r.identity for r in results]),
         "n_logs": len(results),
         "coverage": {
             "n_truth_logs": len(truth_logs),
@@ -206,7 +206,7 @@ def evaluate(labels_root: str, truth_root: str, cfg: EvalConfig = EvalConfig()) 
     return report
 
 
-def _pooled_identity(per_log: list[dict]) -> dict:
+def pooled_identity(per_log: list[dict]) -> dict:
     """The logs' ``identity_summary`` pooled: switches summed, label tracks per vehicle over all."""
     n = sum(r["n_vehicles"] for r in per_log)
     fragments = sum(r["fragments_per_vehicle"] * r["n_vehicles"] for r in per_log if r["n_vehicles"])
