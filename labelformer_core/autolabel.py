@@ -33,22 +33,15 @@ from labelformer_core.io.fs import committed_dir, join, resolve
 from labelformer_core.io.schemas import COMMIT_RECORD_FILE
 from labelformer_core.refinement.confidence import ConfidenceModel, box_features
 from labelformer_core.refinement.refine import refine_or_keep
-from labelformer_core.tracking.tracker import Track, TrackerConfig
+from labelformer_core.tracking.tracker import TrackerConfig
 from labelformer_core.tracks import TrackRow, build_track_rows, rows_to_table, table_to_rows
 
 
 def detect_and_group(detector: PointPillars, log: AV2Log, tracker: TrackerConfig) -> list[TrackRow]:
     """Detect every sweep, track, and group the tracks into per-object rows with their cropped
     points. Annotations, if the log has them, are ignored."""
-    return detect_track_and_group(detector, log, tracker)[1]
-
-
-def detect_track_and_group(
-    detector: PointPillars, log: AV2Log, tracker: TrackerConfig
-) -> tuple[list[Track], list[TrackRow]]:
-    """``detect_and_group`` keeping the tracks too (their detection scores, which rows do not hold)."""
     tracks = first_stage_tracks(detector, log, tracker, SweepCache(log))
-    return tracks, build_track_rows(log, tracks, SweepCache(log))
+    return build_track_rows(log, tracks, SweepCache(log))
 
 
 def refined_cuboids(

@@ -6,6 +6,8 @@ A row holds, for a track of M frames (shapes as stored, flattened row-major in t
     traj_boxes      (M, 7)   float64  boxes in the trajectory frame: box M // 2 at the origin, yaw 0
     city_SE3_traj   (4, 4)   float64  the trajectory frame in the city (ego: city_SE3_ego(t)^-1 of it)
     scores          (M,)     float64  the tracker's confidence per frame
+    detection_scores (M,)    float64  the score of the detection each box came from, 0 where the
+                                      tracker coasted or interpolated the frame
     points          (N, 4)   float32  x, y, z, t of each frame's points inside its box enlarged by
                                       10 % in BEV, trajectory frame; t in s relative to the end of the
                                       middle frame's sweep (paper supp. A)
@@ -42,6 +44,7 @@ class TrackRow:
     traj_boxes: np.ndarray
     city_SE3_traj: np.ndarray
     scores: np.ndarray
+    detection_scores: np.ndarray
     points: np.ndarray
     points_offsets: np.ndarray
     gt_uuid: str
@@ -49,7 +52,8 @@ class TrackRow:
 
     def __post_init__(self) -> None:
         m = len(self.timestamps_ns)
-        if self.traj_boxes.shape != (m, 7) or self.gt_traj_boxes.shape != (m, 7) or len(self.scores) != m:
+        boxes_ok = self.traj_boxes.shape == (m, 7) and self.gt_traj_boxes.shape == (m, 7)
+        if not boxes_ok or len(self.scores) != m or len(self.detection_scores) != m:
             raise ValueError(f"track row {self.log_id}/{self.track_id}: inconsistent shapes for M = {m}")
         if (
             len(self.points_offsets) != m + 1
@@ -63,7 +67,7 @@ class TrackRow:
             raise ValueError(
                 f"track row {self.log_id}/{self.track_id}: timestamps or point offsets not increasing"
             )
-        for name in ("traj_boxes", "city_SE3_traj", "scores", "points"):
+        for name in ("traj_boxes", "city_SE3_traj", "scores", "detection_scores", "points"):
             if not np.isfinite(getattr(self, name)).all():
                 raise ValueError(f"track row {self.log_id}/{self.track_id}: non-finite values in {name}")
 
@@ -76,6 +80,7 @@ _LIST_COLUMNS = {  # column -> (dtype, per-row array shape after the first axis)
     "traj_boxes": (np.float64, (7,)),
     "city_SE3_traj": (np.float64, (4, 4)),
     "scores": (np.float64, ()),
+    "detection_scores": (np.float64, ()),
     "points": (np.float32, (4,)),
     "points_offsets": (np.int64, ()),
     "gt_traj_boxes": (np.float64, (7,)),
@@ -118,6 +123,7 @@ def table_to_rows(table: pa.Table) -> list[TrackRow]:
             traj_boxes=lists["traj_boxes"][i],
             city_SE3_traj=lists["city_SE3_traj"][i].reshape(4, 4),
             scores=lists["scores"][i],
+            detection_scores=lists["detection_scores"][i],
             points=lists["points"][i],
             points_offsets=lists["points_offsets"][i],
             gt_uuid=gt_uuids[i],
@@ -140,7 +146,9 @@ def read_track_rows(root_url: str, log_id: str) -> list[TrackRow]:
     missing = [f.name for f in TRACK_ROW_SCHEMA if f.name not in table.column_names]
     if missing or not table.select([f.name for f in TRACK_ROW_SCHEMA]).schema.equals(TRACK_ROW_SCHEMA):
         raise AV2FormatError(
-            fs.unstrip_protocol(path), f"not a track-row table (missing columns {missing} or wrong types)"
+            fs.unstrip_protocol(path),
+            f"not a track-row table of this version (missing columns {missing} or wrong types); "
+            "`labelformer first-stage ... track_rows=true` writes one",
         )
     try:
         return table_to_rows(table.select([f.name for f in TRACK_ROW_SCHEMA]))
@@ -238,16 +246,17 @@ def build_track_rows(
                 gt_boxes[ok] = transform_boxes(traj_SE3_city, city_gt[ok])
         rows.append(
             TrackRow(
-                log.log_id,
-                trk.track_id,
-                trk.timestamps_ns.copy(),
-                traj_boxes,
-                city_SE3_traj.as_matrix(),
-                trk.track_scores.copy(),
-                np.concatenate(track_pts) if track_pts else np.zeros((0, 4), np.float32),
-                offsets,
-                gt_uuid,
-                gt_boxes,
+                log_id=log.log_id,
+                track_id=trk.track_id,
+                timestamps_ns=trk.timestamps_ns.copy(),
+                traj_boxes=traj_boxes,
+                city_SE3_traj=city_SE3_traj.as_matrix(),
+                scores=trk.track_scores.copy(),
+                detection_scores=np.nan_to_num(trk.detection_scores, nan=0.0),
+                points=np.concatenate(track_pts) if track_pts else np.zeros((0, 4), np.float32),
+                points_offsets=offsets,
+                gt_uuid=gt_uuid,
+                gt_traj_boxes=gt_boxes,
             )
         )
     return rows

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from labelformer_core.autolabel import detect_track_and_group
+from labelformer_core.autolabel import detect_and_group
 from labelformer_core.config import to_dict
 from labelformer_core.detection.infer import DetectorChoice
 from labelformer_core.evaluation.metrics import best_ious, expected_calibration_error
@@ -70,17 +70,16 @@ def row_ious(row: TrackRow, truth_city: GroundTruthFrames) -> np.ndarray:
 
 def log_samples(detector, refiner, log: AV2Log, tracker: TrackerConfig) -> BoxSamples:
     """The first stage and the refiner on one labelled log -> its boxes' samples."""
-    tracks, rows = detect_track_and_group(detector, log, tracker)
+    rows = detect_and_group(detector, log, tracker)
     refined = refine_or_keep(refiner, rows)
     truth = city_ground_truth(log, VEHICLE_CATEGORIES)
     if not rows:
         return BoxSamples(np.zeros((0, len(FEATURES))), np.zeros(0), np.zeros(0), np.zeros(0))
-    detections = {t.track_id: np.nan_to_num(t.detection_scores, nan=0.0) for t in tracks}
     return BoxSamples(
         np.concatenate([box_features(a, r) for a, r in zip(rows, refined)]),
         np.concatenate([row_ious(r, truth) for r in refined]),
         np.concatenate([a.scores for a in rows]),
-        np.concatenate([detections[a.track_id] for a in rows]),
+        np.concatenate([a.detection_scores for a in rows]),
     )
 
 

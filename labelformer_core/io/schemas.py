@@ -112,6 +112,7 @@ TRACK_ROW_SCHEMA = pa.schema(
         ("traj_boxes", pa.list_(pa.float64())),
         ("city_SE3_traj", pa.list_(pa.float64())),
         ("scores", pa.list_(pa.float64())),
+        ("detection_scores", pa.list_(pa.float64())),
         ("points", pa.list_(pa.float32())),
         ("points_offsets", pa.list_(pa.int64())),
         ("gt_uuid", pa.string()),

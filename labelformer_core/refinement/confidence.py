@@ -8,11 +8,12 @@ output fitted on the same boxes, so that among the boxes scored ~s the mean IoU 
 route the low-confidence boxes to humans.
 
 Features of frame i of a track (``box_features``; the initial and the refined row of one track):
-the tracker's score at i and its mean over the track; log(1 + points) in the frame's crop; log of
-the track's length; how far refinement moved the box (centre m, heading rad mod pi, size m); how
-far the initial centre lies from the mean of its two neighbours (a jittery first stage); where in
-the track the frame lies (0 the middle frame, 1 the first or the last: refinement has context on
-one side only there).
+the tracker's score at i and its mean over the track; the score of the detection at i (0 where the
+tracker coasted), its mean over the track's detected frames and the share of frames without one;
+log(1 + points) in the frame's crop; log of the track's length; how far refinement moved the box
+(centre m, heading rad mod pi, size m); how far the initial centre lies from the mean of its two
+neighbours (a jittery first stage); where in the track the frame lies (0 the middle frame, 1 the
+first or the last: refinement has context on one side only there).
 """
 
 from __future__ import annotations
@@ -29,6 +30,9 @@ from labelformer_core.tracks import TrackRow
 FEATURES = (
     "track score",
     "mean track score",
+    "detection score",
+    "mean detection score",
+    "share of frames without a detection",
     "log points",
     "log track length",
     "refinement shift m",
@@ -51,10 +55,15 @@ def box_features(initial: TrackRow, refined: TrackRow) -> np.ndarray:
     if m >= 3:
         jitter[1:-1] = np.hypot(*(a[1:-1, :2] - (a[:-2, :2] + a[2:, :2]) / 2).T)
     position = np.abs(np.linspace(-1.0, 1.0, m)) if m > 1 else np.zeros(1)
+    detected = initial.detection_scores > 0  # (M,) frames the tracker did not coast
+    mean_detection = initial.detection_scores[detected].mean() if detected.any() else 0.0
     return np.stack(
         [
             initial.scores,
             np.full(m, initial.scores.mean()),
+            initial.detection_scores,
+            np.full(m, mean_detection),
+            np.full(m, 1.0 - detected.mean()),
             np.log1p(np.diff(initial.points_offsets)),
             np.full(m, np.log(m)),
             np.hypot(*(b[:, :2] - a[:, :2]).T),

@@ -96,16 +96,17 @@ def test_auto_labels_count_the_points_inside_each_frames_box():
         [[0.0, 1.9, 0.0, 0], [0.9, 0.0, 0.7, 0], [1.5, 0.0, 0.0, 0], [10.0, -1.9, -0.7, 0]], np.float32
     )  # (0, 1.9) inside along y; (0.9, 0) inside across; (1.5, 0) outside the 2 m width
     row = TrackRow(
-        "log",
-        7,
-        np.array([0, 100, 200]),
-        boxes,
-        np.eye(4),
-        np.ones(3),
-        points,
-        np.array([0, 3, 4, 4]),
-        "",
-        np.full((3, 7), np.nan),
+        log_id="log",
+        track_id=7,
+        timestamps_ns=np.array([0, 100, 200]),
+        traj_boxes=boxes,
+        city_SE3_traj=np.eye(4),
+        scores=np.ones(3),
+        detection_scores=np.ones(3),
+        points=points,
+        points_offsets=np.array([0, 3, 4, 4]),
+        gt_uuid="",
+        gt_traj_boxes=np.full((3, 7), np.nan),
     )
     np.testing.assert_array_equal(interior_points(row), [2, 1, 0])
     poses = EgoPoses(np.array([0, 100, 200]), np.tile([1.0, 0, 0, 0], (3, 1)), np.zeros((3, 3)))

@@ -1,7 +1,10 @@
 """Track rows: trajectory frame, cropped points, association, Arrow round trip."""
 
+import dataclasses
+
 import numpy as np
 import pytest
+from pyarrow import feather
 
 from labelformer_core.detection.inputs import SweepCache
 from labelformer_core.geometry.boxes import BEV_ENLARGE_FACTOR, points_in_bev_box
@@ -76,6 +79,14 @@ def test_rows_of_a_ground_truth_track(log):
     np.testing.assert_array_equal(back.traj_boxes, row.traj_boxes)
 
 
+def test_coasted_frames_carry_no_detection_score(log):
+    truth, trk = _gt_track(log, str(log.annotations().track_uuid[0]))
+    detection_scores = np.linspace(0.5, 0.9, len(trk))
+    detection_scores[1] = np.nan  # the tracker coasted there
+    (row,) = build_track_rows(log, [dataclasses.replace(trk, detection_scores=detection_scores)], truth=truth)
+    np.testing.assert_allclose(row.detection_scores, np.r_[0.5, 0.0, detection_scores[2:]])
+
+
 def test_false_positive_and_unlabelled_rows(log):
     truth, trk = _gt_track(log, str(log.annotations().track_uuid[0]))
     far = Track(
@@ -105,6 +116,7 @@ def test_track_row_file_round_trip_and_bad_file(log, tmp_path):
         "traj_boxes",
         "city_SE3_traj",
         "scores",
+        "detection_scores",
         "points",
         "points_offsets",
         "gt_traj_boxes",
@@ -112,6 +124,12 @@ def test_track_row_file_round_trip_and_bad_file(log, tmp_path):
         np.testing.assert_array_equal(getattr(back, name), getattr(rows[0], name))
     assert back.gt_uuid == rows[0].gt_uuid and read_track_rows(str(tmp_path), "empty-log") == []
     path = tmp_path / log.log_id / "track_rows.feather"
+    older = feather.read_table(path).drop_columns(["detection_scores"])  # a file of an older version
+    feather.write_feather(older, path)
+    with pytest.raises(
+        AV2FormatError, match=r"missing columns \['detection_scores'\].*labelformer first-stage"
+    ):
+        read_track_rows(str(tmp_path), log.log_id)
     path.write_bytes(path.read_bytes()[:100])
     with pytest.raises(AV2FormatError, match="track_rows.feather"):
         read_track_rows(str(tmp_path), log.log_id)

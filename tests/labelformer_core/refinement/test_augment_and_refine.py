@@ -23,16 +23,17 @@ def make_row(m: int, gt_uuid: str = "gt", seed: int = 0) -> TrackRow:
         for i in range(m)
     ]
     return TrackRow(
-        "log",
-        seed,
-        np.arange(m, dtype=np.int64) * 100_000_000,
-        boxes,
-        np.eye(4),
-        np.full(m, 0.9),
-        np.concatenate(pts).astype(np.float32),
-        np.arange(m + 1, dtype=np.int64) * 5,
-        gt_uuid,
-        boxes + [0.1, 0, 0, 0, 0, 0, 0] if gt_uuid else np.full((m, 7), np.nan),
+        log_id="log",
+        track_id=seed,
+        timestamps_ns=np.arange(m, dtype=np.int64) * 100_000_000,
+        traj_boxes=boxes,
+        city_SE3_traj=np.eye(4),
+        scores=np.full(m, 0.9),
+        detection_scores=np.full(m, 0.8),
+        points=np.concatenate(pts).astype(np.float32),
+        points_offsets=np.arange(m + 1, dtype=np.int64) * 5,
+        gt_uuid=gt_uuid,
+        gt_traj_boxes=boxes + [0.1, 0, 0, 0, 0, 0, 0] if gt_uuid else np.full((m, 7), np.nan),
     )
 
 

@@ -19,36 +19,48 @@ from tests.labelformer_core.refinement.test_augment_and_refine import make_row
 
 
 def test_box_features_by_hand():
-    initial = make_row(5)  # centres x = -2..2, 5 points a frame, tracker score 0.9
+    initial = make_row(5)  # centres x = -2..2, 5 points a frame, tracker score 0.9, detections 0.8
+    initial = dataclasses.replace(initial, detection_scores=np.array([0.8, 0.0, 0.6, 0.8, 0.0]))
     boxes = initial.traj_boxes.copy()
     boxes[2, :2] += (3.0, 4.0)  # refinement moves the middle box 5 m
     boxes[4, 6] = np.pi  # and turns the last one around: the same axis, no heading change
     boxes[0, 3] += 0.5  # and makes the first one 0.5 m longer
     refined = dataclasses.replace(initial, traj_boxes=boxes)
-    f = box_features(initial, refined)
-    assert f.shape == (5, len(FEATURES))
-    np.testing.assert_allclose(f[:, 0], 0.9)
-    np.testing.assert_allclose(f[:, 2], np.log(6.0))
-    np.testing.assert_allclose(f[:, 3], np.log(5.0))
-    np.testing.assert_allclose(f[:, 4], [0, 0, 5, 0, 0])
-    np.testing.assert_allclose(f[:, 5], 0.0, atol=1e-12)
-    np.testing.assert_allclose(f[:, 6], [0.5, 0, 0, 0, 0])
-    np.testing.assert_allclose(f[:, 7], 0.0)  # the initial centres lie on a line
-    np.testing.assert_allclose(f[:, 8], [1, 0.5, 0, 0.5, 1])
+    f = dict(zip(FEATURES, box_features(initial, refined).T))
+    assert len(f) == len(FEATURES) == 12
+    np.testing.assert_allclose(f["track score"], 0.9)
+    np.testing.assert_allclose(f["detection score"], [0.8, 0, 0.6, 0.8, 0])  # 0: coasted
+    np.testing.assert_allclose(f["mean detection score"], (0.8 + 0.6 + 0.8) / 3)  # over detected frames
+    np.testing.assert_allclose(f["share of frames without a detection"], 0.4)
+    np.testing.assert_allclose(f["log points"], np.log(6.0))
+    np.testing.assert_allclose(f["log track length"], np.log(5.0))
+    np.testing.assert_allclose(f["refinement shift m"], [0, 0, 5, 0, 0])
+    np.testing.assert_allclose(f["refinement heading change rad"], 0.0, atol=1e-12)
+    np.testing.assert_allclose(f["refinement size change m"], [0.5, 0, 0, 0, 0])
+    np.testing.assert_allclose(f["initial jitter m"], 0.0)  # the initial centres lie on a line
+    np.testing.assert_allclose(f["track end"], [1, 0.5, 0, 0.5, 1])
+
+
+def test_a_track_never_detected_has_detection_features_of_zero():
+    row = dataclasses.replace(make_row(3), detection_scores=np.zeros(3))
+    f = dict(zip(FEATURES, box_features(row, row).T))
+    np.testing.assert_allclose(f["mean detection score"], 0.0)
+    np.testing.assert_allclose(f["share of frames without a detection"], 1.0)
 
 
 def test_one_frame_track():
     row = make_row(1)
     f = box_features(row, row)
-    assert f.shape == (1, len(FEATURES)) and np.isfinite(f).all() and f[0, 8] == 0.0
+    assert f.shape == (1, len(FEATURES)) and np.isfinite(f).all() and f[0, FEATURES.index("track end")] == 0.0
 
 
 def test_fit_recovers_a_calibrated_score():
     # boxes whose IoU falls with the refinement shift: the fit must score them by it, calibrated
     rng = np.random.default_rng(0)
     x = rng.normal(size=(4000, len(FEATURES)))
-    x[:, 4] = rng.uniform(0, 3, 4000)
-    iou = np.clip(0.9 - 0.3 * x[:, 4] + rng.normal(0, 0.05, 4000), 0, 1)
+    shift = FEATURES.index("refinement shift m")
+    x[:, shift] = rng.uniform(0, 3, 4000)
+    iou = np.clip(0.9 - 0.3 * x[:, shift] + rng.normal(0, 0.05, 4000), 0, 1)
     model = fit_confidence(x[:2000], iou[:2000])
     held_out = model.predict(x[2000:])
     assert expected_calibration_error(held_out, iou[2000:]) < 0.03

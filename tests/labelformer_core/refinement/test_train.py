@@ -38,6 +38,7 @@ def track_row(k: int, m: int, speed_m: float, rng: np.random.Generator) -> Track
         traj_boxes=init,
         city_SE3_traj=np.eye(4),
         scores=np.full(m, 0.9),
+        detection_scores=np.full(m, 0.8),
         points=np.concatenate(points),
         points_offsets=np.r_[0, np.cumsum([len(p) for p in points])],
         gt_uuid=f"gt{k}",
