@@ -1,5 +1,6 @@
 """``labelformer first-stage``: detect + track every log of a folder (one Ray Data row per log) and
-write the initial auto-labels (no refinement), the input of ``labelformer evaluate``.
+write the initial auto-labels (no refinement; each box with its interior point count, the same labels
+as ``labelformer autolabel``'s ``initial_output``), the input of ``labelformer evaluate``.
 
 With ``track_rows: true`` each log also gets ``track_rows.feather``: the per-object track rows
 (trajectory-frame boxes and cropped points), associated with ground truth where the log is
@@ -19,7 +20,12 @@ import torch
 
 from labelformer_core.detection.infer import DetectorChoice
 from labelformer_core.detection.inputs import SweepCache
-from labelformer_core.first_stage import first_stage_tracks, sweep_poses, tracks_to_cuboids, write_auto_labels
+from labelformer_core.first_stage import (
+    first_stage_tracks,
+    sweep_poses,
+    track_rows_to_cuboids,
+    write_auto_labels,
+)
 from labelformer_core.io.av2 import AV2Log, list_logs
 from labelformer_core.io.labelled_dataset import check_output_location
 from labelformer_core.io.schemas import VEHICLE_CATEGORIES
@@ -59,14 +65,13 @@ class DetectAndTrack:
             log = AV2Log.open(self.cfg.input, str(log_id))
             cache = SweepCache(log)
             tracks = first_stage_tracks(self.model, log, self.cfg.tracker, cache)
-            cuboids = tracks_to_cuboids(tracks, log.poses)
+            labelled = self.cfg.track_rows and self.cfg.associate and log.has_annotations
+            truth = city_ground_truth(log, VEHICLE_CATEGORIES) if labelled else None
+            rows = build_track_rows(log, tracks, SweepCache(log), truth)  # the boxes' points
+            cuboids = track_rows_to_cuboids(rows, log.poses, "none")  # as autolabel's initial_output
             write_auto_labels(self.cfg.output, log.log_id, sweep_poses(log), cuboids)
             if self.cfg.track_rows:
-                labelled = self.cfg.associate and log.has_annotations
-                truth = city_ground_truth(log, VEHICLE_CATEGORIES) if labelled else None
-                write_track_rows(
-                    self.cfg.output, log.log_id, build_track_rows(log, tracks, SweepCache(log), truth)
-                )
+                write_track_rows(self.cfg.output, log.log_id, rows)
             n_tracks.append(len(tracks))
             n_boxes.append(len(cuboids))
         return {"log_id": batch["log_id"], "n_tracks": np.asarray(n_tracks), "n_boxes": np.asarray(n_boxes)}

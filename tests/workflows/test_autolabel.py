@@ -16,6 +16,7 @@ from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.sim import simulate_snippet
 from tests.workflows.autolabel_inputs import DETECTOR, simulated_inputs, tiny_config
 from workflows.autolabel import AutolabelConfig, DetectedSnippet, autolabel_in_process, run_autolabel
+from workflows.first_stage import FirstStageConfig, run_first_stage
 
 
 @pytest.fixture(scope="module")
@@ -82,6 +83,26 @@ def test_no_refiner_keeps_the_first_stage_and_initial_output_writes_it_beside(lo
     )
     initial = AV2Log.open(str(tmp_path / "initial"), "s0").annotations()
     np.testing.assert_allclose(initial.ego_boxes, none.ego_boxes, atol=1e-9)
+
+
+def test_first_stage_labels_are_autolabels_initial_output_with_point_counts(local_ray, snippets, tmp_path):
+    root, refiner = snippets
+    run_first_stage(
+        FirstStageConfig(
+            input=str(root), output=str(tmp_path / "fs"), detector=DetectorChoice(checkpoint=str(DETECTOR))
+        )
+    )
+    autolabel_in_process(
+        dataclasses.replace(
+            tiny_config(root, refiner, tmp_path / "refined"), initial_output=str(tmp_path / "initial")
+        )
+    )
+    first = AV2Log.open(str(tmp_path / "fs"), "s0").annotations()
+    initial = AV2Log.open(str(tmp_path / "initial"), "s0").annotations()
+    assert len(first) > 0 and list(first.track_uuid) == list(initial.track_uuid)
+    np.testing.assert_allclose(first.ego_boxes, initial.ego_boxes, atol=1e-9)
+    np.testing.assert_array_equal(first.num_interior_pts, initial.num_interior_pts)
+    assert (first.num_interior_pts > 0).mean() > 0.5  # detected boxes hold points
 
 
 def test_bad_input_is_a_clear_error(tmp_path):
