@@ -52,6 +52,7 @@ def refined_cuboids(
     method: str,
     confidence: ConfidenceModel | None = None,
     min_track_frames: int = 0,
+    static_max_travel_m: float = 0.0,
     batch_size: int = 16,
     max_frames_per_batch: int = 1200,
 ) -> Cuboids:
@@ -62,6 +63,7 @@ def refined_cuboids(
         refiner,
         rows,
         min_track_frames=min_track_frames,
+        static_max_travel_m=static_max_travel_m,
         batch_size=batch_size,
         max_frames_per_batch=max_frames_per_batch,
     )

@@ -279,7 +279,12 @@ def label_config_hash(cfg: AutolabelConfig) -> str:
     return config_hash(
         {
             "detector": file_digest(cfg.detector.path(cfg.domain)),
-            "refiner": [cfg.refiner.method, refiner, cfg.refiner.min_track_frames],
+            "refiner": [
+                cfg.refiner.method,
+                refiner,
+                cfg.refiner.min_track_frames,
+                cfg.refiner.static_max_travel_m,
+            ],
             "confidence": None if confidence is None else file_digest(confidence),
             "tracker": to_dict(cfg.tracker),
             "batching": [cfg.batch_size, cfg.max_frames_per_batch],

@@ -66,6 +66,7 @@ def refine_log(
         method=cfg.refiner.method,
         confidence=confidence,
         min_track_frames=cfg.refiner.min_track_frames,
+        static_max_travel_m=cfg.refiner.static_max_travel_m,
         batch_size=cfg.batch_size,
         max_frames_per_batch=cfg.max_frames_per_batch,
     )

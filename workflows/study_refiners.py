@@ -91,6 +91,7 @@ def _refine_and_evaluate(cfg: StudyRefinersConfig, s: Setting, method: str) -> d
         "truth": s.truth,
         "method": method,
         "checkpoint": None if method == "none" else file_digest(refiner.path(s.domain)),
+        "static_max_travel_m": refiner.static_max_travel_m,
     }
     labels = Path(cfg.output) / f"{s.domain}-{s.first_stage}" / method
     result_path = labels.parent / f"{method}.result.json"
@@ -143,7 +144,8 @@ def _tables(cfg: StudyRefinersConfig, results: dict, timing: dict) -> str:
             for s in cfg.settings
         ),
         "",
-        "Gain: mean IoU minus the initialisation's (points). Percentages.",
+        "Gain: mean IoU minus the initialisation's (points). Percentages. Every refiner as `labelformer autolabel`",
+        f"runs it (a static track keeps one pose: `refiner.static_max_travel_m={RefinerChoice().static_max_travel_m:g}`), boxes scored by the tracker.",
     ]
     for part in ("overall", "static", "dynamic"):
         lines += ["", f"## {part}" + (" (Table 1)" if part == "overall" else " (supp. Table 2)")]

@@ -68,10 +68,16 @@ def row_ious(row: TrackRow, truth_city: GroundTruthFrames) -> np.ndarray:
     )
 
 
-def log_samples(detector, refiner, log: AV2Log, tracker: TrackerConfig) -> BoxSamples:
-    """The first stage and the refiner on one labelled log -> its boxes' samples."""
+def log_samples(detector, refiner, log: AV2Log, tracker: TrackerConfig, choice: RefinerChoice) -> BoxSamples:
+    """The first stage and the refiner (with ``choice``'s gates, as autolabel runs it) on one
+    labelled log -> its boxes' samples."""
     rows = detect_and_group(detector, log, tracker)
-    refined = refine_or_keep(refiner, rows)
+    refined = refine_or_keep(
+        refiner,
+        rows,
+        min_track_frames=choice.min_track_frames,
+        static_max_travel_m=choice.static_max_travel_m,
+    )
     truth = city_ground_truth(log, VEHICLE_CATEGORIES)
     if not rows:
         return BoxSamples(np.zeros((0, len(FEATURES))), np.zeros(0), np.zeros(0), np.zeros(0))
@@ -93,7 +99,7 @@ def collect_samples(cfg: TrainConfidenceConfig, roots: tuple[str, ...]) -> tuple
         raise ValueError(f"no labelled logs in {list(roots)}")
     parts, start = [], time.perf_counter()
     for k, (root, log_id) in enumerate(logs):
-        parts.append(log_samples(detector, refiner, AV2Log.open(root, log_id), cfg.tracker))
+        parts.append(log_samples(detector, refiner, AV2Log.open(root, log_id), cfg.tracker, cfg.refiner))
         logger.info(
             "confidence samples: log %d / %d (%s), %d boxes, %.0f s",
             k + 1,

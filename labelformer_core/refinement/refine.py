@@ -22,9 +22,11 @@ import torch
 
 from labelformer_core.assets import shipped_models_dir
 from labelformer_core.checkpoints import build_error, read_checkpoint
+from labelformer_core.geometry.rotation import wrap_angle
 from labelformer_core.refinement.batch import collate_rows
 from labelformer_core.refinement.confidence import ConfidenceModel, load_confidence
 from labelformer_core.refinement.methods import build_refiner, check_method, method_of
+from labelformer_core.tracking.smoothing import axial_mean
 from labelformer_core.tracks import TrackRow
 
 
@@ -95,11 +97,18 @@ class RefinerChoice:
     # 0 refines every track: with the defaults, tracks of 1-9 frames gain on both validation sets
     # (docs/results.md, "Where refinement helps")
     min_track_frames: int = 0
+    # a track whose first-stage boxes travel less (``one_pose_if_static``) keeps one pose after
+    # refinement; 0 lets every frame keep its own refined pose. 2 m (the tracker's static rule):
+    # procedural mean IoU +0.45 (tuning) / +0.46 (validation) for LabelFormer, the replay -0.03
+    # (docs/results.md, "One pose for a parked car")
+    static_max_travel_m: float = 2.0
 
     def __post_init__(self) -> None:
         check_method(self.method)
         if self.min_track_frames < 0:
             raise ValueError(f"refiner.min_track_frames must be >= 0, got {self.min_track_frames}")
+        if not self.static_max_travel_m >= 0:  # NaN too
+            raise ValueError(f"refiner.static_max_travel_m must be >= 0, got {self.static_max_travel_m}")
 
     def confidence_path(self, domain: str) -> str | None:
         """The confidence model's file, or None where the boxes keep the tracker's score."""
@@ -133,16 +142,45 @@ class RefinerChoice:
         return model
 
 
+def one_pose_if_static(
+    initial: TrackRow, refined: TrackRow, max_travel_m: float, end_frames: int = 5
+) -> TrackRow:
+    """``refined`` with one pose in every frame where the initial track is static: its mean centre
+    over the first ``end_frames`` frames lies less than ``max_travel_m`` from that over the last ones
+    (the tracker's smoothing rule, ``tracking/smoothing.py``). The pose: the median refined centre
+    and the axial mean of the refined headings, pointing the way most frames point. A parked car
+    has one pose; a refiner's per-frame poses of it are only noise about that."""
+    xy = initial.traj_boxes[:, :2]  # (M, 2)
+    k = min(end_frames, len(xy))
+    if np.hypot(*(xy[-k:].mean(axis=0) - xy[:k].mean(axis=0))) >= max_travel_m:
+        return refined
+    boxes = refined.traj_boxes.copy()  # (M, 7)
+    boxes[:, :3] = np.median(boxes[:, :3], axis=0)
+    yaw = boxes[:, 6]
+    axis = axial_mean(yaw, np.ones(len(yaw)))
+    boxes[:, 6] = wrap_angle(axis + (np.pi if np.cos(yaw - axis).sum() < 0 else 0.0))
+    return dataclasses.replace(refined, traj_boxes=boxes)
+
+
 def refine_or_keep(
-    model: torch.nn.Module | None, rows: Sequence[TrackRow], *, min_track_frames: int = 0, **batching
+    model: torch.nn.Module | None,
+    rows: Sequence[TrackRow],
+    *,
+    min_track_frames: int = 0,
+    static_max_travel_m: float = 0.0,
+    **batching,
 ) -> list[TrackRow]:
     """``refine`` with a model, in the input order; the first stage's rows unchanged with ``None``
-    (method ``none``) and for the tracks of fewer than ``min_track_frames`` frames."""
+    (method ``none``) and for the tracks of fewer than ``min_track_frames`` frames; with
+    ``static_max_travel_m`` > 0, one pose per refined static track (``one_pose_if_static``)."""
     if model is None:
         return list(rows)
     kept = [len(r.timestamps_ns) < min_track_frames for r in rows]
     refined = iter(refine(model, [r for r, k in zip(rows, kept) if not k], **batching))
-    return [r if k else next(refined) for r, k in zip(rows, kept)]
+    out = [r if k else next(refined) for r, k in zip(rows, kept)]
+    if static_max_travel_m > 0:
+        out = [r if k else one_pose_if_static(a, r, static_max_travel_m) for a, r, k in zip(rows, out, kept)]
+    return out
 
 
 @torch.inference_mode()

@@ -1,5 +1,7 @@
 """Augmentations (sub-sequence re-centring, perturbation bounds), length batching, the refine API."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -7,7 +9,13 @@ import torch
 from labelformer_core.geometry.transforms import SE3, transform_boxes
 from labelformer_core.refinement.augment import AugmentConfig, perturb_boxes, subsequence
 from labelformer_core.refinement.labelformer import LabelFormer
-from labelformer_core.refinement.refine import RefinerChoice, length_sorted_batches, refine, refine_or_keep
+from labelformer_core.refinement.refine import (
+    RefinerChoice,
+    length_sorted_batches,
+    one_pose_if_static,
+    refine,
+    refine_or_keep,
+)
 from labelformer_core.refinement.train import length_batches, true_positive_tracks
 from labelformer_core.tracks import TrackRow
 from tests.labelformer_core.refinement.test_labelformer import TINY
@@ -108,6 +116,39 @@ def test_tracks_shorter_than_the_gate_keep_their_first_stage_boxes():
     assert all(a is not b for a, b in zip(refine_or_keep(model, rows), rows))  # 0: every track refined
     with pytest.raises(ValueError, match="min_track_frames"):
         RefinerChoice(min_track_frames=-1)
+
+
+def test_a_static_track_keeps_one_pose_after_refinement():
+    parked = dataclasses.replace(make_row(9), traj_boxes=np.tile([0, 0, 0.75, 4.0, 2.0, 1.5, 0.0], (9, 1)))
+    refined_boxes = parked.traj_boxes.copy()
+    refined_boxes[:, 0] = [0.1, -0.1, 0.2, 0.0, 0.3, -0.2, 0.1, 0.0, 0.1]  # per-frame jitter
+    refined_boxes[:, 6] = [0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1 + np.pi, 0.1 - np.pi]  # two flipped
+    refined = dataclasses.replace(parked, traj_boxes=refined_boxes)
+    out = one_pose_if_static(parked, refined, max_travel_m=2.0).traj_boxes
+    np.testing.assert_allclose(out[:, 0], 0.1)  # the median centre, by hand
+    np.testing.assert_allclose(out[:, 6], 0.1, atol=1e-12)  # the way 7 of 9 frames point
+    np.testing.assert_allclose(out[:, 3:6], refined_boxes[:, 3:6])  # the refined size
+    moving = make_row(9)  # 1 m per frame: 4 m between the mean of the first and of the last 5 frames
+    assert one_pose_if_static(moving, refined, max_travel_m=2.0) is refined
+    assert one_pose_if_static(moving, refined, max_travel_m=6.0).traj_boxes[:, 0].std() == 0
+    one_frame = dataclasses.replace(make_row(1), traj_boxes=parked.traj_boxes[:1])
+    one_refined = dataclasses.replace(one_frame, traj_boxes=refined_boxes[:1])
+    np.testing.assert_allclose(one_pose_if_static(one_frame, one_refined, 2.0).traj_boxes, refined_boxes[:1])
+    with pytest.raises(ValueError, match="static_max_travel_m"):
+        RefinerChoice(static_max_travel_m=float("nan"))
+
+
+def test_refine_or_keep_gives_static_tracks_one_pose():
+    rows = [
+        dataclasses.replace(make_row(12), traj_boxes=np.tile([0, 0, 0.75, 4.0, 2.0, 1.5, 0.0], (12, 1))),
+        make_row(12, seed=1),
+    ]
+    model = LabelFormer(TINY).eval()
+    for p in model.parameters():
+        torch.nn.init.normal_(p, 0, 0.05)
+    free, gated = refine_or_keep(model, rows), refine_or_keep(model, rows, static_max_travel_m=2.0)
+    assert free[0].traj_boxes[:, 0].std() > 0 and gated[0].traj_boxes[:, 0].std() == 0
+    np.testing.assert_allclose(gated[1].traj_boxes, free[1].traj_boxes)  # the moving track as refined
 
 
 def test_frame_transform_keeps_points_in_their_boxes_and_the_offsets_to_ground_truth():
