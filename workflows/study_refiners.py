@@ -3,10 +3,15 @@ validation logs: for each domain x first-stage detector, the initialisation and 
 (refined with ``labelformer refine``, scored with ``labelformer evaluate``), and each refiner's
 time per track measured in this process, one track at a time, on the same tracks for every method.
 
-Each finished (setting, method) leaves ``<out>/<domain>-<first_stage>/<method>.result.json`` with its
-report and the settings it ran with (the checkpoint's digest among them); a rerun with the same
-settings reuses it, so adding a method or retraining one checkpoint redoes only what changed.
-The timing is always remeasured (it is meaningful only within one run).
+Each finished (setting, method, seed) leaves ``<out>/<domain>-<first_stage>/<method>[-seed<k>].result.json``
+with its report and the settings it ran with (the checkpoint's digest among them); a rerun with the
+same settings reuses it, so adding a method, a seed or retraining one checkpoint redoes only what
+changed. The timing is always remeasured (it is meaningful only within one run).
+
+Training seeds: ``models_dir`` holds one seed's checkpoints, each of ``seed_models_dirs`` the same
+names trained with another seed. With two or more, a cell is the mean over seeds +- half their range,
+and LabelFormer is above a baseline beyond the seed noise only when every LabelFormer seed's gain
+exceeds every seed's gain of that baseline.
 """
 
 from __future__ import annotations
@@ -52,6 +57,7 @@ class StudyRefinersConfig:
     settings: tuple[Setting, ...] = ()
     methods: tuple[str, ...] = ("none", "auto4d", "3dal", "labelformer")
     models_dir: str = ""  # "": the shipped checkpoints
+    seed_models_dirs: tuple[str, ...] = ()  # the same checkpoint names, each directory another training seed
     output: str = "out/study_refiners"
     moved_keys: ClassVar[dict[str, str]] = {"out": "output"}
     report: str = "reports/refiners.md"
@@ -60,10 +66,45 @@ class StudyRefinersConfig:
     ray: RayConfig = field(default_factory=RayConfig)
 
 
-def _row(name: str, s: dict, init: dict | None) -> str:
-    cells = [f"{100 * s['mean_iou']:.2f}"] + [f"{100 * s[f'rc@{t}']:.2f}" for t in RECALL_THRESHOLDS]
-    gain = "" if init is None else f"{100 * (s['mean_iou'] - init['mean_iou']):+.2f}"
-    return f"| {name} | {s['n_tracks']} | " + " | ".join(cells) + f" | {gain} |"
+def _spread(values: list[float], sign: bool = False) -> str:
+    """Points (x100): one seed as is, several as mean +- half their range."""
+    mean = f"{100 * sum(values) / len(values):{'+' if sign else ''}.2f}"
+    return mean if len(values) == 1 else f"{mean} ± {50 * (max(values) - min(values)):.2f}"
+
+
+def _row(name: str, seeds: list[dict], init: dict | None) -> str:
+    """One method's row of a part (overall / static / dynamic): ``seeds`` holds its per-seed metrics."""
+    cells = [_spread([s["mean_iou"] for s in seeds])]
+    cells += [f"{100 * sum(s[f'rc@{t}'] for s in seeds) / len(seeds):.2f}" for t in RECALL_THRESHOLDS]
+    gain = "" if init is None else _spread([s["mean_iou"] - init["mean_iou"] for s in seeds], sign=True)
+    per_seed = ", ".join(f"{100 * s['mean_iou']:.2f}" for s in seeds) if len(seeds) > 1 else ""
+    return f"| {name} | {seeds[0]['n_tracks']} | " + " | ".join(cells) + f" | {gain} | {per_seed} |"
+
+
+def gain_verdicts(init: float, by_method: dict[str, list[float]]) -> str:
+    """LabelFormer's mean-IoU gain against the best baseline's (means over seeds), and against each
+    baseline whether it is above it beyond the seed noise: every LabelFormer seed's gain exceeds every
+    seed's gain of the baseline (below it: the reverse; otherwise within the noise)."""
+    gains = {m: [v - init for v in values] for m, values in by_method.items() if m != "none"}
+    mean = {m: sum(g) / len(g) for m, g in gains.items()}
+    lf = gains["labelformer"]
+    baselines = [m for m in gains if m != "labelformer"]
+    best = max(baselines, key=mean.__getitem__, default=None)
+    if best is None:
+        return f"LabelFormer {100 * mean['labelformer']:+.2f}, no baseline"
+    ratio = mean["labelformer"] / mean[best] if mean[best] > 0 else float("nan")
+    text = f"LabelFormer {100 * mean['labelformer']:+.2f}, best baseline ({best}) {100 * mean[best]:+.2f}, ratio {ratio:.2f}x"
+    if len(lf) < 2:
+        return text + " (one seed: no noise estimate)"
+    verdicts = []
+    for m in baselines:
+        if min(lf) > max(gains[m]):
+            verdicts.append(f"above {m} beyond the seed noise")
+        elif max(lf) < min(gains[m]):
+            verdicts.append(f"below {m} beyond the seed noise")
+        else:
+            verdicts.append(f"within the seed noise of {m}")
+    return text + "; " + ", ".join(verdicts)
 
 
 def _timing(cfg: StudyRefinersConfig, setting: Setting) -> dict[str, float]:
@@ -83,9 +124,11 @@ def _timing(cfg: StudyRefinersConfig, setting: Setting) -> dict[str, float]:
     return out
 
 
-def _refine_and_evaluate(cfg: StudyRefinersConfig, s: Setting, method: str) -> dict:
-    """One method's evaluation report on one setting, or the stored one when nothing changed."""
-    refiner = RefinerChoice(method, models_dir=cfg.models_dir, confidence="none")  # boxes compared
+def _refine_and_evaluate(cfg: StudyRefinersConfig, s: Setting, method: str, seed: int) -> dict:
+    """One method's evaluation report on one setting with the checkpoints of training seed ``seed``
+    (an index into the study's checkpoint directories), or the stored one when nothing changed."""
+    models_dir = (cfg.models_dir, *cfg.seed_models_dirs)[seed]
+    refiner = RefinerChoice(method, models_dir=models_dir, confidence="none")  # boxes compared
     settings = {
         "val_tracks": s.val_tracks,
         "truth": s.truth,
@@ -93,8 +136,8 @@ def _refine_and_evaluate(cfg: StudyRefinersConfig, s: Setting, method: str) -> d
         "checkpoint": None if method == "none" else file_digest(refiner.path(s.domain)),
         "static_max_travel_m": refiner.static_max_travel_m,
     }
-    labels = Path(cfg.output) / f"{s.domain}-{s.first_stage}" / method
-    result_path = labels.parent / f"{method}.result.json"
+    labels = Path(cfg.output) / f"{s.domain}-{s.first_stage}" / (f"{method}-seed{seed}" if seed else method)
+    result_path = labels.parent / f"{labels.name}.result.json"
     done = stored_report(result_path, settings)
     if done is not None:
         logger.info("%s / %s %s: reusing %s", s.domain, s.first_stage, method, result_path)
@@ -105,7 +148,8 @@ def _refine_and_evaluate(cfg: StudyRefinersConfig, s: Setting, method: str) -> d
     )
     report = evaluate(str(labels), s.truth, EvalConfig())
     store_report(result_path, settings, report)
-    logger.info("%s / %s %s: mean IoU %.4f", s.domain, s.first_stage, method, report["overall"]["mean_iou"])
+    miou = report["overall"]["mean_iou"]
+    logger.info("%s / %s %s (seed %d): mean IoU %.4f", s.domain, s.first_stage, method, seed, miou)
     return report
 
 
@@ -114,10 +158,14 @@ def run_study_refiners(cfg: StudyRefinersConfig) -> Path:
         raise ValueError("study-refiners needs settings=[{domain, first_stage, val_tracks, truth}, ...]")
     for method in cfg.methods:
         RefinerChoice(method)  # an unknown method fails before any work
-    results: dict[str, dict[str, dict]] = {}
+    seeds = range(1 + len(cfg.seed_models_dirs))
+    results: dict[str, dict[str, list[dict]]] = {}  # setting -> method -> one report per training seed
     for s in cfg.settings:
         key = f"{s.domain} / {s.first_stage}"
-        results[key] = {m: _refine_and_evaluate(cfg, s, m) for m in cfg.methods}
+        results[key] = {
+            m: [_refine_and_evaluate(cfg, s, m, seed) for seed in (seeds if m != "none" else [0])]
+            for m in cfg.methods
+        }
     timing = {}
     for s in cfg.settings:
         if s.domain not in timing:
@@ -132,11 +180,14 @@ def run_study_refiners(cfg: StudyRefinersConfig) -> Path:
 
 
 def _tables(cfg: StudyRefinersConfig, results: dict, timing: dict) -> str:
-    head = table_header(["method", "tracks", "mean IoU", *(f"RC@{t}" for t in RECALL_THRESHOLDS), "gain"])
+    n_seeds = 1 + len(cfg.seed_models_dirs)
+    cols = ["method", "tracks", "mean IoU", *(f"RC@{t}" for t in RECALL_THRESHOLDS), "gain", "per seed"]
+    head = table_header(cols)
+    seeds = f"`{cfg.models_dir or 'the shipped models/'}`" + "".join(f", `{d}`" for d in cfg.seed_models_dirs)
     lines = [
         "# Refiners compared (paper Table 1, supp. Table 2, Fig. 3)",
         "",
-        f"Reproduce: `labelformer study-refiners` with `configs/study_refiners.yaml` (checkpoints from `{cfg.models_dir or 'the shipped models/'}`)",
+        f"Reproduce: `labelformer study-refiners` with `configs/study_refiners.yaml` (checkpoints, one directory per training seed: {seeds})",
         "and, where they differ from its list, these settings (`settings=[...]`):",
         "",
         *(
@@ -147,28 +198,35 @@ def _tables(cfg: StudyRefinersConfig, results: dict, timing: dict) -> str:
         "Gain: mean IoU minus the initialisation's (points). Percentages. Every refiner as `labelformer autolabel`",
         f"runs it (a static track keeps one pose: `refiner.static_max_travel_m={RefinerChoice().static_max_travel_m:g}`), boxes scored by the tracker.",
     ]
+    if n_seeds > 1:
+        lines += [
+            f"{n_seeds} training seeds per refiner: mean IoU and gain are the mean over seeds ± half their range,",
+            "the recall columns the mean; `per seed` lists each seed's mean IoU.",
+        ]
     for part in ("overall", "static", "dynamic"):
         lines += ["", f"## {part}" + (" (Table 1)" if part == "overall" else " (supp. Table 2)")]
         for key, by_method in results.items():
-            init = by_method.get("none", {}).get(part)
+            init = by_method["none"][0][part] if "none" in by_method else None
             lines += ["", f"### {key}", "", *head]
-            lines += [_row(m, r[part], None if m == "none" else init) for m, r in by_method.items()]
+            lines += [
+                _row(m, [r[part] for r in runs], None if m == "none" else init)
+                for m, runs in by_method.items()
+            ]
     lines += ["", "## gain ratio: LabelFormer's mean-IoU gain over the best baseline's", ""]
     for key, by_method in results.items():
         if "none" in by_method and "labelformer" in by_method:
-            init = by_method["none"]["overall"]["mean_iou"]
-            gains = {m: r["overall"]["mean_iou"] - init for m, r in by_method.items() if m != "none"}
-            base = max((g for m, g in gains.items() if m != "labelformer"), default=float("nan"))
-            ratio = gains["labelformer"] / base if base > 0 else float("nan")
-            lines.append(
-                f"- {key}: LabelFormer {100 * gains['labelformer']:+.2f}, best baseline {100 * base:+.2f}, ratio {ratio:.2f}x"
-            )
-    lines += ["", f"## time per track (Fig. 3; one track at a time, {cfg.timing_threads} threads)", ""]
+            miou = {m: [r["overall"]["mean_iou"] for r in runs] for m, runs in by_method.items()}
+            lines.append(f"- {key}: " + gain_verdicts(miou["none"][0], miou))
+    lines += [
+        "",
+        f"## time per track (Fig. 3; one track at a time, {cfg.timing_threads} threads, the first seed)",
+        "",
+    ]
     lines += table_header(["domain", "method", "ms per track", "LabelFormer speed-up", "mean IoU"])
     for domain, ms in timing.items():
         key = next(k for k in results if k.startswith(f"{domain} /"))
         for method, t in ms.items():
             speed = f"{t / ms['labelformer']:.2f}x" if "labelformer" in ms else ""
-            miou = 100 * results[key][method]["overall"]["mean_iou"]
-            lines.append(f"| {domain} | {method} | {t:.1f} | {speed} | {miou:.2f} |")
+            miou = _spread([r["overall"]["mean_iou"] for r in results[key][method]])
+            lines.append(f"| {domain} | {method} | {t:.1f} | {speed} | {miou} |")
     return "\n".join(lines) + "\n"

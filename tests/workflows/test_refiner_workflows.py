@@ -175,6 +175,29 @@ def test_study_refiners_tables_timing_and_reuse(local_ray, tmp_path, monkeypatch
     run_study_refiners(cfg)
     assert redone == ["labelformer"]
 
+    # a second training seed (here the same checkpoints again) refines every method once more
+    redone.clear()
+    text = run_study_refiners(dataclasses.replace(cfg, seed_models_dirs=(str(models),))).read_text()
+    assert sorted(redone) == ["3dal", "auto4d", "labelformer"]
+    assert (tmp_path / "study" / "urban-weak" / "labelformer-seed1").is_dir()
+    assert "2 training seeds per refiner" in text and "± 0.00 |" in text
+    assert "within the seed noise of auto4d" in text
+
+
+def test_gain_verdicts_against_the_seed_noise():
+    from workflows.study_refiners import gain_verdicts
+
+    init = 0.60
+    two_seeds = {"none": [0.60], "auto4d": [0.62, 0.63], "3dal": [0.64, 0.66], "labelformer": [0.65, 0.67]}
+    assert gain_verdicts(init, two_seeds) == (
+        "LabelFormer +6.00, best baseline (3dal) +5.00, ratio 1.20x; "
+        "above auto4d beyond the seed noise, within the seed noise of 3dal"
+    )
+    behind = {"auto4d": [0.66, 0.67], "labelformer": [0.62, 0.63]}
+    assert gain_verdicts(init, behind).endswith("ratio 0.38x; below auto4d beyond the seed noise")
+    one_seed = {"auto4d": [0.62], "labelformer": [0.64]}
+    assert gain_verdicts(init, one_seed).endswith("ratio 2.00x (one seed: no noise estimate)")
+
 
 def test_check_claims_against_the_seed_noise():
     from workflows.study_ablations import check_claims
