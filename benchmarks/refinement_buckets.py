@@ -142,6 +142,23 @@ def by_property(props: np.ndarray, ious: np.ndarray, names: list[str]) -> dict[s
     return out
 
 
+def paired(ious: np.ndarray, names: list[str], resamples: int = 2000) -> list[str]:
+    """The last-named refiner against each other one, track by track: the mean difference of S_k with
+    a 95 % bootstrap interval over the tracks (the test set's own sampling noise, which training
+    seeds do not show), and on how many tracks it is ahead."""
+    rng = np.random.default_rng(0)
+    picks = rng.integers(0, len(ious), size=(resamples, len(ious)))  # (R, N)
+    last, out = ious[:, -1], []
+    for k, name in enumerate(names[:-1]):
+        diff = 100 * (last - ious[:, 1 + k])  # (N,)
+        lo, hi = np.percentile(diff[picks].mean(axis=1), [2.5, 97.5])
+        out.append(
+            f"{names[-1]} - {name}: {diff.mean():+.2f} points per track (95 % bootstrap over tracks "
+            f"{lo:+.2f} to {hi:+.2f}), ahead on {int((diff > 0).sum())} of {len(diff)} tracks"
+        )
+    return out
+
+
 def refiners_table(initial: str, truth: str, named: list[tuple[str, str]]) -> tuple[list[str], dict]:
     props, ious = track_table(initial, [root for _, root in named], truth)
     names = [name for name, _ in named]
@@ -151,6 +168,7 @@ def refiners_table(initial: str, truth: str, named: list[tuple[str, str]]) -> tu
         f"\n{truth}: {len(props)} tracks, first stage {100 * ious[:, 0].mean():.2f}; gains "
         + ", ".join(overall)
     ]
+    lines += paired(ious, names)
     for prop, rows in buckets.items():
         lines += ["", *table_header([prop, "tracks", "first stage", *(f"{n} gain" for n in names), "best"])]
         for label, n, init, gains in rows:

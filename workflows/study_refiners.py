@@ -183,7 +183,8 @@ def _tables(cfg: StudyRefinersConfig, results: dict, timing: dict) -> str:
     n_seeds = 1 + len(cfg.seed_models_dirs)
     cols = ["method", "tracks", "mean IoU", *(f"RC@{t}" for t in RECALL_THRESHOLDS), "gain", "per seed"]
     head = table_header(cols)
-    seeds = f"`{cfg.models_dir or 'the shipped models/'}`" + "".join(f", `{d}`" for d in cfg.seed_models_dirs)
+    first = f"`{cfg.models_dir}`" if cfg.models_dir else "the shipped `models/`"
+    seeds = first + "".join(f", `{d}`" for d in cfg.seed_models_dirs)
     lines = [
         "# Refiners compared (paper Table 1, supp. Table 2, Fig. 3)",
         "",
