@@ -26,7 +26,7 @@ from labelformer_core.geometry.rotation import wrap_angle
 from labelformer_core.refinement.batch import collate_rows
 from labelformer_core.refinement.confidence import ConfidenceModel, load_confidence
 from labelformer_core.refinement.methods import build_refiner, check_method, method_of
-from labelformer_core.tracking.smoothing import axial_mean
+from labelformer_core.tracking.smoothing import axial_mean, stays_put
 from labelformer_core.tracks import TrackRow
 
 
@@ -150,9 +150,7 @@ def one_pose_if_static(
     (the tracker's smoothing rule, ``tracking/smoothing.py``). The pose: the median refined centre
     and the axial mean of the refined headings, pointing the way most frames point. A parked car
     has one pose; a refiner's per-frame poses of it are only noise about that."""
-    xy = initial.traj_boxes[:, :2]  # (M, 2)
-    k = min(end_frames, len(xy))
-    if np.hypot(*(xy[-k:].mean(axis=0) - xy[:k].mean(axis=0))) >= max_travel_m:
+    if not stays_put(initial.traj_boxes[:, :2], max_travel_m, end_frames):
         return refined
     boxes = refined.traj_boxes.copy()  # (M, 7)
     boxes[:, :3] = np.median(boxes[:, :3], axis=0)

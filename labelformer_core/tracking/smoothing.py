@@ -69,12 +69,17 @@ def axial_mean(yaw_rad: np.ndarray, weights: np.ndarray) -> float:
     return float(np.arctan2(weights @ np.sin(doubled), weights @ np.cos(doubled)) / 2.0)
 
 
+def stays_put(xy: np.ndarray, max_travel_m: float, end_frames: int) -> bool:
+    """Whether (K, 2) centres' mean over the first ``end_frames`` lies less than ``max_travel_m``
+    from their mean over the last ones: the static rule."""
+    k = min(end_frames, len(xy))
+    return bool(np.hypot(*(xy[-k:].mean(axis=0) - xy[:k].mean(axis=0))) < max_travel_m)
+
+
 def is_static(track: Track, cfg: SmoothConfig) -> bool:
     """Whether the track's mean observed centre moves less than ``static_max_travel_m`` from its
     first ``end_frames`` observed frames to its last ones."""
-    xy = track.city_boxes[track.observed, :2]  # (K, 2)
-    k = min(cfg.end_frames, len(xy))
-    return bool(np.hypot(*(xy[-k:].mean(axis=0) - xy[:k].mean(axis=0))) < cfg.static_max_travel_m)
+    return stays_put(track.city_boxes[track.observed, :2], cfg.static_max_travel_m, cfg.end_frames)
 
 
 def local_line(x: np.ndarray, y: np.ndarray, w: np.ndarray, half_window: int) -> np.ndarray:
