@@ -38,6 +38,7 @@ class Ablation:
     mixer: str = "attention"  # attention | mlp
     positions: str = "alibi"  # alibi | absolute
     window: int = 0  # > 0: windowed
+    static_points_window: int = 0  # > 0: a static track's frames see their neighbours' points too
 
     def apply(self, cfg: LabelFormerConfig) -> LabelFormerConfig:
         return dataclasses.replace(
@@ -48,6 +49,7 @@ class Ablation:
             mixer=self.mixer,
             positions=self.positions,
             window=self.window,
+            static_points_window=self.static_points_window,
         )
 
 

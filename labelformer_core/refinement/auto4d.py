@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import nn
 
-from labelformer_core.refinement.batch import TrackBatch, centred_windows, window_point_copies
+from labelformer_core.refinement.batch import SWEEP_PERIOD_S, TrackBatch, centred_windows, window_point_copies
 from labelformer_core.refinement.labelformer import (
     Refinement,
     _mlp,
@@ -30,8 +30,6 @@ from labelformer_core.refinement.labelformer import (
     to_object_frame,
 )
 from labelformer_core.refinement.point_encoder import PointEncoder, PointEncoderConfig
-
-SWEEP_PERIOD_S = 0.1
 
 
 @dataclass(frozen=True)

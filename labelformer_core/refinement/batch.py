@@ -14,6 +14,8 @@ import torch
 
 from labelformer_core.tracks import TrackRow
 
+SWEEP_PERIOD_S = 0.1  # the tracker's tracks hold consecutive 10 Hz sweeps
+
 
 @dataclass(frozen=True)
 class TrackBatch:
@@ -115,7 +117,7 @@ def window_point_copies(
     slot: torch.Tensor,
     mask: torch.Tensor,
     window: int,
-    sweep_period_s: float = 0.1,
+    sweep_period_s: float = SWEEP_PERIOD_S,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Every point once per centred window holding its frame (``centred_windows``), for windowed refiners.
 

@@ -3,6 +3,7 @@
     flip vote        headings inconsistent with the majority are turned by 180 deg
     box encoder      a_i = Linear(x, y, l, w, yaw)                                 (D,)
     point encoder    object-frame points of frame i -> p_i (point_encoder.py)       (D',)
+                     (``static_points_window``: a parked car's frame i also sees its neighbours')
     fusion           f_i = a_i + MLP(p_i)                                           (D,)
     L blocks         pre-norm: h' = g + MHA(LN(g)) with ALiBi bias -m|i - j|, key padding mask
                      g  = h' + FFN(LN(h')), FFN 256 -> 512 -> 256, dropout 0.1
@@ -26,8 +27,11 @@ import torch.nn.functional as F
 from torch import nn
 
 from labelformer_core.geometry.iou import aligned_bev_iou
-from labelformer_core.refinement.batch import TrackBatch, centred_windows
+from labelformer_core.refinement.batch import SWEEP_PERIOD_S, TrackBatch, centred_windows
 from labelformer_core.refinement.point_encoder import PointEncoder, PointEncoderConfig
+from labelformer_core.tracking.smoothing import SmoothConfig
+
+STATIC_TRAVEL_M, STATIC_END_FRAMES = SmoothConfig().static_max_travel_m, SmoothConfig().end_frames
 
 
 @dataclass(frozen=True)
@@ -45,6 +49,9 @@ class LabelFormerConfig:
     positions: str = "alibi"  # "alibi" | "absolute" (sinusoidal frame-index embedding)
     window: int = 0  # > 0: the windowed ablation, each frame refined from the `window` frames around it
     residual: str = "identity"  # "identity" (pre-norm, g + f(LN g)) | "normed" (LN(g) + f(LN g), as printed)
+    # > 0: each frame of a static track also sees the points of the frames this far either side
+    # (``pool_static_points``); 0: every frame its own sweep's points, as the paper
+    static_points_window: int = 0
 
     def __post_init__(self) -> None:
         if self.d_model % self.n_heads:
@@ -57,6 +64,8 @@ class LabelFormerConfig:
             raise ValueError(f"residual must be identity|normed, got {self.residual}")
         if not (self.use_boxes or self.use_points):
             raise ValueError("LabelFormer needs box or point features (or both)")
+        if self.static_points_window < 0:
+            raise ValueError(f"static_points_window must be >= 0, got {self.static_points_window}")
 
 
 PAPER = LabelFormerConfig()
@@ -89,6 +98,49 @@ def flip_vote(yaw: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     flip = (agree != majority_agrees) & mask
     out = torch.where(flip, yaw + math.pi, yaw)
     return torch.atan2(torch.sin(out), torch.cos(out))
+
+
+def stays_put(xy: torch.Tensor, mask: torch.Tensor, max_travel_m: float, end_frames: int) -> torch.Tensor:
+    """(B, T, 2) centres, (B, T) mask -> (B,) bool: the mean centre of a track's first ``end_frames``
+    real frames lies less than ``max_travel_m`` from that of its last ones (the tracker's static rule,
+    ``tracking/smoothing.py``, on padded tracks)."""
+    length = mask.sum(dim=1, keepdim=True)  # (B, 1)
+    k = length.clamp(max=end_frames)  # (B, 1)
+    idx = torch.arange(mask.shape[1], device=mask.device)[None]  # (1, T)
+    first, last = (idx < k).to(xy.dtype), ((idx >= length - k) & (idx < length)).to(xy.dtype)  # (B, T)
+    n = k.clamp(min=1).to(xy.dtype)  # (B, 1)
+    travel = ((xy * last[..., None]).sum(dim=1) - (xy * first[..., None]).sum(dim=1)) / n  # (B, 2)
+    return (travel.norm(dim=-1) < max_travel_m) & (length[:, 0] > 0)
+
+
+def pool_static_points(
+    points: torch.Tensor,
+    slot: torch.Tensor,
+    boxes: torch.Tensor,
+    mask: torch.Tensor,
+    half_window: int,
+    sweep_period_s: float = SWEEP_PERIOD_S,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Trajectory-frame points (P, 4) of slots b * T + t -> (P', 4), (P',): on the tracks whose
+    initial boxes (B, T, 7) stay put, every point also joins the ``half_window`` frames either side
+    of its own, re-timed to that frame's sweep (t + k * sweep period, k frames on).
+
+    A parked car does not move in the trajectory frame, so its neighbouring sweeps' returns fall on
+    the same surfaces and fill in one sweep's sparse view: 3DAL's static branch aggregates all
+    frames' points the same way. Moving tracks keep their points as they are."""
+    b, t = mask.shape
+    static = stays_put(boxes[..., :2], mask, STATIC_TRAVEL_M, STATIC_END_FRAMES)  # (B,)
+    pt_b, pt_t = slot // t, slot % t
+    length = mask.sum(dim=1)[pt_b]  # (P,)
+    out_points, out_slot = [points], [slot]
+    for k in range(-half_window, half_window + 1):
+        dest = pt_t + k
+        join = static[pt_b] & (dest >= 0) & (dest < length) & (k != 0)  # (P,)
+        moved = points[join].clone()
+        moved[:, 3] += k * sweep_period_s
+        out_points.append(moved)
+        out_slot.append(slot[join] + k)
+    return torch.cat(out_points), torch.cat(out_slot)
 
 
 def alibi_slopes(n_heads: int) -> torch.Tensor:
@@ -247,12 +299,15 @@ class LabelFormer(nn.Module):
         if cfg.use_boxes:
             tokens = tokens + self.box_encoder(init[..., [0, 1, 3, 4, 6]])  # (B, T, D)
         if cfg.use_points:
+            points, slot = batch.points, batch.point_frame  # (P, 4), (P,)
+            if cfg.static_points_window > 0:
+                points, slot = pool_static_points(points, slot, init, mask, cfg.static_points_window)
             real = mask.reshape(-1).nonzero().squeeze(1)  # (F,) slots of the real frames
             compact = torch.full((b * t,), -1, dtype=torch.long, device=mask.device)
             compact[real] = torch.arange(len(real), device=mask.device)
-            keep = compact[batch.point_frame] >= 0
-            slot = batch.point_frame[keep]
-            obj = to_object_frame(batch.points[keep], slot, init)  # (P, 4)
+            keep = compact[slot] >= 0
+            slot = slot[keep]
+            obj = to_object_frame(points[keep], slot, init)  # (P, 4)
             p = self.point_encoder(obj, compact[slot], len(real))  # (F, D')
             fused = tokens.new_zeros(b * t, cfg.d_model)
             fused[real] = self.point_fusion(p)

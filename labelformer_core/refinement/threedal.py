@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 import torch
 from torch import nn
 
-from labelformer_core.refinement.auto4d import SWEEP_PERIOD_S, _init_boxes
-from labelformer_core.refinement.batch import TrackBatch, centred_windows, window_point_copies
+from labelformer_core.refinement.auto4d import _init_boxes
+from labelformer_core.refinement.batch import SWEEP_PERIOD_S, TrackBatch, centred_windows, window_point_copies
 from labelformer_core.refinement.labelformer import Refinement, _mlp, to_object_frame
 from labelformer_core.refinement.point_encoder import PointEncoder, PointEncoderConfig
 

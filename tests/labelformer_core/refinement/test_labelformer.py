@@ -14,7 +14,9 @@ from labelformer_core.refinement.labelformer import (
     LabelFormer,
     Refinement,
     flip_vote,
+    pool_static_points,
     refinement_loss,
+    stays_put,
 )
 from labelformer_core.refinement.methods import build_refiner, model_config_dict
 from labelformer_core.refinement.point_encoder import (
@@ -246,3 +248,53 @@ def test_windowed_ablation_sees_only_its_window():
         other, _, _ = synthetic_track(3, rng)
         batched = model(collate([init, other], [pts, [p[:10] for p in pts[:3]]])).boxes[0]
         torch.testing.assert_close(batched, base, atol=1e-5, rtol=0)
+
+
+def test_static_rule_on_padded_tracks_by_hand():
+    xy = torch.zeros(3, 12, 2)
+    xy[1, :, 0] = torch.arange(12.0)  # 1 m per frame: 7 m from the first 5 frames' mean to the last 5's
+    xy[2, :3, 0] = torch.tensor([0.0, 1.0, 2.0])  # 3 frames: both ends are all 3 frames, 0 m
+    xy[2, 3:] = 99.0  # padding never counts
+    mask = torch.ones(3, 12, dtype=torch.bool)
+    mask[2, 3:] = False
+    assert stays_put(xy, mask, 2.0, 5).tolist() == [True, False, True]
+    assert stays_put(xy, mask, 8.0, 5).tolist() == [True, True, True]
+
+
+def test_pool_static_points_gives_each_frame_its_neighbours_retimed():
+    # track 0 parked (3 frames, one point each at t = -0.1, 0, 0.1 s); track 1 moves 10 m a frame
+    boxes = torch.zeros(2, 6, 7)
+    boxes[..., 3:6] = torch.tensor([4.0, 2.0, 1.5])
+    boxes[1, :, 0] = 10.0 * torch.arange(6.0)
+    mask = torch.ones(2, 6, dtype=torch.bool)
+    mask[0, 3:] = False
+    points = torch.tensor([[0.0, 0, 0, -0.1], [1.0, 0, 0, 0.0], [2.0, 0, 0, 0.1], [5.0, 0, 0, 0.0]])
+    slot = torch.tensor([0, 1, 2, 8])  # b * T + t
+    out, out_slot = pool_static_points(points, slot, boxes, mask, half_window=1)
+    got = sorted((int(s), float(p[0]), round(float(p[3]), 6)) for p, s in zip(out, out_slot))
+    assert got == [
+        (0, 0.0, -0.1), (0, 1.0, -0.1),  # frame 0: its own point and frame 1's, both at frame 0's time
+        (1, 0.0, 0.0), (1, 1.0, 0.0), (1, 2.0, 0.0),
+        (2, 1.0, 0.1), (2, 2.0, 0.1),  # never into the padded slot 3
+        (8, 5.0, 0.0),  # the moving track's point stays alone
+    ]  # fmt: skip
+
+
+def test_static_points_window_keeps_padding_invariance_and_changes_only_static_tracks():
+    torch.manual_seed(0)
+    plain = LabelFormer(TINY).eval()
+    for p in plain.parameters():
+        p.data.normal_(0, 0.1)
+    pooled = LabelFormer(dataclasses.replace(TINY, static_points_window=2)).eval()
+    pooled.load_state_dict(plain.state_dict())
+    rng = np.random.default_rng(5)
+    moving = synthetic_track(9, rng)
+    parked_init, parked_pts, _ = synthetic_track(6, rng)
+    parked_init[:, :2] = parked_init[0, :2]  # the first stage's one box of a parked car
+    with torch.no_grad():
+        together = pooled(collate([moving[0], parked_init], [moving[1], parked_pts])).boxes
+        torch.testing.assert_close(together[1, :6], pooled(collate([parked_init], [parked_pts])).boxes[0])
+        torch.testing.assert_close(together[0], plain(collate([moving[0]], [moving[1]])).boxes[0])
+        assert not torch.allclose(together[1, :6], plain(collate([parked_init], [parked_pts])).boxes[0])
+    with pytest.raises(ValueError, match="static_points_window"):
+        dataclasses.replace(TINY, static_points_window=-1)
