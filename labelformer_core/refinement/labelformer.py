@@ -52,6 +52,7 @@ class LabelFormerConfig:
     # > 0: each frame of a static track also sees the points of the frames this far either side
     # (``pool_static_points``); 0: every frame its own sweep's points, as the paper
     static_points_window: int = 0
+    static_points_max: int = 2048  # a pooled frame's points, evenly thinned to at most this many
 
     def __post_init__(self) -> None:
         if self.d_model % self.n_heads:
@@ -66,6 +67,8 @@ class LabelFormerConfig:
             raise ValueError("LabelFormer needs box or point features (or both)")
         if self.static_points_window < 0:
             raise ValueError(f"static_points_window must be >= 0, got {self.static_points_window}")
+        if self.static_points_max < 1:
+            raise ValueError(f"static_points_max must be >= 1, got {self.static_points_max}")
 
 
 PAPER = LabelFormerConfig()
@@ -119,17 +122,30 @@ def pool_static_points(
     boxes: torch.Tensor,
     mask: torch.Tensor,
     half_window: int,
+    max_points: int,
     sweep_period_s: float = SWEEP_PERIOD_S,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Trajectory-frame points (P, 4) of slots b * T + t -> (P', 4), (P',): on the tracks whose
     initial boxes (B, T, 7) stay put, every point also joins the ``half_window`` frames either side
-    of its own, re-timed to that frame's sweep (t + k * sweep period, k frames on).
+    of its own, re-timed to that frame's sweep (t + k * sweep period, k frames on). So that a frame
+    holds at most ``max_points``, each of those tracks' frames first gives at most
+    ``max_points // (2 * half_window + 1)`` of its points, evenly over its list.
 
     A parked car does not move in the trajectory frame, so its neighbouring sweeps' returns fall on
     the same surfaces and fill in one sweep's sparse view: 3DAL's static branch aggregates all
     frames' points the same way. Moving tracks keep their points as they are."""
     b, t = mask.shape
     static = stays_put(boxes[..., :2], mask, STATIC_TRAVEL_M, STATIC_END_FRAMES)  # (B,)
+    if len(slot) > 1 and not bool((slot[1:] >= slot[:-1]).all()):  # collate writes them in slot order
+        order = torch.argsort(slot, stable=True)
+        points, slot = points[order], slot[order]
+    share = max(1, max_points // (2 * half_window + 1))
+    counts = torch.bincount(slot, minlength=b * t)  # (B*T,)
+    rank = torch.arange(len(slot), device=slot.device) - (counts.cumsum(0) - counts)[slot]  # (P,)
+    n = counts[slot]
+    thin = static[slot // t] & (n > share)
+    keep = ~thin | ((rank * share) // n != ((rank - 1) * share) // n)  # evenly spaced, ``share`` of them
+    points, slot = points[keep], slot[keep]
     pt_b, pt_t = slot // t, slot % t
     length = mask.sum(dim=1)[pt_b]  # (P,)
     out_points, out_slot = [points], [slot]
@@ -301,7 +317,9 @@ class LabelFormer(nn.Module):
         if cfg.use_points:
             points, slot = batch.points, batch.point_frame  # (P, 4), (P,)
             if cfg.static_points_window > 0:
-                points, slot = pool_static_points(points, slot, init, mask, cfg.static_points_window)
+                points, slot = pool_static_points(
+                    points, slot, init, mask, cfg.static_points_window, cfg.static_points_max
+                )
             real = mask.reshape(-1).nonzero().squeeze(1)  # (F,) slots of the real frames
             compact = torch.full((b * t,), -1, dtype=torch.long, device=mask.device)
             compact[real] = torch.arange(len(real), device=mask.device)

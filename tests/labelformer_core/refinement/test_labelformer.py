@@ -262,22 +262,28 @@ def test_static_rule_on_padded_tracks_by_hand():
 
 
 def test_pool_static_points_gives_each_frame_its_neighbours_retimed():
-    # track 0 parked (3 frames, one point each at t = -0.1, 0, 0.1 s); track 1 moves 10 m a frame
+    # track 0 parked: 3 frames at t = -0.1, 0, 0.1 s, frame 1 with two points; track 1 moves 10 m a frame
     boxes = torch.zeros(2, 6, 7)
     boxes[..., 3:6] = torch.tensor([4.0, 2.0, 1.5])
     boxes[1, :, 0] = 10.0 * torch.arange(6.0)
     mask = torch.ones(2, 6, dtype=torch.bool)
     mask[0, 3:] = False
-    points = torch.tensor([[0.0, 0, 0, -0.1], [1.0, 0, 0, 0.0], [2.0, 0, 0, 0.1], [5.0, 0, 0, 0.0]])
-    slot = torch.tensor([0, 1, 2, 8])  # b * T + t
-    out, out_slot = pool_static_points(points, slot, boxes, mask, half_window=1)
+    points = torch.tensor(
+        [[0.0, 0, 0, -0.1], [1.0, 0, 0, 0.0], [1.5, 0, 0, 0.0], [2.0, 0, 0, 0.1], [5.0, 0, 0, 0.0]]
+    )
+    slot = torch.tensor([0, 1, 1, 2, 8])  # b * T + t
+    out, out_slot = pool_static_points(points, slot, boxes, mask, half_window=1, max_points=10)
     got = sorted((int(s), float(p[0]), round(float(p[3]), 6)) for p, s in zip(out, out_slot))
     assert got == [
-        (0, 0.0, -0.1), (0, 1.0, -0.1),  # frame 0: its own point and frame 1's, both at frame 0's time
-        (1, 0.0, 0.0), (1, 1.0, 0.0), (1, 2.0, 0.0),
-        (2, 1.0, 0.1), (2, 2.0, 0.1),  # never into the padded slot 3
+        (0, 0.0, -0.1), (0, 1.0, -0.1), (0, 1.5, -0.1),  # frame 0: its own point and frame 1's, at its time
+        (1, 0.0, 0.0), (1, 1.0, 0.0), (1, 1.5, 0.0), (1, 2.0, 0.0),
+        (2, 1.0, 0.1), (2, 1.5, 0.1), (2, 2.0, 0.1),  # never into the padded slot 3
         (8, 5.0, 0.0),  # the moving track's point stays alone
     ]  # fmt: skip
+    # at most 3 points a frame: each of the 3 frames of a window gives 1 (frame 1 the first of its 2)
+    out, out_slot = pool_static_points(points, slot, boxes, mask, half_window=1, max_points=3)
+    got = sorted((int(s), float(p[0])) for p, s in zip(out, out_slot))
+    assert got == [(0, 0.0), (0, 1.0), (1, 0.0), (1, 1.0), (1, 2.0), (2, 1.0), (2, 2.0), (8, 5.0)]
 
 
 def test_static_points_window_keeps_padding_invariance_and_changes_only_static_tracks():
