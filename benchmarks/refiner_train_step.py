@@ -3,7 +3,10 @@ shipped training settings (batch of 8 length-bucketed tracks, augmentation on), 
 ratio to LabelFormer's step, measured in one run.
 
     python benchmarks/refiner_train_step.py out/fs/highway-train-weak [--steps 20] [--threads 2]
-        [--methods labelformer auto4d 3dal 3dal-dynamic-only]
+        [--methods labelformer labelformer-static-points auto4d 3dal 3dal-dynamic-only]
+
+(``labelformer-static-points``: LabelFormer with ``static_points_window=5``, a parked car's frames
+seeing their neighbours' points.)
 
 This is what sets the baselines' step counts so that every refiner of a domain trains for the same
 wall time as LabelFormer did (the budget rule of the comparison, `docs/design.md`).
@@ -30,10 +33,12 @@ from labelformer_core.training import OptimSettings
 
 
 def model_for(name: str) -> torch.nn.Module:
-    method, dynamic_only = ("3dal", True) if name == "3dal-dynamic-only" else (name, False)
+    method = {"3dal-dynamic-only": "3dal", "labelformer-static-points": "labelformer"}.get(name, name)
     cfg = refiner_config(method, "cpu")
-    if dynamic_only:
+    if name == "3dal-dynamic-only":
         cfg = dataclasses.replace(cfg, dynamic_only=True)
+    if name == "labelformer-static-points":
+        cfg = dataclasses.replace(cfg, static_points_window=5)
     return build_refiner({"method": method, **to_dict(cfg)})
 
 
