@@ -146,16 +146,17 @@ def pool_static_points(
     thin = static[slot // t] & (n > share)
     keep = ~thin | ((rank * share) // n != ((rank - 1) * share) // n)  # evenly spaced, ``share`` of them
     points, slot = points[keep], slot[keep]
-    pt_b, pt_t = slot // t, slot % t
-    length = mask.sum(dim=1)[pt_b]  # (P,)
+    on_static = static[slot // t]  # (P,)
+    src_points, src_slot = points[on_static], slot[on_static]  # only a static track's points are copied
+    pt_t, length = src_slot % t, mask.sum(dim=1)[src_slot // t]  # (S,) each
     out_points, out_slot = [points], [slot]
-    for k in range(-half_window, half_window + 1):
+    for k in (*range(-half_window, 0), *range(1, half_window + 1)):
         dest = pt_t + k
-        join = static[pt_b] & (dest >= 0) & (dest < length) & (k != 0)  # (P,)
-        moved = points[join].clone()
+        join = (dest >= 0) & (dest < length)  # (S,)
+        moved = src_points[join].clone()
         moved[:, 3] += k * sweep_period_s
         out_points.append(moved)
-        out_slot.append(slot[join] + k)
+        out_slot.append(src_slot[join] + k)
     return torch.cat(out_points), torch.cat(out_slot)
 
 
