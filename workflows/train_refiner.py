@@ -39,6 +39,7 @@ class Ablation:
     positions: str = "alibi"  # alibi | absolute
     window: int = 0  # > 0: windowed
     static_points_window: int = 0  # > 0: a static track's frames see their neighbours' points too
+    motion_frames: tuple[int, ...] = ()  # the box encoder also sees the velocity over these frame gaps
 
     def apply(self, cfg: LabelFormerConfig) -> LabelFormerConfig:
         return dataclasses.replace(
@@ -50,6 +51,7 @@ class Ablation:
             positions=self.positions,
             window=self.window,
             static_points_window=self.static_points_window,
+            motion_frames=tuple(self.motion_frames),
         )
 
 

@@ -2,6 +2,7 @@
 
     flip vote        headings inconsistent with the majority are turned by 180 deg
     box encoder      a_i = Linear(x, y, l, w, yaw)                                 (D,)
+                     (``motion_frames``: also the track's velocity about frame i, in box i's frame)
     point encoder    object-frame points of frame i -> p_i (point_encoder.py)       (D',)
                      (``static_points_window``: a parked car's frame i also sees its neighbours')
     fusion           f_i = a_i + MLP(p_i)                                           (D,)
@@ -53,6 +54,9 @@ class LabelFormerConfig:
     # (``pool_static_points``); 0: every frame its own sweep's points, as the paper
     static_points_window: int = 0
     static_points_max: int = 2048  # a pooled frame's points, evenly thinned to at most this many
+    # each k: the box encoder also sees the velocity from frame i - k to frame i + k (``box_motion``);
+    # (): the 5 box parameters alone, as the paper
+    motion_frames: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if self.d_model % self.n_heads:
@@ -69,6 +73,8 @@ class LabelFormerConfig:
             raise ValueError(f"static_points_window must be >= 0, got {self.static_points_window}")
         if self.static_points_max < 1:
             raise ValueError(f"static_points_max must be >= 1, got {self.static_points_max}")
+        if any(int(k) < 1 for k in self.motion_frames):
+            raise ValueError(f"motion_frames must be >= 1 each, got {self.motion_frames}")
 
 
 PAPER = LabelFormerConfig()
@@ -114,6 +120,33 @@ def stays_put(xy: torch.Tensor, mask: torch.Tensor, max_travel_m: float, end_fra
     n = k.clamp(min=1).to(xy.dtype)  # (B, 1)
     travel = ((xy * last[..., None]).sum(dim=1) - (xy * first[..., None]).sum(dim=1)) / n  # (B, 2)
     return (travel.norm(dim=-1) < max_travel_m) & (length[:, 0] > 0)
+
+
+def box_motion(
+    boxes: torch.Tensor, mask: torch.Tensor, frames: tuple[int, ...], sweep_period_s: float = SWEEP_PERIOD_S
+) -> torch.Tensor:
+    """(B, T, 7) boxes, (B, T) mask -> (B, T, 2K): for each k of ``frames``, the velocity (m/s) from
+    frame i - k to frame i + k (both clamped to the track's real frames), along and across box i's
+    heading; 0 where the clamped frames coincide (a one-frame track).
+
+    ALiBi's bias -m|i - j| is the same for a frame's past and future neighbours, and the box encoding
+    is linear in absolute positions, so the direction of travel, which gives a moving car's heading
+    and its across-heading offset better than one sweep's points, is left for attention to find from
+    content alone; 3DAL's dynamic branch sees its window's boxes relative to the frame it refines."""
+    b, t = mask.shape
+    last = (mask.sum(dim=1, keepdim=True) - 1).clamp(min=0)  # (B, 1)
+    idx = torch.arange(t, device=mask.device)[None]  # (1, T)
+    xy = boxes[..., :2]  # (B, T, 2)
+    c, s = torch.cos(boxes[..., 6]), torch.sin(boxes[..., 6])  # (B, T)
+    out = []
+    for k in frames:
+        fwd = torch.minimum(idx + k, last).expand(b, t)  # (B, T)
+        bwd = torch.minimum((idx - k).clamp(min=0), last).expand(b, t)
+        span_s = ((fwd - bwd) * sweep_period_s).to(xy.dtype)  # (B, T)
+        d = xy.gather(1, fwd[..., None].expand(b, t, 2)) - xy.gather(1, bwd[..., None].expand(b, t, 2))
+        v = torch.where(span_s[..., None] > 0, d / span_s.clamp(min=sweep_period_s)[..., None], 0.0)  # (B, T, 2)
+        out += [c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]]
+    return torch.stack(out, dim=-1)  # (B, T, 2K)
 
 
 def pool_static_points(
@@ -273,7 +306,7 @@ class LabelFormer(nn.Module):
         super().__init__()
         self.cfg = cfg
         d = cfg.d_model
-        self.box_encoder = nn.Linear(5, d)
+        self.box_encoder = nn.Linear(5 + 2 * len(cfg.motion_frames), d)
         self.point_encoder = point_encoder or PointEncoder(cfg.points)
         self.point_fusion = _mlp(cfg.points.fpn_channels, d, d)
         self.blocks = nn.ModuleList(
@@ -314,7 +347,10 @@ class LabelFormer(nn.Module):
         init = torch.cat([batch.boxes[..., :6], yaw[..., None]], dim=-1)  # (B, T, 7)
         tokens = init.new_zeros(b, t, cfg.d_model)
         if cfg.use_boxes:
-            tokens = tokens + self.box_encoder(init[..., [0, 1, 3, 4, 6]])  # (B, T, D)
+            box = init[..., [0, 1, 3, 4, 6]]  # (B, T, 5)
+            if cfg.motion_frames:
+                box = torch.cat([box, box_motion(init, mask, cfg.motion_frames)], dim=-1)  # (B, T, 5 + 2K)
+            tokens = tokens + self.box_encoder(box)  # (B, T, D)
         if cfg.use_points:
             points, slot = batch.points, batch.point_frame  # (P, 4), (P,)
             if cfg.static_points_window > 0:

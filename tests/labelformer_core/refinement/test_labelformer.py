@@ -13,6 +13,7 @@ from labelformer_core.refinement.labelformer import (
     CPU,
     LabelFormer,
     Refinement,
+    box_motion,
     flip_vote,
     pool_static_points,
     refinement_loss,
@@ -208,6 +209,7 @@ def test_checkpoint_round_trip_weights_only():
         dict(mixer="mlp"),
         dict(positions="absolute"),
         dict(window=5),
+        dict(motion_frames=(1, 3)),
     ],
 )
 def test_ablation_variants_run(variant):
@@ -304,3 +306,35 @@ def test_static_points_window_keeps_padding_invariance_and_changes_only_static_t
         assert not torch.allclose(together[1, :6], plain(collate([parked_init], [parked_pts])).boxes[0])
     with pytest.raises(ValueError, match="static_points_window"):
         dataclasses.replace(TINY, static_points_window=-1)
+
+
+def test_box_motion_by_hand():
+    """A box heading +y (yaw = pi/2) that moves +1 m in x a frame (10 m/s): along 0, across -10 m/s
+    (to its right), at the ends too, where the gap is clamped; a one-frame track and padding give 0."""
+    boxes = torch.zeros(2, 4, 7)
+    boxes[0, :, 0] = torch.arange(4.0)
+    boxes[0, :, 6] = math.pi / 2
+    boxes[1, 0, 6] = 0.3
+    mask = torch.tensor([[True] * 4, [True, False, False, False]])
+    v = box_motion(boxes, mask, (1, 5))  # (2, 4, 4)
+    torch.testing.assert_close(v[0, :, [0, 2]], torch.zeros(4, 2), atol=1e-5, rtol=0)
+    torch.testing.assert_close(v[0, :, [1, 3]], torch.full((4, 2), -10.0))
+    assert (v[1] == 0).all()
+
+
+def test_motion_frames_keep_padding_invariance_and_round_trip():
+    torch.manual_seed(0)
+    cfg = dataclasses.replace(TINY, motion_frames=(2, 5))
+    model = LabelFormer(cfg).eval()
+    for p in model.parameters():
+        p.data.normal_(0, 0.1)
+    rng = np.random.default_rng(6)
+    long_track, short_track = synthetic_track(9, rng), synthetic_track(4, rng)
+    with torch.no_grad():
+        together = model(collate([long_track[0], short_track[0]], [long_track[1], short_track[1]])).boxes
+        alone = model(collate([short_track[0]], [short_track[1]])).boxes
+        torch.testing.assert_close(together[1, :4], alone[0])
+    again = build_refiner(model_config_dict(model))
+    assert again.cfg == cfg and again.box_encoder.in_features == 9
+    with pytest.raises(ValueError, match="motion_frames"):
+        dataclasses.replace(TINY, motion_frames=(0,))
