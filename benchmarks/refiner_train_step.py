@@ -3,10 +3,11 @@ shipped training settings (batch of 8 length-bucketed tracks, augmentation on), 
 ratio to LabelFormer's step, measured in one run.
 
     python benchmarks/refiner_train_step.py out/fs/highway-train-weak [--steps 20] [--threads 2]
-        [--methods labelformer labelformer-static-points auto4d 3dal 3dal-dynamic-only]
+        [--methods labelformer labelformer-static-points labelformer-motion auto4d 3dal 3dal-dynamic-only]
 
 (``labelformer-static-points``: LabelFormer with ``static_points_window=5``, a parked car's frames
-seeing their neighbours' points.)
+seeing their neighbours' points; ``labelformer-motion``: with ``motion_frames=(2, 5, 10, 20)``, the
+box encoder seeing the track's velocity.)
 
 This is what sets the baselines' step counts so that every refiner of a domain trains for the same
 wall time as LabelFormer did (the budget rule of the comparison, `docs/design.md`).
@@ -33,12 +34,18 @@ from labelformer_core.training import OptimSettings
 
 
 def model_for(name: str) -> torch.nn.Module:
-    method = {"3dal-dynamic-only": "3dal", "labelformer-static-points": "labelformer"}.get(name, name)
+    method = {
+        "3dal-dynamic-only": "3dal",
+        "labelformer-static-points": "labelformer",
+        "labelformer-motion": "labelformer",
+    }.get(name, name)
     cfg = refiner_config(method, "cpu")
     if name == "3dal-dynamic-only":
         cfg = dataclasses.replace(cfg, dynamic_only=True)
     if name == "labelformer-static-points":
         cfg = dataclasses.replace(cfg, static_points_window=5)
+    if name == "labelformer-motion":
+        cfg = dataclasses.replace(cfg, motion_frames=(2, 5, 10, 20))
     return build_refiner({"method": method, **to_dict(cfg)})
 
 
