@@ -144,7 +144,9 @@ def box_motion(
         bwd = torch.minimum((idx - k).clamp(min=0), last).expand(b, t)
         span_s = ((fwd - bwd) * sweep_period_s).to(xy.dtype)  # (B, T)
         d = xy.gather(1, fwd[..., None].expand(b, t, 2)) - xy.gather(1, bwd[..., None].expand(b, t, 2))
-        v = torch.where(span_s[..., None] > 0, d / span_s.clamp(min=sweep_period_s)[..., None], 0.0)  # (B, T, 2)
+        v = torch.where(
+            span_s[..., None] > 0, d / span_s.clamp(min=sweep_period_s)[..., None], 0.0
+        )  # (B, T, 2)
         out += [c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]]
     return torch.stack(out, dim=-1)  # (B, T, 2K)
 
