@@ -33,19 +33,16 @@ from labelformer_core.tracks import list_track_logs, read_track_rows
 from labelformer_core.training import OptimSettings
 
 
+VARIANTS = {  # benchmark name -> (method, its config's departures from the cpu config)
+    "3dal-dynamic-only": ("3dal", {"dynamic_only": True}),
+    "labelformer-static-points": ("labelformer", {"static_points_window": 5}),
+    "labelformer-motion": ("labelformer", {"motion_frames": (2, 5, 10, 20)}),
+}
+
+
 def model_for(name: str) -> torch.nn.Module:
-    method = {
-        "3dal-dynamic-only": "3dal",
-        "labelformer-static-points": "labelformer",
-        "labelformer-motion": "labelformer",
-    }.get(name, name)
-    cfg = refiner_config(method, "cpu")
-    if name == "3dal-dynamic-only":
-        cfg = dataclasses.replace(cfg, dynamic_only=True)
-    if name == "labelformer-static-points":
-        cfg = dataclasses.replace(cfg, static_points_window=5)
-    if name == "labelformer-motion":
-        cfg = dataclasses.replace(cfg, motion_frames=(2, 5, 10, 20))
+    method, changes = VARIANTS.get(name, (name, {}))
+    cfg = dataclasses.replace(refiner_config(method, "cpu"), **changes)
     return build_refiner({"method": method, **to_dict(cfg)})
 
 
