@@ -32,7 +32,6 @@ from labelformer_core.refinement.train import (
 from labelformer_core.tracks import list_track_logs, read_track_rows
 from labelformer_core.training import OptimSettings
 
-
 VARIANTS = {  # benchmark name -> (method, its config's departures from the cpu config)
     "3dal-dynamic-only": ("3dal", {"dynamic_only": True}),
     "labelformer-static-points": ("labelformer", {"static_points_window": 5}),
