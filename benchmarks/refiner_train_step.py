@@ -3,11 +3,11 @@ shipped training settings (batch of 8 length-bucketed tracks, augmentation on), 
 ratio to LabelFormer's step, measured in one run.
 
     python benchmarks/refiner_train_step.py out/fs/highway-train-weak [--steps 20] [--threads 2]
-        [--methods labelformer labelformer-static-points labelformer-motion auto4d 3dal 3dal-dynamic-only]
+        [--methods labelformer labelformer-static-points labelformer-no-motion auto4d 3dal 3dal-dynamic-only]
 
 (``labelformer-static-points``: LabelFormer with ``static_points_window=5``, a parked car's frames
-seeing their neighbours' points; ``labelformer-motion``: with ``motion_frames=(2, 5, 10, 20)``, the
-box encoder seeing the track's velocity.)
+seeing their neighbours' points; ``labelformer-no-motion``: with ``motion_frames=()``, the box
+encoder without the track's velocity, as the paper.)
 
 This is what sets the baselines' step counts so that every refiner of a domain trains for the same
 wall time as LabelFormer did (the budget rule of the comparison, `docs/design.md`).
@@ -35,7 +35,7 @@ from labelformer_core.training import OptimSettings
 VARIANTS = {  # benchmark name -> (method, its config's departures from the cpu config)
     "3dal-dynamic-only": ("3dal", {"dynamic_only": True}),
     "labelformer-static-points": ("labelformer", {"static_points_window": 5}),
-    "labelformer-motion": ("labelformer", {"motion_frames": (2, 5, 10, 20)}),
+    "labelformer-no-motion": ("labelformer", {"motion_frames": ()}),
 }
 
 

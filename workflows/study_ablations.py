@@ -1,6 +1,7 @@
 """``labelformer study-ablations``: the paper's LabelFormer ablations (Table 3, supp. Tables 6 and 7),
 each row trained with the same short schedule, refined on the validation tracks and evaluated;
-a markdown table in ``report``.
+a markdown table in ``report``. The paper's rows keep its model's inputs (no ``motion_frames``); row
+``VEL`` is its full model with the track's velocity, as the ``cpu`` config has it.
 
 Composes the train-refiner, refine and evaluate workflows; no algorithm here. Each finished row
 leaves ``<out>/<row>/result.json`` (its metrics and the exact settings it ran with); a rerun with
@@ -22,6 +23,7 @@ from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
 from labelformer_core.evaluation.metrics import RECALL_THRESHOLDS
 from labelformer_core.evaluation.tables import table_header
 from labelformer_core.io.fs import write_text_atomic
+from labelformer_core.refinement.labelformer import CPU
 from labelformer_core.refinement.methods import refiner_config
 from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.refinement.train import RefinerTrainConfig
@@ -43,28 +45,36 @@ class AblationRow:
     seed_offset: int = 0  # > 0: the same model retrained with another seed (the noise floor)
 
 
+def _paper(**changes) -> Ablation:
+    """One of the paper's rows: its model's inputs, the 5 box parameters without the track's velocity."""
+    return Ablation(motion_frames=(), **changes)
+
+
 ROWS: dict[str, AblationRow] = {
-    "M1": AblationRow(Ablation(use_points=False), True, "box features only", 69.20),
-    "M2": AblationRow(Ablation(use_boxes=False), True, "point features only", 70.17),
-    "M3": AblationRow(Ablation(), False, "no per-frame perturbation", 70.97),
-    "M4": AblationRow(Ablation(n_blocks=1), True, "1 attention block", 71.59),
-    "M5": AblationRow(Ablation(n_blocks=3), True, "3 attention blocks", 72.11),
-    "M6": AblationRow(Ablation(window=5), True, "window 5", 71.18),
-    "M7": AblationRow(Ablation(window=10), True, "window 10", 71.72),
-    "M8": AblationRow(Ablation(window=20), True, "window 20", 71.92),
-    "M9": AblationRow(Ablation(), True, "the full model", 72.38),
-    "M9-seed1": AblationRow(Ablation(), True, "the full model, another training seed", None, 1),
+    "M1": AblationRow(_paper(use_points=False), True, "box features only", 69.20),
+    "M2": AblationRow(_paper(use_boxes=False), True, "point features only", 70.17),
+    "M3": AblationRow(_paper(), False, "no per-frame perturbation", 70.97),
+    "M4": AblationRow(_paper(n_blocks=1), True, "1 attention block", 71.59),
+    "M5": AblationRow(_paper(n_blocks=3), True, "3 attention blocks", 72.11),
+    "M6": AblationRow(_paper(window=5), True, "window 5", 71.18),
+    "M7": AblationRow(_paper(window=10), True, "window 10", 71.72),
+    "M8": AblationRow(_paper(window=20), True, "window 20", 71.92),
+    "M9": AblationRow(_paper(), True, "the full model", 72.38),
+    "M9-seed1": AblationRow(_paper(), True, "the full model, another training seed", None, 1),
     "MLP1": AblationRow(
-        Ablation(mixer="mlp", n_blocks=1), True, "pooled MLP (1 layer) instead of attention", 70.14
+        _paper(mixer="mlp", n_blocks=1), True, "pooled MLP (1 layer) instead of attention", 70.14
     ),
     "MLP3": AblationRow(
-        Ablation(mixer="mlp", n_blocks=3), True, "pooled MLP (3 layers) instead of attention", 70.50
+        _paper(mixer="mlp", n_blocks=3), True, "pooled MLP (3 layers) instead of attention", 70.50
     ),
     "MLP6": AblationRow(
-        Ablation(mixer="mlp", n_blocks=6), True, "pooled MLP (6 layers) instead of attention", 70.50
+        _paper(mixer="mlp", n_blocks=6), True, "pooled MLP (6 layers) instead of attention", 70.50
     ),
     "ABS": AblationRow(
-        Ablation(positions="absolute"), True, "absolute positional encoding instead of ALiBi", 71.71
+        _paper(positions="absolute"), True, "absolute positional encoding instead of ALiBi", 71.71
+    ),
+    "VEL": AblationRow(
+        Ablation(motion_frames=CPU.motion_frames), True, "the full model with the track's velocity", None
     ),
 }
 PAPER_INIT_MEAN_IOU = 65.90

@@ -39,9 +39,16 @@ class Ablation:
     positions: str = "alibi"  # alibi | absolute
     window: int = 0  # > 0: windowed
     static_points_window: int = 0  # > 0: a static track's frames see their neighbours' points too
-    motion_frames: tuple[int, ...] = ()  # the box encoder also sees the velocity over these frame gaps
+    # the box encoder also sees the velocity over these frame gaps; []: none; None: the base config's
+    # (none in a windowed model, whose frames would see past their window through it)
+    motion_frames: tuple[int, ...] | None = None
 
     def apply(self, cfg: LabelFormerConfig) -> LabelFormerConfig:
+        motion = (
+            (() if self.window > 0 else cfg.motion_frames)
+            if self.motion_frames is None
+            else self.motion_frames
+        )
         return dataclasses.replace(
             cfg,
             use_boxes=self.use_boxes,
@@ -51,7 +58,7 @@ class Ablation:
             positions=self.positions,
             window=self.window,
             static_points_window=self.static_points_window,
-            motion_frames=tuple(self.motion_frames),
+            motion_frames=tuple(motion),
         )
 
 

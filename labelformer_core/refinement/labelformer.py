@@ -55,7 +55,7 @@ class LabelFormerConfig:
     static_points_window: int = 0
     static_points_max: int = 2048  # a pooled frame's points, evenly thinned to at most this many
     # each k: the box encoder also sees the velocity from frame i - k to frame i + k (``box_motion``);
-    # (): the 5 box parameters alone, as the paper
+    # (): the 5 box parameters alone, as the paper (the ``cpu`` config: gaps 2, 5, 10, 20)
     motion_frames: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
@@ -75,6 +75,11 @@ class LabelFormerConfig:
             raise ValueError(f"static_points_max must be >= 1, got {self.static_points_max}")
         if any(int(k) < 1 for k in self.motion_frames):
             raise ValueError(f"motion_frames must be >= 1 each, got {self.motion_frames}")
+        if self.window > 0 and self.motion_frames:
+            raise ValueError(
+                f"motion_frames {self.motion_frames} with window {self.window}: a windowed model refines each "
+                "frame from its window alone, and the velocity of a frame near the window's edge would see past it"
+            )
 
 
 PAPER = LabelFormerConfig()
@@ -90,6 +95,7 @@ CPU = LabelFormerConfig(
         stage_channels=(48, 64, 96),
         fpn_channels=64,
     ),
+    motion_frames=(2, 5, 10, 20),
 )
 
 

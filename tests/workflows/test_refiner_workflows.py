@@ -3,6 +3,7 @@
 import dataclasses
 
 import numpy as np
+import pytest
 import torch
 
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate
@@ -211,3 +212,22 @@ def test_check_claims_against_the_seed_noise():
         "- ALiBi beats absolute positional encoding: M9 - ABS = +8.00: holds",
     ]  # claims whose rows did not run (M3, windows, MLP) are left out
     assert check_claims({"M2": 63.5, "M9": 63.0}, noise=None)[0].endswith("-0.50: fails")
+
+
+def test_the_ablation_keeps_the_base_configs_motion_frames_unless_set():
+    from labelformer_core.config import load_config
+    from workflows.train_refiner import model_config
+
+    def frames(*overrides: str) -> list[int]:
+        return model_config(load_config(TrainRefinerConfig, None, list(overrides)))["motion_frames"]
+
+    assert frames() == [2, 5, 10, 20]  # the cpu config's
+    assert frames("model=paper") == []  # the paper's model: the box parameters alone
+    assert frames("ablation.motion_frames=[]") == []
+    assert frames("ablation.motion_frames=[3]", "model=paper") == [3]
+    assert frames("ablation.n_blocks=3") == [2, 5, 10, 20]  # another ablation leaves it as it was
+    assert frames("ablation.window=5") == []  # a windowed model's frames would see past their window
+    with pytest.raises(ValueError, match="window 5"):
+        frames("ablation.window=5", "ablation.motion_frames=[2]")
+    with pytest.raises(ValueError, match="motion_frames must be >= 1"):
+        frames("ablation.motion_frames=[0]")

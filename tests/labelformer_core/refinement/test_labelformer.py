@@ -208,8 +208,9 @@ def test_checkpoint_round_trip_weights_only():
         dict(use_boxes=False),
         dict(mixer="mlp"),
         dict(positions="absolute"),
-        dict(window=5),
+        dict(window=5, motion_frames=()),
         dict(motion_frames=(1, 3)),
+        dict(motion_frames=()),
     ],
 )
 def test_ablation_variants_run(variant):
@@ -235,7 +236,7 @@ def test_track_with_no_points_and_bad_config():
 def test_windowed_ablation_sees_only_its_window():
     """With window 3, a frame's output depends on frames i-1..i+1 only; padding still does not matter."""
     torch.manual_seed(0)
-    model = LabelFormer(dataclasses.replace(TINY, window=3)).eval()
+    model = LabelFormer(dataclasses.replace(TINY, window=3, motion_frames=())).eval()
     for p in model.parameters():
         p.data.normal_(0, 0.1)
     rng = np.random.default_rng(4)
@@ -338,3 +339,5 @@ def test_motion_frames_keep_padding_invariance_and_round_trip():
     assert again.cfg == cfg and again.box_encoder.in_features == 9
     with pytest.raises(ValueError, match="motion_frames"):
         dataclasses.replace(TINY, motion_frames=(0,))
+    with pytest.raises(ValueError, match="window 5"):
+        dataclasses.replace(TINY, window=5, motion_frames=(2,))
