@@ -44,11 +44,9 @@ class Ablation:
     motion_frames: tuple[int, ...] | None = None
 
     def apply(self, cfg: LabelFormerConfig) -> LabelFormerConfig:
-        motion = (
-            (() if self.window > 0 else cfg.motion_frames)
-            if self.motion_frames is None
-            else self.motion_frames
-        )
+        motion = self.motion_frames
+        if motion is None:
+            motion = () if self.window > 0 else cfg.motion_frames
         return dataclasses.replace(
             cfg,
             use_boxes=self.use_boxes,
