@@ -32,9 +32,9 @@ lint: $(STAMP)
 
 # The data the benchmarks, configs and model cards assume: simulated train / val sets per domain and
 # the first stage's track rows of each with both detectors (out/fs/<set>-<weak|strong>). Each folder is
-# made once (a `.made` stamp is written when its command succeeds); delete it to remake it. About 1.5 h
+# made once (a `.made` stamp is written when its command succeeds); delete it to remake it. About 2 h
 # on 2 cores.
-SETS := urban-train:urban:30:100 urban-val:urban:6:900 highway-train:highway:20:100 highway-val:highway:6:900
+SETS := urban-train:urban:30:100 urban-train2:urban:30:200 urban-val:urban:6:900 highway-train:highway:30:100 highway-val:highway:6:900
 LABELFORMER := $(VENV)/bin/labelformer
 
 data: $(STAMP)
