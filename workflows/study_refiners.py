@@ -9,7 +9,8 @@ same settings reuses it, so adding a method, a seed or retraining one checkpoint
 changed. The timing is always remeasured (it is meaningful only within one run).
 
 Training seeds: ``models_dir`` holds one seed's checkpoints, each of ``seed_models_dirs`` the same
-names trained with another seed. With two or more, a cell is the mean over seeds +- half their range,
+names trained with another seed (a directory without a method's checkpoint leaves that method with
+fewer seeds). With two or more, a cell is the mean over seeds +- half their range,
 and LabelFormer is above a baseline beyond the seed noise only when every LabelFormer seed's gain
 exceeds every seed's gain of that baseline.
 """
@@ -153,17 +154,32 @@ def _refine_and_evaluate(cfg: StudyRefinersConfig, s: Setting, method: str, seed
     return report
 
 
+def trained_seeds(cfg: StudyRefinersConfig, method: str, domain: str) -> list[int]:
+    """The training seeds (indices into the study's checkpoint directories) that hold ``method``'s
+    checkpoint for ``domain``. The first directory must hold it; a seed directory without it leaves
+    that method with fewer seeds (a warning, and the report's seed counts say so)."""
+    if method == "none":
+        return [0]
+    seeds = [0]
+    for k, models_dir in enumerate(cfg.seed_models_dirs, start=1):
+        path = Path(RefinerChoice(method, models_dir=models_dir).path(domain))
+        if path.is_file():
+            seeds.append(k)
+        else:
+            logger.warning("%s is missing: %s on %s has one seed fewer", path, method, domain)
+    return seeds
+
+
 def run_study_refiners(cfg: StudyRefinersConfig) -> Path:
     if not cfg.settings:
         raise ValueError("study-refiners needs settings=[{domain, first_stage, val_tracks, truth}, ...]")
     for method in cfg.methods:
         RefinerChoice(method)  # an unknown method fails before any work
-    seeds = range(1 + len(cfg.seed_models_dirs))
     results: dict[str, dict[str, list[dict]]] = {}  # setting -> method -> one report per training seed
     for s in cfg.settings:
         key = f"{s.domain} / {s.first_stage}"
         results[key] = {
-            m: [_refine_and_evaluate(cfg, s, m, seed) for seed in (seeds if m != "none" else [0])]
+            m: [_refine_and_evaluate(cfg, s, m, seed) for seed in trained_seeds(cfg, m, s.domain)]
             for m in cfg.methods
         }
     timing = {}
@@ -180,7 +196,6 @@ def run_study_refiners(cfg: StudyRefinersConfig) -> Path:
 
 
 def _tables(cfg: StudyRefinersConfig, results: dict, timing: dict) -> str:
-    n_seeds = 1 + len(cfg.seed_models_dirs)
     cols = ["method", "tracks", "mean IoU", *(f"RC@{t}" for t in RECALL_THRESHOLDS), "gain", "per seed"]
     head = table_header(cols)
     first = f"`{cfg.models_dir}`" if cfg.models_dir else "the shipped `models/`"
@@ -199,9 +214,14 @@ def _tables(cfg: StudyRefinersConfig, results: dict, timing: dict) -> str:
         "Gain: mean IoU minus the initialisation's (points). Percentages. Every refiner as `labelformer autolabel`",
         f"runs it (a static track keeps one pose: `refiner.static_max_travel_m={RefinerChoice().static_max_travel_m:g}`), boxes scored by the tracker.",
     ]
-    if n_seeds > 1:
+    counts = {m: len(runs) for by_m in results.values() for m, runs in by_m.items() if m != "none"}
+    if max(counts.values(), default=1) > 1:
+        if len(set(counts.values())) == 1:
+            seed_text = f"{max(counts.values())} training seeds per refiner"
+        else:
+            seed_text = "Training seeds per refiner: " + ", ".join(f"{m} {n}" for m, n in counts.items())
         lines += [
-            f"{n_seeds} training seeds per refiner: mean IoU and gain are the mean over seeds ± half their range,",
+            f"{seed_text}: mean IoU and gain are the mean over seeds ± half their range,",
             "the recall columns the mean; `per seed` lists each seed's mean IoU.",
         ]
     for part in ("overall", "static", "dynamic"):

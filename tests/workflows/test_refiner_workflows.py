@@ -184,6 +184,16 @@ def test_study_refiners_tables_timing_and_reuse(local_ray, tmp_path, monkeypatch
     assert "2 training seeds per refiner" in text and "± 0.00 |" in text
     assert "within the seed noise of auto4d" in text
 
+    # a seed directory without one method's checkpoint: that method keeps its one seed
+    seed1 = tmp_path / "seed1"
+    seed1.mkdir()
+    for name in ("labelformer", "auto4d"):
+        (seed1 / f"{name}_urban.pt").write_bytes((models / f"{name}_urban.pt").read_bytes())
+    text = run_study_refiners(dataclasses.replace(cfg, seed_models_dirs=(str(seed1),))).read_text()
+    assert "Training seeds per refiner: auto4d 2, 3dal 1, labelformer 2" in text
+    row_3dal = next(line for line in text.splitlines() if line.startswith("| 3dal |"))
+    assert "±" not in row_3dal
+
 
 def test_gain_verdicts_against_the_seed_noise():
     from workflows.study_refiners import gain_verdicts
