@@ -10,7 +10,11 @@ two networks trained one after the other.
                     -> MLP; fused -> (dx, dy, dyaw) of frame i. Applied to every frame in sliding
                     windows, so each frame's points are encoded once per window that holds them.
 
-All points are used (no sampling). The point encoder is LabelFormer's (same BEV encoder, own weights).
+The size branch uses all points. The motion branch uses all points too with ``max_points_per_frame = 0``
+(the paper config); the ``cpu`` config keeps at most 1,024 per frame (3DAL's cap), spread evenly over
+them, before the window copies: a truck beside the ego gives up to 45,000 points a frame, and 10
+copies of such frames in a batch of 8 long tracks took training past this machine's 24 GB.
+The point encoder is LabelFormer's (same BEV encoder, own weights).
 Frame times assume consecutive 10 Hz sweeps, as the tracker's tracks are.
 """
 
@@ -21,7 +25,13 @@ from dataclasses import dataclass, field
 import torch
 from torch import nn
 
-from labelformer_core.refinement.batch import SWEEP_PERIOD_S, TrackBatch, centred_windows, window_point_copies
+from labelformer_core.refinement.batch import (
+    SWEEP_PERIOD_S,
+    TrackBatch,
+    centred_windows,
+    even_per_frame,
+    window_point_copies,
+)
 from labelformer_core.refinement.labelformer import (
     Refinement,
     _mlp,
@@ -37,6 +47,7 @@ class Auto4DConfig:
     window: int = 10  # the motion branch's temporal window (Auto4D's original setting)
     d_model: int = 128
     points: PointEncoderConfig = field(default_factory=PointEncoderConfig)
+    max_points_per_frame: int = 0  # the motion branch's points per frame, evenly kept; 0: all
 
 
 def _init_boxes(batch: TrackBatch) -> torch.Tensor:
@@ -90,8 +101,9 @@ class MotionBranch(nn.Module):
         )
         path = self.path((rel * ok[..., None]).flatten(2))  # (B, T, 5w) -> (B, T, D)
         # points: every point once per window holding its frame, in the window centre's box frame
+        keep = even_per_frame(batch.point_frame, self.cfg.max_points_per_frame)
         pts, win_slot = window_point_copies(
-            batch.points, batch.point_frame, batch.mask, self.cfg.window, SWEEP_PERIOD_S
+            batch.points[keep], batch.point_frame[keep], batch.mask, self.cfg.window, SWEEP_PERIOD_S
         )
         obj = to_object_frame(pts, win_slot, init)
         feat = self.encoder(obj, win_slot, b * t).view(b, t, -1)  # (B, T, D')

@@ -139,3 +139,18 @@ def window_point_copies(
         copies.append(p)
         centres.append(pt_b[valid] * t + centre_t[valid])
     return torch.cat(copies), torch.cat(centres)
+
+
+def even_per_frame(slot: torch.Tensor, max_per_frame: int) -> torch.Tensor:
+    """Indices (ascending) of at most ``max_per_frame`` points per slot, spread evenly over each slot's
+    points in their stored order: a slot of n > m points keeps m of them, one every n / m; a slot of
+    at most m keeps all. ``max_per_frame = 0`` keeps every point."""
+    if max_per_frame <= 0:
+        return torch.arange(len(slot), device=slot.device)
+    order = torch.argsort(slot, stable=True)
+    s = slot[order]
+    first = torch.searchsorted(s, s, right=False)  # each point's slot's first position in the sorted order
+    count = torch.searchsorted(s, s, right=True) - first  # its slot's number of points
+    rank = torch.arange(len(s), device=slot.device) - first
+    keep = (rank * max_per_frame) // count < ((rank + 1) * max_per_frame) // count
+    return order[keep].sort().values

@@ -40,6 +40,8 @@ def refiner_config(method: str, size: str = "cpu"):
     points = CPU.points if size == "cpu" else PointEncoderConfig()
     d = CPU.d_model if size == "cpu" else PAPER.d_model
     cls = _MODELS[method][1]
+    if method == "auto4d":  # cpu: the motion branch's window copies of dense frames capped (auto4d.py)
+        return cls(d_model=d, points=points, max_points_per_frame=1024 if size == "cpu" else 0)
     return cls(d_model=d, points=points)
 
 

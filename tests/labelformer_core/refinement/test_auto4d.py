@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from labelformer_core.refinement.auto4d import Auto4D, Auto4DConfig
-from labelformer_core.refinement.batch import centred_windows, collate
+from labelformer_core.refinement.batch import centred_windows, collate, even_per_frame
 from tests.labelformer_core.refinement.test_labelformer import TINY, synthetic_track
 
 CFG = Auto4DConfig(window=4, d_model=32, points=TINY.points)
@@ -59,3 +59,24 @@ def test_batched_equals_alone():
             torch.testing.assert_close(
                 together[i, : len(init)], model(collate([init], [pts])).boxes[0], atol=1e-5, rtol=0
             )
+
+
+def test_even_per_frame_keeps_evenly_spread_points_of_dense_frames_only():
+    slot = torch.tensor([0, 0, 0, 0, 1, 1, 2])
+    assert even_per_frame(slot, 2).tolist() == [1, 3, 4, 5, 6]  # frame 0: one of every two
+    assert even_per_frame(slot, 0).tolist() == list(range(7))  # 0: every point
+    assert even_per_frame(torch.tensor([3, 1, 3, 1, 3]), 1).tolist() == [3, 4]  # stored order, any slot order
+    assert even_per_frame(torch.tensor([], dtype=torch.long), 4).tolist() == []
+
+
+def test_the_point_cap_changes_only_frames_denser_than_it():
+    rng = np.random.default_rng(2)
+    init, pts, _ = synthetic_track(6, rng)
+    densest = max(len(p) for p in pts)
+    capped = _random(Auto4D(dataclasses.replace(CFG, max_points_per_frame=densest)))
+    uncapped = _random(Auto4D(CFG))
+    sparse = _random(Auto4D(dataclasses.replace(CFG, max_points_per_frame=2)))
+    with torch.no_grad():
+        batch = collate([init], [pts])
+        torch.testing.assert_close(capped(batch).boxes, uncapped(batch).boxes)
+        assert not torch.allclose(sparse(batch).boxes, uncapped(batch).boxes)
