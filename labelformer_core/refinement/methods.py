@@ -42,6 +42,8 @@ def refiner_config(method: str, size: str = "cpu"):
     cls = _MODELS[method][1]
     if method == "auto4d":  # cpu: the motion branch's window copies of dense frames capped (auto4d.py)
         return cls(d_model=d, points=points, max_points_per_frame=1024 if size == "cpu" else 0)
+    if method == "3dal":
+        return cls(d_model=d, points=points, even_points=True)
     return cls(d_model=d, points=points)
 
 

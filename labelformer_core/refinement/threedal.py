@@ -10,6 +10,9 @@ it (§4 "Baselines"): a motion-state classifier routes each track to one of two 
                     frame, in box i's frame) -> (dx, dy, dyaw, dl, dw) of frame i, sliding windows
 
 ``dynamic_only`` applies the dynamic branch to every track (the paper's highway setting).
+``even_points``: a denser frame keeps 1024 points spread evenly over it (the named configs); without
+it, its first 1024 in stored order, as the checkpoints trained before it did. A frame's points are
+stored in the LiDAR's azimuth order, so the first ones can cover only one end of a near vehicle.
 """
 
 from __future__ import annotations
@@ -20,7 +23,13 @@ import torch
 from torch import nn
 
 from labelformer_core.refinement.auto4d import _init_boxes
-from labelformer_core.refinement.batch import SWEEP_PERIOD_S, TrackBatch, centred_windows, window_point_copies
+from labelformer_core.refinement.batch import (
+    SWEEP_PERIOD_S,
+    TrackBatch,
+    centred_windows,
+    even_per_frame,
+    window_point_copies,
+)
 from labelformer_core.refinement.labelformer import Refinement, _mlp, to_object_frame
 from labelformer_core.refinement.point_encoder import PointEncoder, PointEncoderConfig
 
@@ -34,6 +43,7 @@ class ThreeDALConfig:
     max_points_per_frame: int = 1024
     d_model: int = 128
     dynamic_only: bool = False  # highway: the dynamic branch alone
+    even_points: bool = False  # the kept points of a dense frame spread evenly (else its first ones)
     points: PointEncoderConfig = field(default_factory=PointEncoderConfig)
 
 
@@ -141,7 +151,10 @@ class DynamicBranch(nn.Module):
     ) -> torch.Tensor:
         """-> per-frame box deltas (dx, dy, dyaw, dl, dw) (B, T, 5)."""
         b, t = batch.mask.shape
-        keep = sample_per_frame(batch.point_frame, self.cfg.max_points_per_frame, generator)
+        if self.cfg.even_points and generator is None:
+            keep = even_per_frame(batch.point_frame, self.cfg.max_points_per_frame)
+        else:
+            keep = sample_per_frame(batch.point_frame, self.cfg.max_points_per_frame, generator)
         win_pts, win_slot = window_point_copies(
             batch.points[keep], batch.point_frame[keep], batch.mask, self.cfg.point_window, SWEEP_PERIOD_S
         )

@@ -86,6 +86,35 @@ def test_sample_per_frame_caps_each_frame():
     assert torch.bincount(slot[random], minlength=6).tolist() == [4, 0, 0, 2, 0, 4]
 
 
+def test_even_points_see_the_whole_of_a_dense_frame_and_the_named_configs_use_them():
+    from labelformer_core.refinement.methods import refiner_config
+
+    rng = np.random.default_rng(3)
+    init, pts, _ = synthetic_track(4, rng)
+    pts = [p[np.argsort(p[:, 0])] for p in pts]  # stored in one sweep order: front to back
+    batch = collate([init], [pts])
+    first, even = (
+        ThreeDAL(dataclasses.replace(CFG, max_points_per_frame=10, even_points=e)).eval()
+        for e in (False, True)
+    )
+    torch.manual_seed(0)
+    for p in first.parameters():  # the heads start at zero: random weights, so points show in the boxes
+        p.data.normal_(0, 0.1)
+    even.load_state_dict(first.state_dict())
+    with torch.no_grad():
+        assert not torch.allclose(first(batch, branch="dynamic").boxes, even(batch, branch="dynamic").boxes)
+        dense = dataclasses.replace(CFG, max_points_per_frame=10_000, even_points=True)
+        all_points = ThreeDAL(dense).eval()
+        all_points.load_state_dict(first.state_dict())
+        uncapped = ThreeDAL(dataclasses.replace(dense, even_points=False)).eval()
+        uncapped.load_state_dict(first.state_dict())
+        torch.testing.assert_close(
+            all_points(batch).boxes, uncapped(batch).boxes
+        )  # nothing to drop: the same
+    assert refiner_config("3dal", "cpu").even_points and refiner_config("3dal", "paper").even_points
+    assert not ThreeDALConfig().even_points  # a checkpoint's config stored before the field: its first points
+
+
 def test_routing_and_batching():
     torch.manual_seed(0)
     model = ThreeDAL(CFG).eval()
