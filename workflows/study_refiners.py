@@ -93,8 +93,10 @@ def gain_verdicts(init: float, by_method: dict[str, list[float]]) -> str:
     best = max(baselines, key=mean.__getitem__, default=None)
     if best is None:
         return f"LabelFormer {100 * mean['labelformer']:+.2f}, no baseline"
-    ratio = mean["labelformer"] / mean[best] if mean[best] > 0 else float("nan")
-    text = f"LabelFormer {100 * mean['labelformer']:+.2f}, best baseline ({best}) {100 * mean[best]:+.2f}, ratio {ratio:.2f}x"
+    ratio = (
+        f"ratio {mean['labelformer'] / mean[best]:.2f}x" if mean[best] > 0 else "no ratio (no baseline gains)"
+    )
+    text = f"LabelFormer {100 * mean['labelformer']:+.2f}, best baseline ({best}) {100 * mean[best]:+.2f}, {ratio}"
     if len(lf) < 2:
         return text + " (one seed: no noise estimate)"
     verdicts = []

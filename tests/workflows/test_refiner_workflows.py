@@ -206,6 +206,10 @@ def test_gain_verdicts_against_the_seed_noise():
     )
     behind = {"auto4d": [0.66, 0.67], "labelformer": [0.62, 0.63]}
     assert gain_verdicts(init, behind).endswith("ratio 0.38x; below auto4d beyond the seed noise")
+    harmed = {"auto4d": [0.59], "labelformer": [0.55]}
+    assert gain_verdicts(init, harmed) == (
+        "LabelFormer -5.00, best baseline (auto4d) -1.00, no ratio (no baseline gains) (one seed: no noise estimate)"
+    )
     one_seed = {"auto4d": [0.62], "labelformer": [0.64]}
     assert gain_verdicts(init, one_seed).endswith("ratio 2.00x (one seed: no noise estimate)")
 
