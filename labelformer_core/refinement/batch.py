@@ -141,6 +141,27 @@ def window_point_copies(
     return torch.cat(copies), torch.cat(centres)
 
 
+def _rank_in_slot(sorted_slot: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """For slots sorted ascending: each point's rank within its slot and its slot's number of points."""
+    first = torch.searchsorted(sorted_slot, sorted_slot, right=False)  # its slot's first position
+    count = torch.searchsorted(sorted_slot, sorted_slot, right=True) - first
+    return torch.arange(len(sorted_slot), device=sorted_slot.device) - first, count
+
+
+def sample_per_frame(
+    slot: torch.Tensor, max_per_frame: int, generator: torch.Generator | None = None
+) -> torch.Tensor:
+    """Indices of at most ``max_per_frame`` points per slot: random with a generator, else the first ones."""
+    key = (
+        torch.rand(len(slot), generator=generator)
+        if generator is not None
+        else torch.arange(len(slot), dtype=torch.float64) / max(1, len(slot))
+    )
+    order = torch.argsort(slot.to(torch.float64) * 2.0 + key.to(torch.float64))  # by slot, then key
+    rank, _ = _rank_in_slot(slot[order])
+    return order[rank < max_per_frame].sort().values
+
+
 def even_per_frame(slot: torch.Tensor, max_per_frame: int) -> torch.Tensor:
     """Indices (ascending) of at most ``max_per_frame`` points per slot, spread evenly over each slot's
     points in their stored order: a slot of n > m points keeps m of them, one every n / m; a slot of
@@ -148,9 +169,6 @@ def even_per_frame(slot: torch.Tensor, max_per_frame: int) -> torch.Tensor:
     if max_per_frame <= 0:
         return torch.arange(len(slot), device=slot.device)
     order = torch.argsort(slot, stable=True)
-    s = slot[order]
-    first = torch.searchsorted(s, s, right=False)  # each point's slot's first position in the sorted order
-    count = torch.searchsorted(s, s, right=True) - first  # its slot's number of points
-    rank = torch.arange(len(s), device=slot.device) - first
+    rank, count = _rank_in_slot(slot[order])
     keep = (rank * max_per_frame) // count < ((rank + 1) * max_per_frame) // count
     return order[keep].sort().values

@@ -28,6 +28,7 @@ from labelformer_core.refinement.batch import (
     TrackBatch,
     centred_windows,
     even_per_frame,
+    sample_per_frame,
     window_point_copies,
 )
 from labelformer_core.refinement.labelformer import Refinement, _mlp, to_object_frame
@@ -61,22 +62,6 @@ def motion_features(boxes: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     steps = (xy[:, 1:] - xy[:, :-1]).norm(dim=-1) * (mask[:, 1:] & mask[:, :-1])  # (B, T-1)
     path = steps.sum(dim=1)
     return torch.stack([spread, begin_end, path, path / n[:, 0]], dim=1)
-
-
-def sample_per_frame(
-    slot: torch.Tensor, max_per_frame: int, generator: torch.Generator | None = None
-) -> torch.Tensor:
-    """Indices of at most ``max_per_frame`` points per slot: random with a generator, else the first ones."""
-    key = (
-        torch.rand(len(slot), generator=generator)
-        if generator is not None
-        else torch.arange(len(slot), dtype=torch.float64) / max(1, len(slot))
-    )
-    order = torch.argsort(slot.to(torch.float64) * 2.0 + key.to(torch.float64))  # by slot, then key
-    s = slot[order]
-    first = torch.searchsorted(s, s, right=False)  # index of each slot's first point in the sorted order
-    rank = torch.arange(len(s)) - first
-    return order[rank < max_per_frame].sort().values
 
 
 class MotionClassifier(nn.Module):
