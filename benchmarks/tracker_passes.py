@@ -8,7 +8,8 @@ the snippets the defaults were chosen on; or the replay of the AV2 sample, to ch
 cumulative: the online tracker alone (supp. B), + its tracks cut where the same tracker run
 backwards disagrees, + fragments stitched, + nested tracks suppressed,
 + ``min_observed_frames``, + ``min_mean_score``, + boxes smoothed along each track (the default
-``TrackerConfig``); last, the default without the backward check. Columns, for the
+``TrackerConfig``); last, the default without the backward check, and without cutting the
+wandered ends of fragments before stitching (``tracker.stitch.max_trim_frames=0``). Columns, for the
 label tracks associated with a ground-truth vehicle (supp. C, as ``labelformer evaluate``): their
 number, mean IoU and RC@0.7; the false-positive tracks; the vehicles with a track (recall of
 objects) and the label tracks per such vehicle (1.0: every object one whole track); identity as
@@ -60,6 +61,9 @@ ROWS = {
     f"+ min_mean_score {DEFAULT.min_mean_score}": UNSMOOTHED,
     "+ smoothed (default)": DEFAULT,
     "the default without the backward check": replace(DEFAULT, backward_check=False),
+    "the default without cutting wandered ends": replace(
+        DEFAULT, stitch=replace(DEFAULT.stitch, max_trim_frames=0)
+    ),
 }
 SCORE_BIN = 0.025
 

@@ -30,7 +30,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from labelformer_core.tracking.track import Track, along, orient_track
+from labelformer_core.tracking.track import Track, along, orient_track, track_piece
 
 DetectionKey = tuple[int, float, float]  # (frame index, x, y)
 
@@ -87,25 +87,10 @@ def split_disputed(
         for n, (s, e) in enumerate(zip(starts, ends)):
             rows = slice(obs[s], obs[e] + 1)
             if n == 0:
-                out.append(_piece(track, rows, track.track_id))
+                out.append(track_piece(track, rows, track.track_id))
                 continue
-            piece, next_id = _piece(track, rows, next_id), next_id + 1
+            piece, next_id = track_piece(track, rows, next_id), next_id + 1
             if min(int(out[-1].observed.sum()), int(piece.observed.sum())) < min_fit_frames:
                 cut_pairs.add((out[-1].track_id, piece.track_id))
             out.append(piece)
     return sorted(out, key=lambda t: t.track_id), frozenset(cut_pairs)
-
-
-def _piece(track: Track, rows: slice, track_id: int) -> Track:
-    if rows == slice(0, len(track)):
-        return track
-    boxes = orient_track(track.city_boxes[rows])
-    return Track(
-        track_id=track_id,
-        frame_index=track.frame_index[rows],
-        timestamps_ns=track.timestamps_ns[rows],
-        city_boxes=boxes,
-        track_scores=track.track_scores[rows],
-        detection_scores=track.detection_scores[rows],
-        observed=track.observed[rows],
-    )

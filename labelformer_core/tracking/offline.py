@@ -14,8 +14,13 @@ the tracklet NMS later ends the older. Offline the whole log is known, so:
    ``gate_m`` (two objects side by side are not one). A parked object hidden for longer (traffic
    passing in front of it) joins across up to ``max_static_gap_frames``: both fragments slower
    than ``static_max_speed_m_per_frame`` (a fit over all of each one's observed frames) and the two
-   ends' mean centres within ``gate_m``. Pairs by miss over gate, then gap, each end used once, none
-   of the ``apart`` pairs; chains merge. In a merged track every frame takes its observed box (of two: the
+   ends' mean centres within ``gate_m``. Where no pair joins as it is, a fragment's end may have
+   slid off its object (for a few frames the detector's box of it drifted onto a neighbour, then
+   the object's own box came back and began the next fragment): up to ``max_trim_frames`` observed
+   frames cut off the earlier fragment's end and / or the later one's start, fewest first, join
+   them; the cut frames are dropped, and such a pair joins as a static object only if both are
+   slow. Pairs by frames cut, miss over gate, then gap, each end used once, none of the ``apart``
+   pairs; chains merge. In a merged track every frame takes its observed box (of two: the
    higher detection score), the frames between fragments are interpolated (``observed = False``),
    the headings are made consistent and point along the travel again.
 2. ``suppress_nested`` drops a track lying inside one observed more often (a large vehicle's end
@@ -34,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from labelformer_core.geometry.iou import bev_iou_pairs
-from labelformer_core.tracking.track import Track, along, interpolate_boxes, orient_track
+from labelformer_core.tracking.track import Track, along, interpolate_boxes, orient_track, track_piece
 
 _BEV = [0, 1, 3, 4, 6]
 MAX_SPEED_M_PER_FRAME = 5.0  # 180 km/h at 10 Hz: fragments farther apart are not one object
@@ -52,16 +57,25 @@ class StitchConfig:
     # fragments join across up to this many frames when their mean centres agree within gate_m
     max_static_gap_frames: int = 50
     static_max_speed_m_per_frame: float = 0.1  # 1 m/s: what "static" means for both fragments
+    # a fragment's end that wandered off its object (for a few frames the detector's box of it slid
+    # toward a neighbour, then the object's own box came back and started the next fragment): where
+    # no pair joins as it is, up to this many observed frames cut off the end of the earlier fragment
+    # and / or the start of the later one, fewest first, to join them; the cut frames are dropped
+    # (boxes off the object). 0: nothing cut
+    max_trim_frames: int = 10
 
     def __post_init__(self) -> None:
         if (
-            min(self.max_gap_frames, self.max_overlap_frames, self.max_static_gap_frames) < 0
+            min(
+                self.max_gap_frames, self.max_overlap_frames, self.max_static_gap_frames, self.max_trim_frames
+            )
+            < 0
             or self.fit_frames < 1
         ):
             raise ValueError(
-                "tracker.stitch: max_gap_frames, max_overlap_frames and max_static_gap_frames must be >= 0, "
-                f"fit_frames >= 1, got {self.max_gap_frames}, {self.max_overlap_frames}, "
-                f"{self.max_static_gap_frames}, {self.fit_frames}"
+                "tracker.stitch: max_gap_frames, max_overlap_frames, max_static_gap_frames and "
+                f"max_trim_frames must be >= 0, fit_frames >= 1, got {self.max_gap_frames}, "
+                f"{self.max_overlap_frames}, {self.max_static_gap_frames}, {self.max_trim_frames}, {self.fit_frames}"
             )
         if self.static_max_speed_m_per_frame < 0:
             raise ValueError(
@@ -78,14 +92,15 @@ def _velocity(frame_index: np.ndarray, xy: np.ndarray) -> np.ndarray:
     frames; one frame: zero."""
     if len(frame_index) == 1:
         return np.zeros(2)
-    t = frame_index.astype(np.float64) - frame_index.mean()
-    return (t[:, None] * (xy - xy.mean(axis=0))).sum(axis=0) / (t**2).sum()
+    t = frame_index - frame_index.sum() / len(frame_index)  # (K,) centred times
+    return (t @ xy) / (t @ t)
 
 
 def _centre_at(frame_index: np.ndarray, xy: np.ndarray, at: int) -> np.ndarray:
     """(2,) the centre at frame ``at`` of a constant-velocity least-squares fit to (K, 2) centres
     observed at (K,) frames; one frame: that centre."""
-    return xy.mean(axis=0) + _velocity(frame_index, xy) * (at - frame_index.mean())
+    n = len(frame_index)
+    return xy.sum(axis=0) / n + _velocity(frame_index, xy) * (at - frame_index.sum() / n)
 
 
 def junction_cost(a: Track, b: Track, cfg: StitchConfig) -> float:
@@ -94,31 +109,62 @@ def junction_cost(a: Track, b: Track, cfg: StitchConfig) -> float:
     first observed frame and of b's first ones extrapolated back to a's last (constant velocity,
     least squares; a static object when that misses less), over the gate (<= 1: stitchable);
     ``inf`` where they cannot be one object."""
-    gap = int(b.frame_index[0]) - int(a.frame_index[-1]) - 1  # < 0: frames both hold
-    longest = max(cfg.max_gap_frames, cfg.max_static_gap_frames)
-    if b.frame_index[-1] <= a.frame_index[-1] or not -cfg.max_overlap_frames <= gap <= longest:
-        return np.inf
     a_obs, b_obs = a.frame_index[a.observed], b.frame_index[b.observed]
-    a_fit = a_obs[a_obs < b_obs[0]][-cfg.fit_frames :]  # a's last observed frames before b's first
-    if not len(a_fit):
+    return _junction(
+        _Ends(int(a.frame_index[0]), int(a.frame_index[-1]), a_obs, _centres(a, a_obs)),
+        _Ends(int(b.frame_index[0]), int(b.frame_index[-1]), b_obs, _centres(b, b_obs)),
+        cfg,
+    )
+
+
+@dataclass(frozen=True)
+class _Ends:
+    """What a junction needs of a fragment: its first and last frame, its (K,) observed frames and
+    their (K, 2) centres."""
+
+    first: int
+    last: int
+    obs: np.ndarray
+    xy: np.ndarray
+
+    def cut(self, head: int, tail: int) -> _Ends:
+        """Without the first ``head`` and last ``tail`` observed frames (at least one left)."""
+        obs, xy = self.obs[head : len(self.obs) - tail], self.xy[head : len(self.obs) - tail]
+        return _Ends(int(obs[0]) if head else self.first, int(obs[-1]) if tail else self.last, obs, xy)
+
+
+def _junction(a: _Ends, b: _Ends, cfg: StitchConfig, cut: bool = False) -> float:
+    """``junction_cost`` of two fragments' ends; ``cut``: ends cut off, so where the fragments
+    were observed together no longer tells two objects apart, and only a slow pair may join as a
+    static object (two cars of a queue, one behind the other, have nearby mean centres)."""
+    gap = b.first - a.last - 1  # < 0: frames both hold
+    longest = max(cfg.max_gap_frames, cfg.max_static_gap_frames)
+    if b.last <= a.last or not -cfg.max_overlap_frames <= gap <= longest:
         return np.inf
-    b_fit = b_obs[b_obs > a_fit[-1]][: cfg.fit_frames]  # b's first observed frames after those
-    both = np.intersect1d(a_obs, b_obs)
-    if len(both) and np.linalg.norm(_centres(a, both) - _centres(b, both), axis=1).mean() > cfg.gate_m:
+    na = int(np.searchsorted(a.obs, b.obs[0]))  # a's observed frames before b's first
+    if na == 0:
+        return np.inf
+    later = a.obs[na:]  # a's other frames: those b may also have observed
+    k = np.minimum(np.searchsorted(b.obs, later), len(b.obs) - 1)
+    both = b.obs[k] == later
+    if both.any() and np.linalg.norm(a.xy[na:][both] - b.xy[k[both]], axis=1).mean() > cfg.gate_m:
         return np.inf  # observed apart at the same time: two objects
-    a_xy, b_xy = _centres(a, a_fit), _centres(b, b_fit)  # (K, 2) each
+    first_fit = max(0, na - cfg.fit_frames)
+    a_fit, a_xy = a.obs[first_fit:na], a.xy[first_fit:na]  # (K,), (K, 2)
+    nb = int(np.searchsorted(b.obs, a_fit[-1], side="right"))  # b's first observed frames after those
+    b_fit, b_xy = b.obs[nb : nb + cfg.fit_frames], b.xy[nb : nb + cfg.fit_frames]
     fa, fb = int(a_fit[-1]), int(b_fit[0])
     forward = np.linalg.norm(_centre_at(a_fit, a_xy, fb) - b_xy[0])  # a carried on to b's first frame
     backward = np.linalg.norm(_centre_at(b_fit, b_xy, fa) - a_xy[-1])  # b carried back to a's last
     static = np.linalg.norm(a_xy.mean(axis=0) - b_xy.mean(axis=0))
-    if gap > cfg.max_gap_frames:  # only a parked object waits this long
+    if gap > cfg.max_gap_frames or cut:
         # its speed from all of each fragment's observed frames: a 5-frame fit of noisy detections
         # is too unsure to tell 1 m/s from standing still
-        slow = max(
-            np.linalg.norm(_velocity(a_obs, _centres(a, a_obs))),
-            np.linalg.norm(_velocity(b_obs, _centres(b, b_obs))),
-        )
-        return static / cfg.gate_m if slow <= cfg.static_max_speed_m_per_frame else np.inf
+        slow = max(np.linalg.norm(_velocity(a.obs, a.xy)), np.linalg.norm(_velocity(b.obs, b.xy)))
+        if gap > cfg.max_gap_frames:  # only a parked object waits this long
+            return static / cfg.gate_m if slow <= cfg.static_max_speed_m_per_frame else np.inf
+        if slow > cfg.static_max_speed_m_per_frame:
+            static = np.inf
     return min(0.5 * (forward + backward), static) / (cfg.gate_m + cfg.gate_per_frame_m * (fb - fa - 1))
 
 
@@ -162,6 +208,37 @@ def merge_fragments(fragments: Sequence[Track], timestamps_ns: np.ndarray) -> Tr
     )
 
 
+def trimmed(track: Track, head: int, tail: int) -> Track | None:
+    """``track`` without its first ``head`` and last ``tail`` observed frames (and the coasted frames
+    they bound); None where fewer than one observed frame would be left."""
+    obs = np.flatnonzero(track.observed)
+    if head + tail >= len(obs):
+        return None
+    return track_piece(track, slice(int(obs[head]), int(obs[len(obs) - 1 - tail]) + 1), track.track_id)
+
+
+def trimmed_junction(a: Track, b: Track, cfg: StitchConfig) -> tuple[float, int, int]:
+    """The fewest observed frames cut off the end of ``a`` and the start of ``b``, at most
+    ``max_trim_frames`` in all and leaving each ``fit_frames``, for which the two join
+    (``junction_cost`` <= 1): (that cost, cut from a, cut from b); (inf, 0, 0) where none does.
+    Of equal cuts, the lowest cost."""
+    a_obs, b_obs = a.frame_index[a.observed], b.frame_index[b.observed]
+    a_ends = _Ends(int(a.frame_index[0]), int(a.frame_index[-1]), a_obs, _centres(a, a_obs))
+    b_ends = _Ends(int(b.frame_index[0]), int(b.frame_index[-1]), b_obs, _centres(b, b_obs))
+    for total in range(1, cfg.max_trim_frames + 1):
+        best = (np.inf, 0, 0)
+        for cut_a in range(total + 1):
+            cut_b = total - cut_a
+            if min(len(a_obs) - cut_a, len(b_obs) - cut_b) < cfg.fit_frames:
+                continue
+            cost = _junction(a_ends.cut(0, cut_a), b_ends.cut(cut_b, 0), cfg, cut=True)
+            if cost < best[0]:
+                best = (cost, cut_a, cut_b)
+        if best[0] <= 1:
+            return best
+    return (np.inf, 0, 0)
+
+
 def stitch_fragments(
     tracks: Sequence[Track],
     timestamps_ns: np.ndarray,
@@ -169,7 +246,9 @@ def stitch_fragments(
     apart: frozenset[tuple[int, int]] = frozenset(),
 ) -> list[Track]:
     """Join fragments of one object (module docstring, 1.); ``apart``: (earlier, later) track ids
-    never joined (the backward pass's disputed links). Returns tracks sorted by id."""
+    never joined (the backward pass's disputed links). Pairs that join as they are go first; then,
+    with ``max_trim_frames``, pairs that join once a wandered end is cut off, fewest frames cut
+    first; the frames cut off are dropped. Returns tracks sorted by id."""
     if cfg.max_gap_frames == 0 and cfg.max_overlap_frames == 0 and cfg.max_static_gap_frames == 0:
         return sorted(tracks, key=lambda t: t.track_id)
     order = sorted(tracks, key=lambda t: (int(t.frame_index[0]), t.track_id))
@@ -187,18 +266,27 @@ def stitch_fragments(
         reach = cfg.gate_m + (cfg.gate_per_frame_m + MAX_SPEED_M_PER_FRAME) * (np.abs(starts - ends[i]) + 1)
         # past max_gap_frames only a parked object joins: its boxes end about where they start
         reach = np.where(starts - ends[i] - 1 > cfg.max_gap_frames, 2 * cfg.gate_m, reach)
-        close = (np.linalg.norm(first_xy - last_xy[i], axis=1) <= reach) | (
-            starts <= ends[i]
-        )  # overlaps: all
+        near = np.linalg.norm(first_xy - last_xy[i], axis=1) <= reach
+        close = near | (starts <= ends[i])  # overlaps: all
         for j in np.flatnonzero((starts >= max(lo, starts[i])) & (starts <= hi) & close):
             if j != i and (a.track_id, order[j].track_id) not in apart:
-                cost = junction_cost(a, order[j], cfg)
-                if cost <= 1:
-                    pairs.append((cost, starts[j] - ends[i], i, int(j)))  # ties: the shorter gap
+                cost, cut_a, cut_b = junction_cost(a, order[j], cfg), 0, 0
+                if cost > 1 and cfg.max_trim_frames and near[j]:
+                    cost, cut_a, cut_b = trimmed_junction(a, order[j], cfg)
+                if cost <= 1:  # ties: the shorter gap
+                    pairs.append((cut_a + cut_b, cost, starts[j] - ends[i], i, int(j), cut_a, cut_b))
     successor, predecessor = {}, {}
-    for *_, i, j in sorted(pairs):
-        if i not in successor and j not in predecessor:
-            successor[i], predecessor[j] = j, i
+    cut_head, cut_tail = np.zeros(len(order), dtype=int), np.zeros(len(order), dtype=int)
+    n_observed = np.array([int(t.observed.sum()) for t in order])
+    for *_, i, j, cut_a, cut_b in sorted(pairs):
+        if i in successor or j in predecessor:
+            continue
+        if (cut_a and cut_head[i] + cut_a + cfg.fit_frames > n_observed[i]) or (
+            cut_b and cut_tail[j] + cut_b + cfg.fit_frames > n_observed[j]
+        ):
+            continue  # the fragment's other end already cut: too little left to fit
+        successor[i], predecessor[j] = j, i
+        cut_tail[i], cut_head[j] = cut_a, cut_b
     out = []
     for i in range(len(order)):
         if i in predecessor:
@@ -206,7 +294,11 @@ def stitch_fragments(
         chain = [i]
         while chain[-1] in successor:
             chain.append(successor[chain[-1]])
-        out.append(order[i] if len(chain) == 1 else merge_fragments([order[k] for k in chain], timestamps_ns))
+        kept = [
+            trimmed(order[k], cut_head[k], cut_tail[k]) if cut_head[k] or cut_tail[k] else order[k]
+            for k in chain
+        ]
+        out.append(kept[0] if len(chain) == 1 else merge_fragments(kept, timestamps_ns))
     return sorted(out, key=lambda t: t.track_id)
 
 

@@ -59,3 +59,20 @@ def interpolate_boxes(boxes: np.ndarray, known: np.ndarray) -> np.ndarray:
     out[:, 6] = wrap_angle(np.interp(frames, known, np.unwrap(boxes[known, 6])))
     out[known] = boxes[known]
     return out
+
+
+def track_piece(track: Track, rows: slice, track_id: int) -> Track:
+    """The rows ``rows`` of ``track`` as a track of its own (headings turned along its travel), id
+    ``track_id``; all rows: the track itself."""
+    if rows == slice(0, len(track)):
+        return track
+    boxes = orient_track(track.city_boxes[rows])
+    return Track(
+        track_id=track_id,
+        frame_index=track.frame_index[rows],
+        timestamps_ns=track.timestamps_ns[rows],
+        city_boxes=boxes,
+        track_scores=track.track_scores[rows],
+        detection_scores=track.detection_scores[rows],
+        observed=track.observed[rows],
+    )

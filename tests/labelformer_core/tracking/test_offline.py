@@ -12,6 +12,7 @@ from labelformer_core.tracking.offline import (
     merge_fragments,
     stitch_fragments,
     suppress_nested,
+    trimmed_junction,
 )
 from labelformer_core.tracking.track import Track
 
@@ -88,6 +89,33 @@ def test_a_parked_car_whose_last_detections_wander_is_still_parked():
     assert np.hypot(*np.polyfit(np.arange(5.0), np.c_[x[-5:], np.zeros(5)], 1)[0]) > 0.1
     (merged,) = stitch_fragments([a, b], STAMPS, StitchConfig())
     assert merged.frame_index.tolist() == list(range(40))
+
+
+def test_a_fragment_whose_end_snapped_onto_a_neighbour_is_cut_there_and_stitched():
+    # a car at +1 m per frame; from frame 16 its track took the boxes of the car in the next lane
+    # (3.5 m to the side) while the car's own detection came back at frame 17 as a new fragment
+    y = np.where(np.arange(20) < 16, 0.0, 3.5)
+    a = track(0, range(0, 20), np.arange(20.0))
+    a.city_boxes[:, 1] = y
+    b = track(1, range(17, 31), np.arange(17, 31.0))
+    assert junction_cost(a, b, StitchConfig()) == np.inf  # observed 3.5 m apart in frames 17-19
+    assert len(stitch_fragments([a, b], STAMPS, StitchConfig(max_trim_frames=0))) == 2
+    cfg = StitchConfig(max_trim_frames=5)
+    cost, cut_a, cut_b = trimmed_junction(a, b, cfg)
+    assert (cut_a, cut_b) == (4, 0) and cost <= 1  # the 4 frames on the neighbour, no fewer
+    (merged,) = stitch_fragments([a, b], STAMPS, cfg)
+    assert merged.frame_index.tolist() == list(range(31))
+    np.testing.assert_allclose(merged.city_boxes[:, :2], np.c_[np.arange(31.0), np.zeros(31)])
+    assert merged.observed.tolist() == [True] * 16 + [False] + [True] * 14  # frame 16 interpolated
+    assert len(stitch_fragments([a, b], STAMPS, StitchConfig(max_trim_frames=3))) == 2
+
+
+def test_cutting_ends_does_not_join_two_cars_in_a_queue():
+    a = track(0, range(0, 20), np.arange(20.0))
+    b = track(1, range(15, 31), np.arange(15, 31.0) - 6.0)  # the car 6 m behind, from frame 15
+    cfg = StitchConfig(max_trim_frames=10)
+    assert trimmed_junction(a, b, cfg)[0] == np.inf
+    assert len(stitch_fragments([a, b], STAMPS, cfg)) == 2
 
 
 def test_pairs_kept_apart_are_not_stitched():
@@ -202,6 +230,7 @@ def test_track_objects_stitches_a_missed_stretch():
         dict(gate_per_frame_m=-0.1),
         dict(max_static_gap_frames=-1),
         dict(static_max_speed_m_per_frame=-0.1),
+        dict(max_trim_frames=-1),
     ],
 )
 def test_bad_stitch_settings_are_refused(bad):
