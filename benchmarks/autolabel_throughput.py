@@ -2,7 +2,7 @@
 stages in one process (no Ray), on the same input and checkpoints.
 
     python benchmarks/autolabel_throughput.py [--snippets 20] [--duration-s 15] [--data out/bench/snippets]
-        [--detect-actors 1] [--refine-actors 1] [--threads 1]
+        [--detect-actors 1] [--refine-actors 1] [--threads 1] [--max-trim-frames N]
 
 Prints seconds per snippet per stage (from the manifests), the wall time of each run and the ratio
 Ray / in-process. Both runs give each stage ``--threads`` torch threads; the Ray run overlaps the
@@ -22,6 +22,7 @@ import numpy as np
 
 from labelformer_core.io import list_logs
 from labelformer_core.io.labelled_dataset import ManifestRow
+from labelformer_core.tracking.tracker import TrackerConfig
 from workflows.autolabel import AutolabelConfig, autolabel_in_process, run_autolabel
 from workflows.ray_env import RayConfig, StageResources, init_ray
 from workflows.simulate import SimulateConfig, run_simulate
@@ -49,6 +50,12 @@ def main() -> None:
     ap.add_argument("--refine-actors", type=int, default=1)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--ray-only", action="store_true", help="skip the in-process reference run")
+    ap.add_argument(
+        "--max-trim-frames",
+        type=int,
+        default=None,
+        help="tracker.stitch.max_trim_frames (default: the tracker's)",
+    )
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     ray_cfg = RayConfig()
@@ -62,8 +69,14 @@ def main() -> None:
                 ray=ray_cfg,
             )
         )
+    tracker = TrackerConfig()
+    if args.max_trim_frames is not None:
+        tracker = dataclasses.replace(
+            tracker, stitch=dataclasses.replace(tracker.stitch, max_trim_frames=args.max_trim_frames)
+        )
     base = AutolabelConfig(
         input=args.data,
+        tracker=tracker,
         detect=StageResources(num_actors=args.detect_actors, threads_per_actor=args.threads),
         refine=StageResources(num_actors=args.refine_actors, threads_per_actor=args.threads),
         ray=ray_cfg,
