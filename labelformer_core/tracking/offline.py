@@ -109,12 +109,7 @@ def junction_cost(a: Track, b: Track, cfg: StitchConfig) -> float:
     first observed frame and of b's first ones extrapolated back to a's last (constant velocity,
     least squares; a static object when that misses less), over the gate (<= 1: stitchable);
     ``inf`` where they cannot be one object."""
-    a_obs, b_obs = a.frame_index[a.observed], b.frame_index[b.observed]
-    return _junction(
-        _Ends(int(a.frame_index[0]), int(a.frame_index[-1]), a_obs, _centres(a, a_obs)),
-        _Ends(int(b.frame_index[0]), int(b.frame_index[-1]), b_obs, _centres(b, b_obs)),
-        cfg,
-    )
+    return _junction(_Ends.of(a), _Ends.of(b), cfg)
 
 
 @dataclass(frozen=True)
@@ -126,6 +121,11 @@ class _Ends:
     last: int
     obs: np.ndarray
     xy: np.ndarray
+
+    @staticmethod
+    def of(track: Track) -> _Ends:
+        obs = track.frame_index[track.observed]
+        return _Ends(int(track.frame_index[0]), int(track.frame_index[-1]), obs, _centres(track, obs))
 
     def cut(self, head: int, tail: int) -> _Ends:
         """Without the first ``head`` and last ``tail`` observed frames (at least one left)."""
@@ -222,14 +222,12 @@ def trimmed_junction(a: Track, b: Track, cfg: StitchConfig) -> tuple[float, int,
     ``max_trim_frames`` in all and leaving each ``fit_frames``, for which the two join
     (``junction_cost`` <= 1): (that cost, cut from a, cut from b); (inf, 0, 0) where none does.
     Of equal cuts, the lowest cost."""
-    a_obs, b_obs = a.frame_index[a.observed], b.frame_index[b.observed]
-    a_ends = _Ends(int(a.frame_index[0]), int(a.frame_index[-1]), a_obs, _centres(a, a_obs))
-    b_ends = _Ends(int(b.frame_index[0]), int(b.frame_index[-1]), b_obs, _centres(b, b_obs))
+    a_ends, b_ends = _Ends.of(a), _Ends.of(b)
     for total in range(1, cfg.max_trim_frames + 1):
         best = (np.inf, 0, 0)
         for cut_a in range(total + 1):
             cut_b = total - cut_a
-            if min(len(a_obs) - cut_a, len(b_obs) - cut_b) < cfg.fit_frames:
+            if min(len(a_ends.obs) - cut_a, len(b_ends.obs) - cut_b) < cfg.fit_frames:
                 continue
             cost = _junction(a_ends.cut(0, cut_a), b_ends.cut(cut_b, 0), cfg, cut=True)
             if cost < best[0]:
