@@ -16,6 +16,10 @@ labellers:
 refiner_model: cpu  # paper: the exact model (with use_gpu: true)
 refiner_train: {lr: 0.0005}
 downstream_train: {max_steps: 30000, epochs: 1000}
+# the learning curve: labelled-only detectors on these shorter schedules (is 30000 converged?); the
+# ground-truth ceiling row is on by default (truth_row); add data.replay_from=<labelled AV2 logs> to
+# evaluate every downstream detector on the simulator's replay of them too
+curve_steps: [7500, 15000]
 seeds: [0, 1, 2]
 resources: {num_workers: 4, use_gpu: false, cpus_per_worker: 4, threads: 4}  # Ray Train workers per training step
 ray: {num_cpus: 2, object_store_mb: 512}

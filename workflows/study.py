@@ -23,7 +23,6 @@ short resumes at its first unfinished step and changing one labeller redoes only
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import shutil
 import time
@@ -32,15 +31,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar, Literal
 
-import numpy as np
-
 from labelformer_core.config import to_dict
 from labelformer_core.detection.infer import DetectorChoice, load_detector
 from labelformer_core.detection.train import DetectorTrainConfig
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate, evaluate_detector
-from labelformer_core.evaluation.tables import table_header
 from labelformer_core.io.av2 import AV2Log, list_logs
-from labelformer_core.io.fs import write_text_atomic
 from labelformer_core.provenance import file_digest, listing_digest
 from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.refinement.train import RefinerTrainConfig
@@ -49,14 +44,12 @@ from workflows.ray_env import RayConfig, absolute_url
 from workflows.ray_train import TrainerResources
 from workflows.refine import RefineConfig, run_refine
 from workflows.simulate import SimulateConfig, run_simulate
+from workflows.study_report import LABELLED_ONLY, TRUTH, write_report
 from workflows.study_results import store_report, stored_report, stored_seconds
 from workflows.train_detector import AutoLabelled, DetectorSetup, TrainDetectorConfig, run_train_detector
 from workflows.train_refiner import TrainRefinerConfig, run_train_refiner
 
 logger = logging.getLogger(__name__)
-
-AP_KEYS = ("ap@0.5", "ap@0.7", "ap@0.8", "mean_ap")
-LABELLED_ONLY = "labelled only"
 
 
 @dataclass(frozen=True)
@@ -71,6 +64,10 @@ class StudyData:
     preset: Literal["urban", "highway"] = "urban"  # simulated sets only
     duration_s: float = 15.0  # simulated sets only
     seed: int = 0  # simulated sets: train seed.., validation seed + 10000.., unlabelled seed + 20000..
+    # a folder of labelled AV2 logs (e.g. ../shared/data/av2_sample): the simulator's replay of them
+    # (their layouts, trajectories and maps; the project's LiDAR) evaluates every downstream
+    # detector a second time, on real scene layouts; "" for none
+    replay_from: str = ""
 
     def __post_init__(self) -> None:
         for name in ("labelled_train", "labelled_val", "unlabelled"):
@@ -123,6 +120,12 @@ class StudyConfig:
         default_factory=lambda: EvalConfig(roi_x_m=(-60.0, 80.0), roi_y_m=(-40.0, 40.0))
     )  # the detector's region: the study compares detectors, not their range
     eval_frame_stride: int = 1  # the downstream detectors' AP on every n-th validation sweep
+    # the ceiling: a detector on the labelled set + the unlabelled set with its own ground truth
+    # (what perfect auto-labels would give), when the unlabelled set has annotations
+    truth_row: bool = True
+    # the learning curve: labelled-only detectors (the first seed) trained for these shorter
+    # schedules beside downstream_train.max_steps, to show whether that schedule has converged
+    curve_steps: tuple[int, ...] = ()
     resources: TrainerResources = field(default_factory=TrainerResources)
     ray: RayConfig = field(default_factory=RayConfig)
 
@@ -131,6 +134,14 @@ class StudyConfig:
             raise ValueError("study needs at least one seed")
         if self.eval_frame_stride < 1:
             raise ValueError(f"eval_frame_stride must be >= 1, got {self.eval_frame_stride}")
+        end = self.downstream_train.max_steps
+        if list(self.curve_steps) != sorted(set(self.curve_steps)) or any(
+            not 0 < n < end for n in self.curve_steps
+        ):
+            raise ValueError(
+                f"curve_steps must increase, each in 1..{end - 1} (downstream_train.max_steps "
+                f"ends the curve), got {list(self.curve_steps)}"
+            )
         methods = [lab.method for lab in self.labellers]
         if len(set(methods)) != len(methods):
             raise ValueError(f"each labeller once: got {methods}")
@@ -203,10 +214,29 @@ class Study:
         made = self._once(f"simulate-{name}", settings, make)
         return Artifact(made["path"], settings, has_truth=True)
 
+    def replay(self, source: str) -> Artifact:
+        """The simulator's replay of the labelled AV2 logs of ``source`` (``labelformer simulate
+        replay_from=<source>``): an evaluation set on real scene layouts."""
+        logs = folder_set(source, "replay-from", labelled=True)
+        path = self.out / "data" / "replay"
+        settings = {"replay_from": logs.settings, "duration_s": self.cfg.data.duration_s}
+
+        def make() -> dict:
+            shutil.rmtree(path, ignore_errors=True)
+            cfg = SimulateConfig(
+                output=str(path), replay_from=logs.path, duration_s=self.cfg.data.duration_s, ray=self.cfg.ray
+            )
+            run_simulate(cfg)
+            return {"path": str(path)}
+
+        made = self._once("simulate-replay", settings, make)
+        return Artifact(made["path"], settings, has_truth=True)
+
     def train_detector(
-        self, name: str, settings: dict, *, train: DetectorTrainConfig, auto: tuple = ()
+        self, name: str, settings: dict, *, train: DetectorTrainConfig, auto: tuple = (), extra: tuple = ()
     ) -> Artifact:
-        """A detector on the labelled train set (+ ``auto``: AutoLabelled sets), exported to models/."""
+        """A detector on the labelled train set (+ ``auto``: AutoLabelled sets; + ``extra``: more
+        folders of labelled logs), exported to models/."""
         path = self.out / "models" / f"{name}.pt"
         settings = {**settings, "detector": self.cfg.detector.preset, "train": to_dict(train)}
 
@@ -216,7 +246,7 @@ class Study:
             )  # never resume another run's checkpoint
             run_train_detector(
                 TrainDetectorConfig(
-                    train_data=(settings["train_set"]["path"],),
+                    train_data=(settings["train_set"]["path"], *extra),
                     auto_labelled=auto,
                     detector=DetectorSetup(self.cfg.detector.preset),
                     output=str(path),
@@ -317,32 +347,43 @@ class Study:
         base: dict,
         labels: Artifact | None,
         unlabelled: Artifact,
-        val: Artifact,
-    ) -> dict:
-        """One downstream detector (labelled + ``labels``; labelled only when None) and its validation AP."""
-        name = f"downstream-{variant.replace(' ', '-')}-seed{seed}"
+        evals: dict[str, Artifact],
+        train: DetectorTrainConfig | None = None,
+    ) -> dict[str, dict]:
+        """One downstream detector and its AP on each of ``evals`` ({name: labelled set}). Trained on
+        the labelled set + ``labels`` (auto-labels of the unlabelled set); on the labelled set alone
+        when None; variant ``TRUTH``: + the unlabelled set with its own annotations. ``train``:
+        another schedule than ``downstream_train`` (the learning curve)."""
+        train = dataclasses.replace(train or self.cfg.downstream_train, seed=seed)
+        steps = "" if train.max_steps == self.cfg.downstream_train.max_steps else f"-steps{train.max_steps}"
+        name = f"downstream-{variant.replace(' ', '-')}{steps}-seed{seed}"
         auto = () if labels is None else (AutoLabelled(logs=unlabelled.path, labels=labels.path),)
-        settings = {**base, "labels": None if labels is None else labels.settings, "seed": seed}
-        train = dataclasses.replace(self.cfg.downstream_train, seed=seed)
-        model = self.train_detector(name, settings, train=train, auto=auto)
-        stride = self.cfg.eval_frame_stride
-        ap_settings = {
-            "model": model.digest,
-            "val": val.settings,
-            "eval": to_dict(self.cfg.eval),
-            "frame_stride": stride,
-        }
-        return self._once(
-            f"evaluate-{name}",
-            ap_settings,
-            lambda: evaluate_detector(load_detector(model.path), val.path, self.cfg.eval, stride),
+        extra = (unlabelled.path,) if variant == TRUTH else ()
+        labels_settings = (
+            unlabelled.settings if variant == TRUTH else None if labels is None else labels.settings
         )
-
-
-def _describe(spec: int | str, d: StudyData, what: str) -> str:
-    if isinstance(spec, str):
-        return f"the {what} AV2 logs of `{spec}`"
-    return f"{spec} {what} simulated {d.preset} snippets of {d.duration_s:g} s"
+        settings = {**base, "labels": labels_settings, "seed": seed}
+        if variant == TRUTH:
+            settings["truth_of"] = "unlabelled"
+        model = self.train_detector(name, settings, train=train, auto=auto, extra=extra)
+        stride = self.cfg.eval_frame_stride
+        results = {}
+        for set_name, data in evals.items():
+            ap_settings = {
+                "model": model.digest,
+                "val": data.settings,
+                "eval": to_dict(self.cfg.eval),
+                "frame_stride": stride,
+            }
+            step = f"evaluate-{name}" + ("" if set_name == "val" else f"-{set_name}")
+            results[set_name] = self._once(
+                step,
+                ap_settings,
+                lambda data=data: evaluate_detector(
+                    load_detector(model.path), data.path, self.cfg.eval, stride
+                ),
+            )
+        return results
 
 
 def folder_set(url: str, name: str, labelled: bool) -> Artifact:
@@ -369,6 +410,7 @@ def run_study(cfg: StudyConfig) -> Path:
     train_set = study.data_set("labelled-train", d.labelled_train, seed=d.seed, labelled=True)
     val = study.data_set("labelled-val", d.labelled_val, seed=d.seed + 10_000, labelled=True)
     unlabelled = study.data_set("unlabelled", d.unlabelled, seed=d.seed + 20_000, labelled=False)
+    evals = {"val": val} | ({"replay": study.replay(d.replay_from)} if d.replay_from else {})
     base = {"train_set": {"path": train_set.path, **train_set.settings}}
     if cfg.detector.checkpoint:  # absolute: Ray workers run in another directory
         path = absolute_url(cfg.detector.checkpoint)
@@ -383,108 +425,19 @@ def run_study(cfg: StudyConfig) -> Path:
         labels[lab.method] = study.label(
             lab, tracks=unlabelled_tracks, refiner=refiner, unlabelled=unlabelled
         )
-    results: dict[str, list[dict]] = {LABELLED_ONLY: []}
+    if cfg.truth_row and not unlabelled.has_truth:
+        logger.info("study: the unlabelled set has no annotations, so no ground-truth (ceiling) row")
+    ceiling = {TRUTH: None} if cfg.truth_row and unlabelled.has_truth else {}
+    sets = dict(base=base, unlabelled=unlabelled, evals=evals)
+    results: dict[str, dict[str, list[dict]]] = {name: {} for name in evals}
     for seed in cfg.seeds:
-        sets = dict(base=base, unlabelled=unlabelled, val=val)
-        results[LABELLED_ONLY].append(study.downstream(LABELLED_ONLY, seed, labels=None, **sets))
-        for method, lab in labels.items():
-            results.setdefault(method, []).append(study.downstream(method, seed, labels=lab, **sets))
-    return write_report(cfg, results, {m: lab.quality for m, lab in labels.items()}, study.seconds)
-
-
-def _mean_std(values: list[float]) -> tuple[float, float]:
-    v = np.asarray(values, dtype=np.float64)
-    return float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0
-
-
-def _cell(values: list[float]) -> str:
-    m, s = _mean_std(values)
-    return f"{100 * m:.2f} +- {100 * s:.2f}"
-
-
-def paired_differences(results: dict[str, list[dict]], a: str, b: str, key: str = "ap@0.7") -> list[float]:
-    """Per seed, ``a``'s ``key`` minus ``b``'s (both rows hold one result per seed, in seed order)."""
-    if len(results[a]) != len(results[b]):
-        raise ValueError(f"{a} has {len(results[a])} seeds, {b} {len(results[b])}")
-    return [ra[key] - rb[key] for ra, rb in zip(results[a], results[b])]
-
-
-NAMES = {"none": "init (no refinement)", "auto4d": "Auto4D", "3dal": "3DAL", "labelformer": "LabelFormer"}
-
-
-def write_report(
-    cfg: StudyConfig,
-    results: dict[str, list[dict]],
-    quality: dict[str, dict],
-    seconds: dict[str, float | None],
-) -> Path:
-    """``cfg.report`` (markdown) and the JSON beside it (``seconds``: each step's wall time)."""
-    d = cfg.data
-    lines = [
-        "# Downstream study: a detector trained on labelled + auto-labelled data (paper Table 4)",
-        "",
-        f"Reproduce: `labelformer study` with this config (the JSON beside this file holds it whole). "
-        f"{_describe(d.labelled_train, d, 'labelled')} for training (and for every refiner), "
-        f"{_describe(d.unlabelled, d, 'unlabelled')} auto-labelled by each labeller, "
-        f"{_describe(d.labelled_val, d, 'held-back labelled')} for evaluation. The `{cfg.detector.preset}` detector, "
-        f"{cfg.downstream_train.max_steps} steps, seeds {list(cfg.seeds)}: mean +- std (sample) over "
-        f"seeds. AP at BEV IoU, percent, in the detector's region {list(cfg.eval.roi_x_m)} x "
-        f"{list(cfg.eval.roi_y_m)} m"
-        + ("." if cfg.eval_frame_stride == 1 else f", on one validation sweep in {cfg.eval_frame_stride}."),
-        "",
-        *table_header(
-            ["training labels", "AP@0.5", "AP@0.7", "AP@0.8", "mean AP", "AP@0.7 - labelled only, per seed"]
-        ),
-    ]
-    for variant, runs in results.items():
-        cells = [_cell([r[k] for r in runs]) for k in AP_KEYS]
-        name = LABELLED_ONLY if variant == LABELLED_ONLY else f"labelled + {NAMES.get(variant, variant)}"
-        delta = "" if variant == LABELLED_ONLY else _cell(paired_differences(results, variant, LABELLED_ONLY))
-        lines.append(f"| {name} | " + " | ".join(cells) + f" | {delta} |")
-    if "labelformer" in results:
-        others = [v for v in results if v not in ("labelformer", LABELLED_ONLY)]
-        lines += [
-            "",
-            "Paired by seed (the same seed trains every row, so the difference of each seed's pair cancels "
-            "what the seeds share): LabelFormer's AP@0.7 minus each other row's, mean +- std over seeds; "
-            "a difference is beyond the seed noise when its mean exceeds twice its std.",
-            "",
-            *table_header(["LabelFormer minus", "AP@0.7", "mean AP", "beyond the noise (AP@0.7)"]),
-        ]
-        for other in [LABELLED_ONLY, *others]:
-            d07 = paired_differences(results, "labelformer", other)
-            dmean = paired_differences(results, "labelformer", other, "mean_ap")
-            m, s = _mean_std(d07)
-            name = other if other == LABELLED_ONLY else f"labelled + {NAMES.get(other, other)}"
-            lines.append(f"| {name} | {_cell(d07)} | {_cell(dmean)} | {'yes' if abs(m) > 2 * s else 'no'} |")
-    scored = {method: q for method, q in quality.items() if q is not None}
-    if scored:
-        lines += [
-            "",
-            "## The auto-labels themselves, against the truth of the unlabelled set",
-            "",
-            *table_header(["labeller", "tracks", "mean IoU", "RC@0.5", "RC@0.7", "RC@0.8", "label AP@0.7"]),
-        ]
-    else:
-        lines += ["", "The unlabelled set holds no ground truth: the labels' own quality is not measured."]
-    for method, q in scored.items():
-        o = q["overall"]
-        lines.append(
-            f"| {NAMES.get(method, method)} | {o['n_tracks']} | {100 * o['mean_iou']:.2f} | {100 * o['rc@0.5']:.2f} | "
-            f"{100 * o['rc@0.7']:.2f} | {100 * o['rc@0.8']:.2f} | {100 * q['detection_ap']['ap@0.7']:.2f} |"
-        )
-    known = [s for s in seconds.values() if s is not None]
-    lines += [
-        "",
-        f"## Wall time per step: {sum(known) / 60:.1f} min in all",
-        "",
-        *table_header(["step", "min"]),
-    ]
-    lines += [f"| {name} | {'' if s is None else f'{s / 60:.1f}'} |" for name, s in seconds.items()]
-    path = Path(cfg.report)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(str(path), "\n".join(lines) + "\n")
-    payload = {"config": to_dict(cfg), "results": results, "label_quality": quality, "seconds": seconds}
-    write_text_atomic(str(path.with_suffix(".json")), json.dumps(payload, indent=1))
-    logger.info("study: wrote %s", path)
-    return path
+        for variant, lab in {LABELLED_ONLY: None, **labels, **ceiling}.items():
+            for name, ap in study.downstream(variant, seed, labels=lab, **sets).items():
+                results[name].setdefault(variant, []).append(ap)
+    curve = {}
+    for steps in cfg.curve_steps:
+        train = dataclasses.replace(cfg.downstream_train, max_steps=steps)
+        curve[steps] = study.downstream(LABELLED_ONLY, cfg.seeds[0], labels=None, train=train, **sets)
+    curve[cfg.downstream_train.max_steps] = {name: r[LABELLED_ONLY][0] for name, r in results.items()}
+    quality = {m: lab.quality for m, lab in labels.items()}
+    return write_report(cfg, results, quality, study.seconds, curve=curve if cfg.curve_steps else {})

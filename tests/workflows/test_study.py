@@ -38,19 +38,32 @@ def _mtimes(tmp_path) -> dict[str, int]:
 
 
 def test_tiny_study_end_to_end_and_rerun(local_ray, tmp_path):
-    cfg = _tiny(tmp_path)
+    data = dataclasses.replace(_tiny(tmp_path).data, replay_from=_folder(tmp_path, "real", range(37, 38)))
+    cfg = _tiny(tmp_path, data=data, curve_steps=(1,))
     report = run_study(cfg)
     text = report.read_text()
-    for row in ("labelled only", "labelled + init (no refinement)", "labelled + LabelFormer"):
-        assert f"| {row} |" in text
+    rows = ("labelled only", "labelled + init (no refinement)", "labelled + ground truth (the ceiling)")
+    for row in rows:
+        assert text.count(f"| {row} |") == 4  # AP and LabelFormer-minus tables, validation and replay
+    assert text.count("| labelled + LabelFormer |") == 2
+    assert "## AP on the replay of real AV2 logs" in text and "| 1 | " in text and "| 2 | " in text
     data = json.loads(report.with_suffix(".json").read_text())
-    assert set(data["results"]) == {"labelled only", "none", "labelformer"}
-    for runs in data["results"].values():
+    assert set(data["results"]) == {"val", "replay"}
+    variants = {"labelled only", "none", "labelformer", "truth"}
+    assert set(data["results"]["val"]) == set(data["results"]["replay"]) == variants
+    for runs in data["results"]["val"].values():
         assert len(runs) == 1 and all(0.0 <= r["ap@0.5"] <= 1.0 and r["n_frames"] == 10 for r in runs)
+    assert all(r["n_frames"] == 10 for runs in data["results"]["replay"].values() for r in runs)
+    assert (
+        set(data["curve"]) == {"1", "2"}
+        and data["curve"]["2"]["val"] == data["results"]["val"]["labelled only"][0]
+    )
     assert data["config"]["seeds"] == [0] and set(data["label_quality"]) == {"none", "labelformer"}
     assert data["label_quality"]["labelformer"]["overall"]["n_tracks"] > 0  # the labels were scored
     mtimes = _mtimes(tmp_path)
-    assert len(mtimes) == 3 + 2 + 1 + 2 * 2 + 3 * 2  # simulate, first stages, refiner, labels, downstream
+    # simulate (3 sets + the replay), first stages, refiner, labels and their quality, then 4 downstream
+    # detectors and the learning curve's shorter one, each trained and evaluated on 2 sets
+    assert len(mtimes) == 4 + 2 + 1 + 2 * 2 + (4 + 1) * 3
     assert set(data["seconds"]) == {p.removesuffix(".json") for p in mtimes}  # every step timed
     assert all(s > 0 for s in data["seconds"].values()) and "## Wall time per step" in text
 
@@ -59,11 +72,11 @@ def test_tiny_study_end_to_end_and_rerun(local_ray, tmp_path):
 
     # another evaluation region: only the evaluations are redone, no training, no labelling
     wider = dataclasses.replace(cfg.eval, roi_x_m=(-50.0, 70.0))
-    run_study(_tiny(tmp_path, eval=wider))
+    run_study(dataclasses.replace(cfg, eval=wider))
     changed = {name for name, t in _mtimes(tmp_path).items() if t != mtimes[name]}
-    assert changed == {"quality-none.json", "quality-labelformer.json"} | {
-        f"evaluate-downstream-{v}-seed0.json" for v in ("labelled-only", "none", "labelformer")
-    }
+    detectors = ("labelled-only", "none", "labelformer", "truth", "labelled-only-steps1")
+    evaluations = {f"evaluate-downstream-{v}-seed0{s}.json" for v in detectors for s in ("", "-replay")}
+    assert changed == {"quality-none.json", "quality-labelformer.json"} | evaluations
 
 
 def test_bad_study_configs_are_clear_errors():
@@ -75,6 +88,10 @@ def test_bad_study_configs_are_clear_errors():
         StudyConfig(labellers=(Labeller("labelformer", 0),))
     with pytest.raises(ValueError, match="method"):
         StudyConfig(labellers=(Labeller("pointrcnn", 5),))
+    with pytest.raises(ValueError, match=r"curve_steps must increase, each in 1..999"):
+        StudyConfig(curve_steps=(500, 1000))
+    with pytest.raises(ValueError, match="curve_steps must increase"):
+        StudyConfig(curve_steps=(600, 300))
 
 
 def _folder(tmp_path, name: str, seeds: range, labelled: bool = True) -> str:
@@ -101,6 +118,7 @@ def test_study_on_folders_of_av2_logs_simulates_nothing(local_ray, tmp_path):
     assert f"the unlabelled AV2 logs of `{data.unlabelled}`" in text and "| labelled + init" in text
     result = json.loads(report.with_suffix(".json").read_text())
     assert result["label_quality"] == {"none": None} and "holds no ground truth" in text
+    assert set(result["results"]) == {"val"} and "truth" not in result["results"]["val"]  # no ceiling
 
 
 def test_a_labelled_set_without_annotations_is_refused_naming_it(local_ray, tmp_path):
