@@ -155,7 +155,7 @@ def write_report(
             "",
             *table_header(["labeller", "tracks", "mean IoU", "RC@0.5", "RC@0.7", "RC@0.8", "label AP@0.7"]),
         ]
-    else:
+    elif quality:  # labellers ran, but nothing to score their labels against
         lines += ["", "The unlabelled set holds no ground truth: the labels' own quality is not measured."]
     for method, q in scored.items():
         o = q["overall"]
