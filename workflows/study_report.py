@@ -46,7 +46,7 @@ def _mean_std(values: list[float]) -> tuple[float, float]:
 
 def _cell(values: list[float]) -> str:
     m, s = _mean_std(values)
-    return f"{100 * m:.2f} +- {100 * s:.2f}"
+    return f"{100 * m:.2f}" if len(values) == 1 else f"{100 * m:.2f} +- {100 * s:.2f}"  # one seed: no spread
 
 
 def paired_differences(results: dict[str, list[dict]], a: str, b: str, key: str = "ap@0.7") -> list[float]:
@@ -126,8 +126,9 @@ def write_report(
         f"{_describe(d.labelled_train, d, 'labelled')} for training (and for every refiner), "
         f"{_describe(d.unlabelled, d, 'unlabelled')} auto-labelled by each labeller, "
         f"{_describe(d.labelled_val, d, 'held-back labelled')} for evaluation. The `{cfg.detector.preset}` detector, "
-        f"{cfg.downstream_train.max_steps} steps, seeds {list(cfg.seeds)}: mean +- std (sample) over "
-        f"seeds. AP at BEV IoU, percent, in the detector's region {list(cfg.eval.roi_x_m)} x "
+        f"{cfg.downstream_train.max_steps} steps, seeds {list(cfg.seeds)}"
+        + (": mean +- std (sample) over seeds. " if len(cfg.seeds) > 1 else " (one seed: no spread). ")
+        + f"AP at BEV IoU, percent, in the detector's region {list(cfg.eval.roi_x_m)} x "
         f"{list(cfg.eval.roi_y_m)} m"
         + ("." if cfg.eval_frame_stride == 1 else f", on one evaluation sweep in {cfg.eval_frame_stride}."),
     ]

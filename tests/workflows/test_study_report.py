@@ -67,3 +67,15 @@ def test_beyond_noise_needs_two_seeds_and_a_mean_over_twice_the_spread():
     assert beyond_noise([0.03, 0.03]) and beyond_noise([0.02, 0.04, 0.02])
     assert not beyond_noise([0.05])  # one seed: no spread to compare with
     assert not beyond_noise([0.01, 0.05, -0.01]) and not beyond_noise([0.0, 0.0])
+
+
+def test_one_seed_reports_means_without_a_spread(tmp_path):
+    cfg = StudyConfig(output=str(tmp_path / "study"), report=str(tmp_path / "downstream.md"), seeds=(0,))
+    one = {LABELLED_ONLY: [_ap(0.30)], "labelformer": [_ap(0.33)]}
+    text = write_report(cfg, {"val": one}, {}, {}).read_text()
+    assert (
+        "seeds [0] (one seed: no spread)" in text
+        and "| labelled only | 60.00 | 30.00 | 20.00 | 50.00 |" in text
+    )
+    assert "| labelled only | 3.00 | 0.00 | 0.00 | no / no |" in text  # one seed is never beyond the noise
+    assert "ground truth" not in text  # no labeller ran: nothing said about the labels' truth
