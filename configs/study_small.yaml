@@ -1,7 +1,12 @@
-# labelformer study --config configs/study_small.yaml: the downstream study sized for this 2-core
-# machine (156.6 min measured, 2026-12-14; the report lists each step's wall time). 8 labelled 15 s urban snippets
-# train the first-stage detector and every refiner, 24 unlabelled snippets (3x) are auto-labelled by
-# each labeller, 4 held-back labelled snippets evaluate the downstream detectors, 3 seeds each.
+# labelformer study --config configs/study_small.yaml: the downstream study sized for a 2-core machine
+# (or: ray job submit --working-dir . -- python -m jobs.study --config configs/study_small.yaml).
+# 8 labelled 15 s urban snippets train the first-stage detector and every refiner, 24 unlabelled
+# snippets (3x) are auto-labelled by each labeller, 4 held-back labelled snippets evaluate the
+# downstream detectors, 3 seeds each, beside the ceiling (the unlabelled set's own ground truth).
+# It took 156.6 min on 2026-12-14, when a detector's only augmentation was the y-mirror (reports/
+# downstream.md). With today's default recipe (augment.py) a detector step costs about 1 s and 300
+# steps are far from converged: the labelled-only detector reaches AP@0.7 1.8 / 8.9 / 16.0 at 300 /
+# 600 / 1200 steps (reports/downstream_curve.md, the command in docs/results.md).
 output: out/study_small
 report: reports/downstream.md
 data: {preset: urban, duration_s: 15.0, labelled_train: 8, labelled_val: 4, unlabelled: 24, seed: 0}
