@@ -6,7 +6,9 @@
 # It took 156.6 min on 2026-12-14, when a detector's only augmentation was the y-mirror (reports/
 # downstream.md). With today's default recipe (augment.py) a detector step costs about 1 s and 300
 # steps are far from converged: the labelled-only detector reaches AP@0.7 1.8 / 8.9 / 16.0 at 300 /
-# 600 / 1200 steps (reports/downstream_curve.md, the command in docs/results.md).
+# 600 / 1200 steps (reports/downstream_curve.md); with the y-mirror alone 10.4 / 24.7 / 32.7 on the
+# procedural set but a third of the full recipe's AP on the replay of real logs
+# (reports/downstream_curve_mirror.md); the commands are in docs/results.md.
 output: out/study_small
 report: reports/downstream.md
 data: {preset: urban, duration_s: 15.0, labelled_train: 8, labelled_val: 4, unlabelled: 24, seed: 0}
