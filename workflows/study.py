@@ -359,12 +359,11 @@ class Study:
         name = f"downstream-{variant.replace(' ', '-')}{steps}-seed{seed}"
         auto = () if labels is None else (AutoLabelled(logs=unlabelled.path, labels=labels.path),)
         extra = (unlabelled.path,) if variant == TRUTH else ()
-        labels_settings = (
-            unlabelled.settings if variant == TRUTH else None if labels is None else labels.settings
-        )
+        if variant == TRUTH:  # the unlabelled set's own annotations
+            labels_settings = {"truth_of": unlabelled.settings}
+        else:
+            labels_settings = None if labels is None else labels.settings
         settings = {**base, "labels": labels_settings, "seed": seed}
-        if variant == TRUTH:
-            settings["truth_of"] = "unlabelled"
         model = self.train_detector(name, settings, train=train, auto=auto, extra=extra)
         stride = self.cfg.eval_frame_stride
         results = {}
