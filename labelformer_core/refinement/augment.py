@@ -4,6 +4,15 @@ is turned by a small angle and mirrored (points, initial boxes and ground truth 
 only as well aligned as the first stage's middle box), and a random share of every frame's points
 is dropped (sparser scans than the training world's).
 
+Also beyond the paper, a wrong box axis: a first-stage detector that sees a distant angled or
+perpendicular parked car as a few points often gives it the road's axis, 20 to 90 degrees off, in
+every sweep alike (``docs/results.md``), far beyond the per-frame perturbation of +-10 degrees. With
+``axis_error_prob`` every initial box of a track is turned by one angle about its own centre, and its
+points are cut again to the turned box enlarged as the first stage crops (the car's part outside it
+is lost, as it is in such a track), then the track is re-expressed in its turned middle box's frame,
+where the first stage would have put it. Measured at ``axis_error_prob=0.2`` it did not teach LabelFormer
+to find the right axis and cost it most of its gain elsewhere (``docs/results.md``): off by default.
+
 A sub-sequence is re-expressed in its own trajectory frame (its middle initial box at the origin,
 yaw 0, times relative to the end of its middle sweep), as the first stage would have produced it.
 """
@@ -14,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from labelformer_core.geometry.boxes import BEV_ENLARGE_FACTOR, points_in_bev_box
 from labelformer_core.geometry.rotation import wrap_angle
 from labelformer_core.geometry.transforms import SE3, transform_boxes
 from labelformer_core.tracks import TrackRow
@@ -30,8 +40,15 @@ class AugmentConfig:
     frame_rotation_deg: float = 15.0  # the trajectory frame turned uniformly in [-r, r]
     mirror_prob: float = 0.5  # y -> -y in the trajectory frame
     point_dropout: tuple[float, float] = (0.0, 0.3)  # share of each frame's points dropped, uniform per track
+    axis_error_prob: float = 0.0  # chance the track's initial boxes all get one wrong axis (off: at 0.2
+    # LabelFormer refined worse, docs/results.md)
+    axis_error_deg: tuple[float, float] = (20.0, 90.0)  # its size, uniform, either sign
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.axis_error_prob <= 1.0:
+            raise ValueError(f"axis_error_prob must be in [0, 1], got {self.axis_error_prob}")
+        if not 0.0 <= self.axis_error_deg[0] <= self.axis_error_deg[1] <= 90.0:
+            raise ValueError(f"axis_error_deg must be 0 <= low <= high <= 90, got {self.axis_error_deg}")
         if not 0.0 <= self.frame_rotation_deg <= 180.0:
             raise ValueError(f"frame_rotation_deg must be in [0, 180], got {self.frame_rotation_deg}")
         if not 0.0 <= self.mirror_prob <= 1.0:
@@ -89,6 +106,9 @@ def augment(row: TrackRow, rng: np.random.Generator, cfg: AugmentConfig) -> Trai
         track = subsequence(row, start, start + length)
     else:
         track = TrainingTrack(row.traj_boxes, [row.frame_points(i) for i in range(m)], row.gt_traj_boxes)
+    if rng.uniform() < cfg.axis_error_prob:
+        size = np.radians(rng.uniform(*cfg.axis_error_deg))
+        track = wrong_axis(track, size if rng.uniform() < 0.5 else -size)
     track = transform_frame(track, rng, cfg)
     if cfg.perturb:
         track = TrainingTrack(perturb_boxes(track.boxes, rng, cfg), track.points, track.gt_boxes)
@@ -119,3 +139,25 @@ def transform_frame(track: TrainingTrack, rng: np.random.Generator, cfg: Augment
         q[:, 0], q[:, 1] = c * x - s * y, s * x + c * y
         points.append(q)
     return TrainingTrack(boxes(track.boxes), points, boxes(track.gt_boxes))
+
+
+def wrong_axis(track: TrainingTrack, angle_rad: float) -> TrainingTrack:
+    """Every initial box turned by ``angle_rad`` about its own centre, each frame's points cut to its
+    turned box enlarged by ``BEV_ENLARGE_FACTOR``; then everything turned by ``-angle_rad`` about the
+    middle box's centre, so that the turned middle box keeps the old one's heading in the trajectory
+    frame (ground truth untouched but for that common turn)."""
+    boxes = track.boxes.copy()  # (M, 7)
+    boxes[:, 6] = wrap_angle(boxes[:, 6] + angle_rad)
+    points = [
+        p[points_in_bev_box(p[:, :3], b[[0, 1, 3, 4, 6]], BEV_ENLARGE_FACTOR)]
+        for p, b in zip(track.points, boxes)
+    ]
+    centre = boxes[len(boxes) // 2, :3]
+    turn = SE3.from_yaw_translation(-angle_rad, np.zeros(3))
+    about_centre = centre - turn.transform_points(centre[None])[0]  # (3,) the translation of that turn
+    to_frame = SE3.from_yaw_translation(-angle_rad, about_centre)
+    moved = []
+    for p in points:
+        q = p.astype(np.float64)
+        moved.append(np.c_[to_frame.transform_points(q[:, :3]), q[:, 3]].astype(p.dtype))
+    return TrainingTrack(transform_boxes(to_frame, boxes), moved, transform_boxes(to_frame, track.gt_boxes))

@@ -170,3 +170,55 @@ def test_frame_transform_keeps_points_in_their_boxes_and_the_offsets_to_ground_t
         np.testing.assert_allclose(np.hypot(d[:, 0], d[:, 1]), 0.1, atol=1e-9)
     dropped = transform_frame(track, np.random.default_rng(0), AugmentConfig(point_dropout=(0.5, 0.5)))
     assert sum(len(p) for p in dropped.points) < sum(len(p) for p in track.points)
+
+
+def test_wrong_axis_turns_the_initial_boxes_crops_their_points_and_keeps_the_frame_on_the_middle_box():
+    from labelformer_core.refinement.augment import TrainingTrack, wrong_axis
+
+    box = np.array([[0.0, 0.0, 0.5, 4.0, 2.0, 1.5, 0.0]])  # (1, 7) at the origin, along x
+    pts = np.array(
+        [
+            [-1.8, 0, 0.5, 0],
+            [-0.9, 0, 0.5, 0],
+            [0, 0, 0.5, 0],
+            [0.9, 0, 0.5, 0],
+            [1.8, 0, 0.5, 0],
+            [0, 0.9, 0.5, 0],
+        ]
+    )
+    track = TrainingTrack(box, [pts.astype(np.float32)], box.copy())
+    out = wrong_axis(track, np.pi / 2)
+    # turned to lie along y, the box (enlarged 10 %) holds |x| <= 1.1: the points at x = +-1.8 are cut;
+    # then all is turned back by -90 deg about the centre, (x, y) -> (y, -x)
+    np.testing.assert_allclose(out.boxes, box, atol=1e-12)
+    np.testing.assert_allclose(out.gt_boxes[0, 6], -np.pi / 2)
+    np.testing.assert_allclose(out.gt_boxes[0, :6], box[0, :6], atol=1e-12)
+    expected = np.array([[0, 0.9, 0.5, 0], [0, 0, 0.5, 0], [0, -0.9, 0.5, 0], [0.9, 0, 0.5, 0]])
+    np.testing.assert_allclose(out.points[0], expected, atol=1e-6)
+
+
+def test_axis_error_augmentation_puts_the_truth_off_axis_by_the_configured_range():
+    from labelformer_core.refinement.augment import augment
+
+    cfg = AugmentConfig(
+        subsequence_prob=0.0,
+        perturb=False,
+        frame_rotation_deg=0.0,
+        mirror_prob=0.0,
+        point_dropout=(0.0, 0.0),
+        axis_error_prob=1.0,
+        axis_error_deg=(30.0, 60.0),
+    )
+    row = make_row(7)
+    for seed in range(8):
+        out = augment(row, np.random.default_rng(seed), cfg)
+        off = np.degrees(np.abs(wrap_to_half_pi(out.gt_boxes[:, 6] - out.boxes[:, 6])))
+        assert ((off >= 30 - 1e-9) & (off <= 60 + 1e-9)).all() and np.ptp(off) < 1e-9  # one angle per track
+    with pytest.raises(ValueError, match="axis_error_deg"):
+        AugmentConfig(axis_error_deg=(20.0, 120.0))
+    with pytest.raises(ValueError, match="axis_error_prob"):
+        AugmentConfig(axis_error_prob=1.5)
+
+
+def wrap_to_half_pi(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi / 2) % np.pi - np.pi / 2
