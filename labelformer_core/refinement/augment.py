@@ -5,8 +5,9 @@ only as well aligned as the first stage's middle box), and a random share of eve
 is dropped (sparser scans than the training world's).
 
 Also beyond the paper, a wrong box axis: a first-stage detector that sees a distant angled or
-perpendicular parked car as a few points often gives it the road's axis, 20 to 90 degrees off, in
-every sweep alike (``docs/results.md``), far beyond the per-frame perturbation of +-10 degrees. With
+perpendicular parked car as a few points often gives it the road's axis, 20 to 90 degrees off, and
+the tracker's smoothing keeps that axis for the whole track (``docs/results.md``), far beyond the
+per-frame perturbation of +-10 degrees. With
 ``axis_error_prob`` every initial box of a track is turned by one angle about its own centre, and its
 points are cut again to the turned box enlarged as the first stage crops (the car's part outside it
 is lost, as it is in such a track), then the track is re-expressed in its turned middle box's frame,
