@@ -149,16 +149,11 @@ def wrong_axis(track: TrainingTrack, angle_rad: float) -> TrainingTrack:
     frame (ground truth untouched but for that common turn)."""
     boxes = track.boxes.copy()  # (M, 7)
     boxes[:, 6] = wrap_angle(boxes[:, 6] + angle_rad)
-    points = [
-        p[points_in_bev_box(p[:, :3], b[[0, 1, 3, 4, 6]], BEV_ENLARGE_FACTOR)]
-        for p, b in zip(track.points, boxes)
-    ]
     centre = boxes[len(boxes) // 2, :3]
     turn = SE3.from_yaw_translation(-angle_rad, np.zeros(3))
-    about_centre = centre - turn.transform_points(centre[None])[0]  # (3,) the translation of that turn
-    to_frame = SE3.from_yaw_translation(-angle_rad, about_centre)
+    to_frame = SE3.from_yaw_translation(-angle_rad, centre - turn.rotation @ centre)  # about the centre
     moved = []
-    for p in points:
-        q = p.astype(np.float64)
+    for p, b in zip(track.points, boxes):
+        q = p[points_in_bev_box(p[:, :3], b[[0, 1, 3, 4, 6]], BEV_ENLARGE_FACTOR)].astype(np.float64)
         moved.append(np.c_[to_frame.transform_points(q[:, :3]), q[:, 3]].astype(p.dtype))
     return TrainingTrack(transform_boxes(to_frame, boxes), moved, transform_boxes(to_frame, track.gt_boxes))
