@@ -17,6 +17,7 @@ from typing import ClassVar, Literal
 import ray.train
 import torch
 
+from labelformer_core.checkpoints import read_checkpoint
 from labelformer_core.config import to_dict
 from labelformer_core.refinement.labelformer import LabelFormerConfig
 from labelformer_core.refinement.methods import build_refiner, check_method, refiner_config
@@ -61,6 +62,15 @@ class Ablation:
 
 
 @dataclass(frozen=True)
+class RefinerSetup:
+    """Optionally an exported refiner whose weights start the run (fine-tuning, on a schedule of its
+    own; a resumed run keeps its own weights). It must be the refiner the run's ``method``, ``model``
+    and ``ablation`` settings build."""
+
+    checkpoint: str = ""
+
+
+@dataclass(frozen=True)
 class TrainRefinerConfig:
     """Train a trajectory refiner on first-stage track rows of labelled logs."""
 
@@ -69,8 +79,13 @@ class TrainRefinerConfig:
     model: Literal["cpu", "paper"] = "cpu"
     ablation: Ablation = field(default_factory=Ablation)  # labelformer only
     dynamic_only: bool = False  # 3dal: the dynamic branch alone, on every track (the paper's highway setting)
+    refiner: RefinerSetup = field(default_factory=RefinerSetup)
     output: str = "models/labelformer.pt"
-    moved_keys: ClassVar[dict[str, str]] = {"out": "output", "data": "train_data"}
+    moved_keys: ClassVar[dict[str, str]] = {
+        "out": "output",
+        "data": "train_data",
+        "init_from": "refiner.checkpoint",
+    }
     name: str = "train-refiner"
     storage: str = "out/ray_train"
     resources: TrainerResources = field(default_factory=TrainerResources)
@@ -88,7 +103,10 @@ def _train_loop(config: dict) -> None:
         for row in read_track_rows(root, log_id)
     ]
     state = resume_state()
-    model = prepare(build_refiner(config["model"]), staged=config["model"]["method"] != "labelformer")
+    model = build_refiner(config["model"])
+    if state is None and config["init_from"]:
+        model.load_state_dict(read_checkpoint(config["init_from"], "refiner")["model"])
+    model = prepare(model, staged=config["model"]["method"] != "labelformer")
     train_refiner(model, rows, config["train"], worker_report, state)
 
 
@@ -108,6 +126,19 @@ def model_config(cfg: TrainRefinerConfig) -> dict:
     return {"method": cfg.method, **to_dict(base)}
 
 
+def _require_same_model(path: str, have: dict, want: dict) -> None:
+    """``refiner.checkpoint`` must be the refiner this run would build (method, size and ablation settings)."""
+    have = {"method": "labelformer", **have}  # a config without ``method`` is LabelFormer's
+    if have != want:
+        diff = {
+            k: (have.get(k), want.get(k)) for k in sorted(set(have) | set(want)) if have.get(k) != want.get(k)
+        }
+        raise ValueError(
+            f"refiner.checkpoint={path} is another refiner than this run's method / model / ablation settings "
+            f"(theirs, ours): {diff}"
+        )
+
+
 def run_train_refiner(cfg: TrainRefinerConfig) -> Path:
     model = model_config(cfg)
     if not cfg.train_data:
@@ -117,10 +148,14 @@ def run_train_refiner(cfg: TrainRefinerConfig) -> Path:
         raise ValueError(
             f"no track_rows.feather under {list(cfg.train_data)} (run `labelformer first-stage track_rows=true`)"
         )
+    init_from = absolute_url(cfg.refiner.checkpoint) if cfg.refiner.checkpoint else ""
+    if init_from:
+        _require_same_model(init_from, read_checkpoint(init_from, "refiner")["config"], model)
     init_ray(cfg.ray)
     loop_config = {
         "logs": logs,
         "model": model,
+        "init_from": init_from,
         "train": cfg.train,
     }
     return fit_and_export(

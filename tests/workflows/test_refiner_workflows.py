@@ -18,7 +18,7 @@ from labelformer_core.tracks import build_track_rows, city_ground_truth, write_t
 from workflows.ray_env import StageResources
 from workflows.refine import RefineConfig, run_refine
 from workflows.study_ablations import StudyAblationsConfig, run_study_ablations
-from workflows.train_refiner import TrainRefinerConfig, run_train_refiner
+from workflows.train_refiner import Ablation, RefinerSetup, TrainRefinerConfig, run_train_refiner
 
 
 def noisy_ground_truth_tracks(log: AV2Log, rng: np.random.Generator) -> list[Track]:
@@ -96,6 +96,33 @@ def test_train_refine_evaluate(local_ray, tmp_path, monkeypatch):
     again = AV2Log.open(str(scored), "r0").annotations()
     np.testing.assert_allclose(again.ego_boxes, refined.ego_boxes)
     assert (again.score < 0.7).all() and not np.allclose(again.score, refined.score)
+
+
+def test_a_refiner_checkpoint_starts_a_new_run_from_exported_weights(local_ray, tmp_path):
+    _, rows_dir, _ = stand_in_first_stage(tmp_path)
+    train = RefinerTrainConfig(max_steps=1, batch_size=4, warmup_steps=1, lr=0.0)
+    cfg = TrainRefinerConfig(
+        train_data=(str(rows_dir),),
+        ablation=Ablation(n_blocks=1),
+        output=str(tmp_path / "a.pt"),
+        name="a",
+        storage=str(tmp_path / "runs"),
+        train=train,
+    )
+    first = torch.load(run_train_refiner(cfg), weights_only=True)
+    tuned = dataclasses.replace(
+        cfg,
+        refiner=RefinerSetup(checkpoint=cfg.output),
+        output=str(tmp_path / "b.pt"),
+        name="b",
+        train=dataclasses.replace(train, seed=1),  # its own initialisation would differ
+    )
+    second = torch.load(run_train_refiner(tuned), weights_only=True)
+    assert second["step"] == 1  # a new run, not a resume of "a"
+    for key, value in first["model"].items():  # lr 0: the weights it started from
+        torch.testing.assert_close(second["model"][key], value)
+    with pytest.raises(ValueError, match="another refiner.*n_blocks"):
+        run_train_refiner(dataclasses.replace(tuned, ablation=Ablation(n_blocks=2), name="c"))
 
 
 def test_study_ablations_writes_the_table(local_ray, tmp_path):
