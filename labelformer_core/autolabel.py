@@ -53,6 +53,7 @@ def refined_cuboids(
     confidence: ConfidenceModel | None = None,
     min_track_frames: int = 0,
     static_max_travel_m: float = 0.0,
+    mirror_average: bool = False,
     batch_size: int = 16,
     max_frames_per_batch: int = 1200,
 ) -> Cuboids:
@@ -64,6 +65,7 @@ def refined_cuboids(
         rows,
         min_track_frames=min_track_frames,
         static_max_travel_m=static_max_travel_m,
+        mirror_average=mirror_average,
         batch_size=batch_size,
         max_frames_per_batch=max_frames_per_batch,
     )

@@ -284,6 +284,7 @@ def label_config_hash(cfg: AutolabelConfig) -> str:
                 refiner,
                 cfg.refiner.min_track_frames,
                 cfg.refiner.static_max_travel_m,
+                *(["mirror_average"] if cfg.refiner.mirror_average else []),
             ],
             "confidence": None if confidence is None else file_digest(confidence),
             "tracker": to_dict(cfg.tracker),

@@ -67,6 +67,7 @@ def refine_log(
         confidence=confidence,
         min_track_frames=cfg.refiner.min_track_frames,
         static_max_travel_m=cfg.refiner.static_max_travel_m,
+        mirror_average=cfg.refiner.mirror_average,
         batch_size=cfg.batch_size,
         max_frames_per_batch=cfg.max_frames_per_batch,
     )

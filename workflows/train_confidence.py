@@ -77,6 +77,7 @@ def log_samples(detector, refiner, log: AV2Log, tracker: TrackerConfig, choice: 
         rows,
         min_track_frames=choice.min_track_frames,
         static_max_travel_m=choice.static_max_travel_m,
+        mirror_average=choice.mirror_average,
     )
     truth = city_ground_truth(log, VEHICLE_CATEGORIES)
     if not rows:

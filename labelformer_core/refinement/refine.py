@@ -48,11 +48,40 @@ def length_sorted_batches(
     return batches
 
 
+def mirrored(row: TrackRow) -> TrackRow:
+    """The track in the mirror of its trajectory frame (y -> -y): points, boxes and ground truth
+    alike, as the training's mirror augmentation; its own inverse."""
+
+    def boxes(b: np.ndarray) -> np.ndarray:
+        out = b.copy()  # (M, 7)
+        out[:, 1], out[:, 6] = -out[:, 1], wrap_angle(-out[:, 6])
+        return out
+
+    points = row.points.copy()  # (N, 4)
+    points[:, 1] = -points[:, 1]
+    return dataclasses.replace(
+        row, traj_boxes=boxes(row.traj_boxes), points=points, gt_traj_boxes=boxes(row.gt_traj_boxes)
+    )
+
+
+def average_boxes(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(M, 7) the mean of two box sequences: centres and sizes averaged, headings by their unit vectors."""
+    out = (a + b) / 2
+    out[:, 6] = np.arctan2(np.sin(a[:, 6]) + np.sin(b[:, 6]), np.cos(a[:, 6]) + np.cos(b[:, 6]))
+    return out
+
+
 @torch.inference_mode()
 def refine(
-    model: torch.nn.Module, rows: Sequence[TrackRow], batch_size: int = 16, max_frames_per_batch: int = 1200
+    model: torch.nn.Module,
+    rows: Sequence[TrackRow],
+    batch_size: int = 16,
+    max_frames_per_batch: int = 1200,
+    mirror_average: bool = False,
 ) -> list[TrackRow]:
-    """Refined copies of ``rows`` (trajectory-frame boxes replaced), in the input order."""
+    """Refined copies of ``rows`` (trajectory-frame boxes replaced), in the input order. With
+    ``mirror_average`` each track is refined as it is and in its mirror (``mirrored``), and the
+    boxes are the mean of the two (test-time augmentation, twice the cost)."""
     model.eval()
     device = next(model.parameters()).device
     out: list[TrackRow | None] = [None] * len(rows)
@@ -60,8 +89,14 @@ def refine(
     for idx in length_sorted_batches(lengths, batch_size, max_frames_per_batch):
         batch = collate_rows([rows[i] for i in idx]).to(device)
         boxes = model(batch).boxes.float().cpu().numpy().astype(np.float64)  # (B, T, 7)
+        if mirror_average:
+            batch = collate_rows([mirrored(rows[i]) for i in idx]).to(device)
+            seen = model(batch).boxes.float().cpu().numpy().astype(np.float64)  # (B, T, 7), mirrored
+            seen[..., 1], seen[..., 6] = -seen[..., 1], -seen[..., 6]
         for k, i in enumerate(idx):
-            out[i] = dataclasses.replace(rows[i], traj_boxes=boxes[k, : lengths[i]])
+            m = lengths[i]
+            b = average_boxes(boxes[k, :m], seen[k, :m]) if mirror_average else boxes[k, :m]
+            out[i] = dataclasses.replace(rows[i], traj_boxes=b)
     return out  # type: ignore[return-value]
 
 
@@ -102,6 +137,8 @@ class RefinerChoice:
     # procedural mean IoU +0.45 (tuning) / +0.46 (validation) for LabelFormer, the replay -0.03
     # (docs/results.md, "One pose for a parked car")
     static_max_travel_m: float = 2.0
+    # refine each track as it is and mirrored, and average the boxes (``refine``)
+    mirror_average: bool = False
 
     def __post_init__(self) -> None:
         check_method(self.method)
@@ -166,15 +203,18 @@ def refine_or_keep(
     *,
     min_track_frames: int = 0,
     static_max_travel_m: float = 0.0,
+    mirror_average: bool = False,
     **batching,
 ) -> list[TrackRow]:
     """``refine`` with a model, in the input order; the first stage's rows unchanged with ``None``
     (method ``none``) and for the tracks of fewer than ``min_track_frames`` frames; with
-    ``static_max_travel_m`` > 0, one pose per refined static track (``one_pose_if_static``)."""
+    ``static_max_travel_m`` > 0, one pose per refined static track (``one_pose_if_static``);
+    ``mirror_average`` as ``refine``'s."""
     if model is None:
         return list(rows)
     kept = [len(r.timestamps_ns) < min_track_frames for r in rows]
-    refined = iter(refine(model, [r for r, k in zip(rows, kept) if not k], **batching))
+    todo = [r for r, k in zip(rows, kept) if not k]
+    refined = iter(refine(model, todo, mirror_average=mirror_average, **batching))
     out = [r if k else next(refined) for r, k in zip(rows, kept)]
     if static_max_travel_m > 0:
         out = [r if k else one_pose_if_static(a, r, static_max_travel_m) for a, r, k in zip(rows, out, kept)]

@@ -11,7 +11,9 @@ from labelformer_core.refinement.augment import AugmentConfig, perturb_boxes, su
 from labelformer_core.refinement.labelformer import LabelFormer
 from labelformer_core.refinement.refine import (
     RefinerChoice,
+    average_boxes,
     length_sorted_batches,
+    mirrored,
     one_pose_if_static,
     refine,
     refine_or_keep,
@@ -102,6 +104,38 @@ def test_refine_keeps_order_and_false_positives_are_excluded_from_training():
         np.testing.assert_allclose(o.traj_boxes, alone.traj_boxes, atol=1e-5)
         assert o.track_id == r.track_id and o.points is r.points
     assert [r.track_id for r in true_positive_tracks([make_row(3, ""), make_row(3, "a", seed=1)])] == [1]
+
+
+class ShiftLeftAndTurn(torch.nn.Module):
+    """A refiner that moves every box 0.2 m along +y and turns it by +0.1 rad: not mirror-symmetric."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.unused = torch.nn.Parameter(torch.zeros(1))
+
+    def forward(self, batch):
+        boxes = batch.boxes + torch.tensor([0.0, 0.2, 0.0, 0.0, 0.0, 0.0, 0.1], dtype=batch.boxes.dtype)
+        return dataclasses.make_dataclass("Out", ["boxes"])(boxes)
+
+
+def test_mirror_average_undoes_a_refiners_left_right_bias():
+    row = dataclasses.replace(make_row(5), traj_boxes=make_row(5).traj_boxes + [0, 0.5, 0, 0, 0, 0, 0.3])
+    twice = mirrored(mirrored(row))
+    for name in ("traj_boxes", "points", "gt_traj_boxes"):
+        np.testing.assert_allclose(getattr(twice, name), getattr(row, name))
+    assert mirrored(row).points[0, 1] == -row.points[0, 1]
+    np.testing.assert_allclose(mirrored(row).traj_boxes[:, [1, 6]], -row.traj_boxes[:, [1, 6]])
+    model = ShiftLeftAndTurn()
+    plain = refine(model, [row])[0].traj_boxes
+    np.testing.assert_allclose(plain[:, [1, 6]], row.traj_boxes[:, [1, 6]] + [0.2, 0.1], atol=1e-6)
+    # mirrored, the same model moves the box to the mirror's left, i.e. -0.2 m and -0.1 rad here:
+    # the mean of the two views is the box as it came in
+    averaged = refine_or_keep(model, [row], mirror_average=True)[0].traj_boxes
+    np.testing.assert_allclose(averaged, row.traj_boxes, atol=1e-6)
+    # headings averaged as unit vectors, across the +-pi seam too
+    a, b = np.zeros((2, 7)), np.zeros((2, 7))
+    a[:, 6], b[:, 6] = [0.1, np.pi - 0.1], [-0.1, -np.pi + 0.1]
+    np.testing.assert_allclose(np.cos(average_boxes(a, b)[:, 6]), [1.0, -1.0])
 
 
 def test_tracks_shorter_than_the_gate_keep_their_first_stage_boxes():
