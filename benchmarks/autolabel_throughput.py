@@ -2,7 +2,7 @@
 stages in one process (no Ray), on the same input and checkpoints.
 
     python benchmarks/autolabel_throughput.py [--snippets 20] [--duration-s 15] [--data out/bench/snippets]
-        [--detect-actors 1] [--refine-actors 1] [--threads 1] [--max-trim-frames N]
+        [--detect-actors 1] [--refine-actors 1] [--threads 1] [--max-trim-frames N] [--mirror-average]
 
 Prints seconds per snippet per stage (from the manifests), the wall time of each run and the ratio
 Ray / in-process. Both runs give each stage ``--threads`` torch threads; the Ray run overlaps the
@@ -22,6 +22,7 @@ import numpy as np
 
 from labelformer_core.io import list_logs
 from labelformer_core.io.labelled_dataset import ManifestRow
+from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.tracking.tracker import TrackerConfig
 from workflows.autolabel import AutolabelConfig, autolabel_in_process, run_autolabel
 from workflows.ray_env import RayConfig, StageResources, init_ray
@@ -56,6 +57,9 @@ def main() -> None:
         default=None,
         help="tracker.stitch.max_trim_frames (default: the tracker's)",
     )
+    ap.add_argument(
+        "--mirror-average", action="store_true", help="refiner.mirror_average=true (each track refined twice)"
+    )
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     ray_cfg = RayConfig()
@@ -79,6 +83,7 @@ def main() -> None:
         tracker=tracker,
         detect=StageResources(num_actors=args.detect_actors, threads_per_actor=args.threads),
         refine=StageResources(num_actors=args.refine_actors, threads_per_actor=args.threads),
+        refiner=RefinerChoice(mirror_average=args.mirror_average),
         ray=ray_cfg,
     )
     for run in ("in_process", "ray"):  # fresh outputs: a rerun must not skip committed snippets
