@@ -3,7 +3,7 @@ sample, and the real sweeps themselves, in one table.
 
     python benchmarks/generalization.py [--detector models/detector_urban.pt] [--sample AV2_FOLDER]
         [--procedural DIR] [--replay DIR] [--work DIR] [--columns procedural replay real real-replay]
-        [--frame-stride 1] [--no-tracks] [--threads 1] [--json PATH]
+        [--frame-stride 1] [--map-roi-m 5] [--no-tracks] [--threads 1] [--json PATH]
 
 Columns (scoring: ``labelformer_core/evaluation/generalization.py``, the detector's region, ego frame):
 - ``procedural``: ``procedural val``, simulated urban snippets in ``--procedural`` (made when absent with
@@ -19,7 +19,9 @@ Rows: recall of >= 20-point vehicles by range, AP@0.5 / AP@0.7, false positives 
 stage's track mean IoU and RC@0.7 (``procedural`` and ``replay`` only: detect every sweep, track,
 ``evaluate``; labels under ``<work>/<column>-labels``) and real / replay AP@0.5. ``--frame-stride``
 scores every n-th sweep of ``procedural`` / ``replay``; with tracks every sweep is still detected
-(tracking needs them), so it saves detector time only with ``--no-tracks``.
+(tracking needs them), so it saves detector time only with ``--no-tracks``. Every column scores the
+detections the first stage keeps: where a log has its AV2 map (the real logs, their replays), those
+within ``--map-roi-m`` of its drivable area (``tracker.map_roi_m``; 0 scores them all).
 
 The simulated folders are reused when present; a simulated folder carries ``_generalization_sim.json``
 (a digest of ``labelformer_core/sim`` and ``io`` sources), and a warning says when the simulator has
@@ -50,7 +52,7 @@ from labelformer_core.detection.infer import detect_frames, load_detector
 from labelformer_core.detection.pointpillars import PointPillars
 from labelformer_core.evaluation.evaluate import evaluate
 from labelformer_core.evaluation.generalization import GeneralizationResult, score_frame, summarize
-from labelformer_core.first_stage import sweep_poses, tracks_to_cuboids, write_auto_labels
+from labelformer_core.first_stage import map_region, sweep_poses, tracks_to_cuboids, write_auto_labels
 from labelformer_core.geometry.transforms import transform_boxes
 from labelformer_core.io.av2 import AV2Log, list_logs
 from labelformer_core.tracking.tracker import FrameDetections, TrackerConfig, track_objects
@@ -132,22 +134,33 @@ def sweep_subset(log: AV2Log, timestamps_ns: np.ndarray) -> AV2Log:
 
 
 def detect_and_track(
-    model: PointPillars, log: AV2Log, frame_stride: int, track: bool
+    model: PointPillars, log: AV2Log, frame_stride: int, track: bool, tracker: TrackerConfig
 ) -> tuple[list[tuple[int, np.ndarray, np.ndarray]], list]:
-    """(timestamp_ns, ego boxes (D, 7), scores (D,)) of every ``frame_stride``-th sweep, and the tracks
-    (``first_stage_tracks`` on the same detections: detect every sweep once) when ``track``."""
+    """(timestamp_ns, ego boxes (D, 7), scores (D,)) of every ``frame_stride``-th sweep, within the
+    log map's region of interest as the first stage keeps them (``tracker.map_roi_m``), and the tracks
+    (``track_objects`` on the same detections: detect every sweep once) when ``track``."""
+    roi = map_region(log, tracker.map_roi_m)
+    frames = []
+    for ts, b, s in detect_frames(model, log, frame_stride=1 if track else frame_stride):
+        city = transform_boxes(log.poses.city_SE3_ego(ts), b) if len(b) else np.zeros((0, 7))
+        keep = roi.contains(city[:, :2]) if roi is not None else np.ones(len(b), dtype=bool)
+        frames.append((ts, b[keep], s[keep], city[keep]))
+    scored = [(ts, b, s) for ts, b, s, _ in frames]
     if not track:
-        return list(detect_frames(model, log, frame_stride=frame_stride)), []
-    frames = list(detect_frames(model, log))
-    city = [
-        FrameDetections(ts, transform_boxes(log.poses.city_SE3_ego(ts), b) if len(b) else np.zeros((0, 7)), s)
-        for ts, b, s in frames
-    ]
-    return frames[::frame_stride], track_objects(city, TrackerConfig())
+        return scored, []
+    city = [FrameDetections(ts, c, s) for ts, _, s, c in frames]
+    return scored[::frame_stride], track_objects(city, tracker)
 
 
 def run_column(
-    key: str, model: PointPillars, logs: list[AV2Log], truth_root: str, work: Path, stride: int, track: bool
+    key: str,
+    model: PointPillars,
+    logs: list[AV2Log],
+    truth_root: str,
+    work: Path,
+    stride: int,
+    track: bool,
+    tracker: TrackerConfig,
 ) -> ColumnResult:
     t0 = time.perf_counter()
     labels = work / f"{key}-labels"
@@ -156,7 +169,7 @@ def run_column(
     scores = []
     for log in logs:
         truth = log.annotations()
-        frames, tracks = detect_and_track(model, log, stride, track)
+        frames, tracks = detect_and_track(model, log, stride, track, tracker)
         scores += [score_frame(b, s, truth.at(ts)) for ts, b, s in frames]
         if track:
             write_auto_labels(str(labels), log.log_id, sweep_poses(log), tracks_to_cuboids(tracks, log.poses))
@@ -221,6 +234,12 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--work", type=Path, default=REPO / "out/generalization/work")
     ap.add_argument("--columns", nargs="+", choices=list(COLUMNS), default=list(COLUMNS))
     ap.add_argument("--frame-stride", type=int, default=1)
+    ap.add_argument(
+        "--map-roi-m",
+        type=float,
+        default=TrackerConfig().map_roi_m,
+        help="the first stage's map region of interest (tracker.map_roi_m; 0: keep every detection)",
+    )
     ap.add_argument("--no-tracks", action="store_true", help="skip the track rows (first stage + evaluate)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     ap.add_argument("--json", type=Path, default=None)
@@ -232,6 +251,7 @@ def _payload(args, results: dict, made_by: dict, ratio: float, wall_s: float, t_
     return {
         "detector": {"path": str(args.detector), "sha256_prefix": sha256_prefix(args.detector)},
         "frame_stride": args.frame_stride,
+        "map_roi_m": args.map_roi_m,
         "sim_digest": {"now": sim_digest(), **{f"{k}_data": v for k, v in made_by.items()}},
         "columns": {
             k: {
@@ -273,19 +293,21 @@ def main() -> int:
     t_sim = time.perf_counter() - t_start
 
     model = load_detector(args.detector)
+    tracker = TrackerConfig(map_roi_m=args.map_roi_m)
     results = {}
     for key in columns:
         logs, truth_root = column_logs(key, args)
         stride = args.frame_stride if key in TRACK_COLUMNS else 1
         track = key in TRACK_COLUMNS and not args.no_tracks
-        results[key] = run_column(key, model, logs, truth_root, args.work, stride, track)
+        results[key] = run_column(key, model, logs, truth_root, args.work, stride, track, tracker)
         print(f"{key}: {results[key].seconds:.0f} s", file=sys.stderr, flush=True)
     text, ratio = table(results)
     wall_s = time.perf_counter() - t_start
 
     sha = sha256_prefix(args.detector)
     print(
-        f"detector {args.detector} (sha256 {sha}), frame stride {args.frame_stride}, {args.threads} threads"
+        f"detector {args.detector} (sha256 {sha}), frame stride {args.frame_stride}, map region of interest "
+        f"{args.map_roi_m:g} m, {args.threads} threads"
     )
     for k, r in results.items():
         m = r.metrics

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from labelformer_core.detection.infer import detect_log
@@ -10,15 +12,39 @@ from labelformer_core.detection.pointpillars import PointPillars
 from labelformer_core.geometry.boxes import points_in_box_3d
 from labelformer_core.geometry.transforms import SE3, transform_boxes
 from labelformer_core.io.av2 import AV2Log, Cuboids, EgoPoses, LogWriter
+from labelformer_core.io.av2_map import RegionOfInterest, read_log_map
 from labelformer_core.io.schemas import AUTO_LABEL_CATEGORY
-from labelformer_core.tracking.tracker import Track, TrackerConfig, track_objects
+from labelformer_core.tracking.tracker import FrameDetections, Track, TrackerConfig, track_objects
 from labelformer_core.tracks import TrackRow
+
+logger = logging.getLogger(__name__)
 
 
 def first_stage_tracks(
     model: PointPillars, log: AV2Log, tracker: TrackerConfig | None = None, cache: SweepCache | None = None
 ) -> list[Track]:
-    return track_objects(detect_log(model, log, cache), tracker or TrackerConfig())
+    tracker = tracker or TrackerConfig()
+    return track_objects(in_map_roi(detect_log(model, log, cache), log, tracker.map_roi_m), tracker)
+
+
+def map_region(log: AV2Log, map_roi_m: float) -> RegionOfInterest | None:
+    """The region of interest of the log's map (``map_roi_m`` around its drivable area); None where
+    the log has no map or ``map_roi_m`` is 0."""
+    log_map = read_log_map(log) if map_roi_m > 0 else None
+    return None if log_map is None else RegionOfInterest.of(log_map, map_roi_m)
+
+
+def in_map_roi(frames: list[FrameDetections], log: AV2Log, map_roi_m: float) -> list[FrameDetections]:
+    """The detections (city frame) within ``map_region``; all of them where there is none."""
+    roi = map_region(log, map_roi_m)
+    if roi is None:
+        return frames
+    kept = [roi.contains(f.city_boxes[:, :2]) for f in frames]
+    total, inside = sum(len(k) for k in kept), sum(int(k.sum()) for k in kept)
+    logger.info(
+        "%s: %d of %d detections off the map's region of interest dropped", log.log_id, total - inside, total
+    )
+    return [FrameDetections(f.timestamp_ns, f.city_boxes[k], f.scores[k]) for f, k in zip(frames, kept)]
 
 
 def tracks_to_cuboids(

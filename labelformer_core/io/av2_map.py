@@ -1,4 +1,5 @@
-"""The AV2 map of a log (``<log>/map/``), the parts the simulator uses: drivable areas and ground height.
+"""The AV2 map of a log (``<log>/map/``), the parts the project uses: drivable areas and ground height
+(the simulator's replay) and the region of interest (the first stage's detection filter).
 
 Layout (AV2 sensor dataset): ``log_map_archive_*.json`` (vector map, city frame; its
 ``drivable_areas`` each hold an ``area_boundary`` polygon of {x, y, z} vertices),
@@ -19,6 +20,7 @@ import shapely
 
 from labelformer_core.io.av2 import AV2Log
 from labelformer_core.io.errors import AV2FormatError
+from labelformer_core.io.fs import join, resolve
 
 logger = logging.getLogger(__name__)
 
@@ -50,6 +52,31 @@ class LogMap:
         return shapely.contains_xy(self.drivable, xy[:, 0], xy[:, 1])
 
 
+@dataclass(frozen=True)
+class RegionOfInterest:
+    """AV2's region of interest: the drivable area dilated by ``dilation_m`` (the AV2 map API dilates
+    by 5 m and its detection evaluation drops what lies outside), plus the land off the mapped area
+    (no ground height there: the map cannot say)."""
+
+    area: shapely.Geometry  # the dilated drivable area, prepared
+    log_map: LogMap
+    dilation_m: float
+
+    @classmethod
+    def of(cls, log_map: LogMap, dilation_m: float) -> RegionOfInterest:
+        if not dilation_m > 0:
+            raise ValueError(f"region of interest: dilation_m must be > 0, got {dilation_m}")
+        area = shapely.buffer(log_map.drivable, dilation_m)
+        shapely.prepare(area)
+        return cls(area, log_map, float(dilation_m))
+
+    def contains(self, city_xy: np.ndarray) -> np.ndarray:
+        """(N,) bool: the city-frame xy lies in the region (or off the mapped area)."""
+        xy = np.asarray(city_xy, dtype=np.float64).reshape(-1, 2)
+        inside = shapely.contains_xy(self.area, xy[:, 0], xy[:, 1])
+        return inside | np.isnan(self.log_map.ground_height_at(xy))
+
+
 def _one(log: AV2Log, names: list[str], suffix: str, what: str) -> str | None:
     found = sorted(n for n in names if n.endswith(suffix))
     if len(found) > 1:
@@ -59,21 +86,45 @@ def _one(log: AV2Log, names: list[str], suffix: str, what: str) -> str | None:
     return found[0] if found else None
 
 
-def read_log_map(log: AV2Log) -> LogMap | None:
-    """The log's map, or None when it has no ``map/`` folder (or not all three files)."""
+def map_files(log: AV2Log) -> list[str]:
+    """The paths of the log's three map files, or [] when it has no complete ``map/`` folder."""
     folder = posixpath.join(log.path, MAP_DIR)
     if not log.fs.isdir(folder):
-        return None
+        return []
     names = [posixpath.basename(p) for p in log.fs.ls(folder, detail=False)]
-    vector = _one(log, [n for n in names if n.startswith("log_map_archive_")], ".json", "vector map")
-    raster = _one(log, [n for n in names if "_ground_height_surface_" in n], ".npy", "ground height")
-    sim2 = _one(log, names, "___img_Sim2_city.json", "Sim2")
-    if not (vector and raster and sim2):
+    found = [
+        _one(log, [n for n in names if n.startswith("log_map_archive_")], ".json", "vector map"),
+        _one(log, [n for n in names if "_ground_height_surface_" in n], ".npy", "ground height"),
+        _one(log, names, "___img_Sim2_city.json", "Sim2"),
+    ]
+    if not all(found):
         logger.warning("%s: incomplete map folder (%s), not used", log.url, sorted(names))
-        return None
+        return []
+    return [posixpath.join(folder, n) for n in found]
 
-    def read_json(name: str) -> dict:
-        path = posixpath.join(folder, name)
+
+def copy_log_map(log: AV2Log, out_url: str, folder: str) -> int:
+    """Copy the log's map files into ``out_url/folder/map/`` (a replay keeps its log's map); returns
+    how many were copied (0 without a map)."""
+    paths = map_files(log)
+    fs, root = resolve(out_url)
+    if paths:
+        fs.makedirs(join(root, folder, MAP_DIR), exist_ok=True)
+    for path in paths:
+        with log.fs.open(path, "rb") as src:
+            data = src.read()
+        fs.pipe_file(join(root, folder, MAP_DIR, posixpath.basename(path)), data)
+    return len(paths)
+
+
+def read_log_map(log: AV2Log) -> LogMap | None:
+    """The log's map, or None when it has no ``map/`` folder (or not all three files)."""
+    paths = map_files(log)
+    if not paths:
+        return None
+    vector, sim2, raster = paths[0], paths[2], paths[1]
+
+    def read_json(path: str) -> dict:
         try:
             with log.fs.open(path, "rb") as f:
                 return json.load(f)
@@ -89,7 +140,7 @@ def read_log_map(log: AV2Log) -> LogMap | None:
         else:
             logger.warning("%s: drivable area %s has %d vertices, skipped", log.url, area_id, len(ring))
     transform = read_json(sim2)
-    with log.fs.open(posixpath.join(folder, raster), "rb") as f:
+    with log.fs.open(raster, "rb") as f:
         heights = np.load(f).astype(np.float32)
     return LogMap(
         drivable=shapely.union_all(polygons) if polygons else shapely.Polygon(),

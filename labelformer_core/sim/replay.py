@@ -4,8 +4,8 @@ Same timestamps (the annotation sweep times), same ``track_uuid``s, same ego-fra
 (``EGO_VEHICLE`` rows skipped); a procedural static world is built along the real ego path,
 clear of every annotated cuboid. Where the log has its AV2 map (``<log>/map/``), the ground of
 every sweep comes from the map's ground-height raster, no structure stands on the drivable area,
-and kerbs and (behind a sidewalk) building frontages run along its boundary; without a map, the
-ground is fitted to the cuboids.
+kerbs and (behind a sidewalk) building frontages run along its boundary, with street furniture on
+the sidewalk; without a map, the ground is fitted to the cuboids.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from labelformer_core.io.av2 import AV2Log
 from labelformer_core.io.av2_map import LogMap, read_log_map
 from labelformer_core.sim.raycast import KIND_SOLID
 from labelformer_core.sim.scenario import Actors, Scenario, StaticWorld
-from labelformer_core.sim.world import URBAN_STYLE, WorldStyle, build_world
+from labelformer_core.sim.world import FURNITURE, URBAN_STYLE, WorldStyle, build_world, draw_item
 
 logger = logging.getLogger(__name__)
 KERB_PIECE_M = 3.0
@@ -145,6 +145,8 @@ def fit_world_to_map(
     )
     kinds.append(np.full(f.sum(), KIND_SOLID))
     added = np.vstack(rows)
+    added_refl = rng.uniform(0.05, 1.0, len(added))
+    furniture = _sidewalk_furniture(rng, log_map, mid, yaw, outward, setback, keepout_xy, keepout_r)
     keep = ~on_road
     logger.debug(
         "map: %d of %d world elements on the drivable area removed; %d kerb pieces, %d frontage pieces",
@@ -155,9 +157,45 @@ def fit_world_to_map(
     )
     return dataclasses.replace(
         world,
-        city_boxes=np.vstack([world.city_boxes[keep], added]),
-        kind=np.r_[world.kind[keep], np.concatenate(kinds)],
-        hit_prob=np.r_[world.hit_prob[keep], np.ones(len(added))],
-        reflectivity=np.r_[world.reflectivity[keep], rng.uniform(0.05, 1.0, len(added))],
+        city_boxes=np.vstack([world.city_boxes[keep], added, furniture.city_boxes]),
+        kind=np.r_[world.kind[keep], np.concatenate(kinds), furniture.kind],
+        hit_prob=np.r_[world.hit_prob[keep], np.ones(len(added)), furniture.hit_prob],
+        reflectivity=np.r_[world.reflectivity[keep], added_refl, furniture.reflectivity],
         ground_map=log_map,
+    )
+
+
+def _sidewalk_furniture(
+    rng: np.random.Generator,
+    log_map: LogMap,
+    mid: np.ndarray,
+    yaw: np.ndarray,
+    outward: np.ndarray,
+    setback: np.ndarray,
+    keepout_xy: np.ndarray,
+    keepout_r: np.ndarray,
+    per_piece: float = 0.35,
+) -> StaticWorld:
+    """Street furniture (``world.FURNITURE``) on the sidewalk between the kerb pieces (``mid``,
+    ``yaw``, ``outward`` off the road) and the frontage set back by ``setback``, off the drivable
+    area and clear of the keep-out discs; on average ``per_piece`` items per kerb piece."""
+    boxes, kinds, probs = [], [], []
+    for k in np.flatnonzero(rng.uniform(size=len(mid)) < per_piece):
+        l, w, h, kind, prob = draw_item(rng, FURNITURE)
+        c = mid[k] + outward[k] * (rng.uniform(0.4, max(0.5, setback[k] - 0.4)) + w / 2)
+        r = np.hypot(l, w) / 2
+        if log_map.in_drivable(c)[0] or (
+            len(keepout_xy) and (np.hypot(*(keepout_xy - c).T) <= keepout_r + r).any()
+        ):
+            continue
+        boxes.append([c[0], c[1], -0.2, l, w, h, yaw[k]])
+        kinds.append(kind)
+        probs.append(prob)
+    n = len(boxes)
+    return StaticWorld(
+        np.asarray(boxes, dtype=np.float64).reshape(-1, 7),
+        np.asarray(kinds, dtype=np.int64),
+        np.asarray(probs, dtype=np.float64),
+        rng.uniform(0.05, 1.0, n),
+        None,
     )

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from labelformer_core.io.av2 import AV2Log, check_log_id
+from labelformer_core.io.av2_map import copy_log_map
 from labelformer_core.io.fs import committed_dir
 from labelformer_core.sim.replay import replay_scenario
 from labelformer_core.sim.scenes import make_scenario
@@ -35,11 +36,14 @@ def simulate_snippet(
     replay, ``highway128`` for highway. With ``replay_root`` the actors come from that real log."""
     check_log_id(log_id)
     rig = rig_by_name(sensor or ("highway128" if preset == "highway" and replay_root is None else "av2"))
-    if replay_root is not None:
-        scenario = replay_scenario(AV2Log.open(replay_root, replay_log_id or log_id), seed, log_id=log_id)
+    source = AV2Log.open(replay_root, replay_log_id or log_id) if replay_root is not None else None
+    if source is not None:
+        scenario = replay_scenario(source, seed, log_id=log_id)
     else:
         scenario = make_scenario(preset, seed, duration_s, log_id)
     # write into a hidden folder, then move it into place: a crash leaves no half-written log
     with committed_dir(out_url, log_id) as tmp:
         points = simulate_log(scenario, rig, out_url, folder=tmp)
+        if source is not None:  # a replay keeps its log's map, as the first stage reads it
+            copy_log_map(source, out_url, tmp)
     return SnippetResult(log_id, len(scenario.timestamps_ns), points, len(scenario.actors.track_uuid))

@@ -1,4 +1,5 @@
-"""Static world along a road: building facades with gaps, kerbs, trees, poles; highway barriers.
+"""Static world along a road: building facades with gaps, kerbs, trees, poles, street furniture and
+the clutter of the yards behind the frontages; highway barriers.
 
 Generated in the city frame along a polyline (the ego path), away from a keep-out set of actor
 footprints, deterministic for a given generator. Why it matters: a cuboids-only world on flat
@@ -40,6 +41,11 @@ class WorldStyle:
     block_clearance_m: float = 7.0  # the nearest a block comes to the path
     block_size_m: tuple[float, float] = (8.0, 25.0)
     reflectivity: tuple[float, float] = (0.05, 1.0)  # uniform per element
+    # on the sidewalk (kerb to frontage): bins, hydrants, benches, racks, planters, shelters
+    furniture_spacing_m: tuple[float, float] = (3.0, 14.0)  # 0: none
+    # behind the frontages (seen through their gaps): shrubs, sheds, fences, stacked goods
+    yard_items_per_100m: float = 6.0
+    yard_depth_m: tuple[float, float] = (2.0, 30.0)  # behind the facade line
 
 
 URBAN_STYLE = WorldStyle()
@@ -56,9 +62,33 @@ HIGHWAY_STYLE = WorldStyle(
     barrier_offset_m=1.0,
     street_end_m=(300.0, 400.0),
     clutter_length_m=(0.0, 0.0),
+    furniture_spacing_m=(0.0, 0.0),
+    yard_items_per_100m=1.0,
     block_density_per_km2=60.0,
     block_clearance_m=35.0,
 )
+
+
+# Sidewalk furniture: (share, length, width, height (m), kind, hit probability) ranges, drawn uniform
+FURNITURE = (
+    (0.45, (0.3, 0.9), (0.3, 0.8), (0.6, 1.4), KIND_SOLID, (1.0, 1.0)),  # bin, hydrant, box, meter
+    (0.20, (1.2, 3.0), (0.3, 0.8), (0.5, 1.2), KIND_POROUS, (0.3, 0.7)),  # bench, bike rack, railing
+    (0.20, (0.8, 3.0), (0.8, 2.0), (0.4, 1.6), KIND_POROUS, (0.3, 0.8)),  # planter, shrub
+    (0.15, (2.0, 5.0), (1.0, 2.5), (1.8, 2.8), KIND_POROUS, (0.15, 0.5)),  # shelter, kiosk, stall
+)
+# Yard clutter behind the frontages, the same columns
+YARD = (
+    (0.5, (1.0, 6.0), (1.0, 5.0), (0.5, 4.0), KIND_POROUS, (0.15, 0.6)),  # shrubs, hedges, young trees
+    (0.3, (1.5, 8.0), (0.2, 3.0), (1.0, 3.0), KIND_SOLID, (1.0, 1.0)),  # sheds, fences, walls
+    (0.2, (0.5, 3.0), (0.5, 2.0), (0.5, 2.0), KIND_SOLID, (1.0, 1.0)),  # crates, dumpsters, goods
+)
+
+
+def draw_item(rng: np.random.Generator, table: tuple) -> tuple[float, float, float, int, float]:
+    """One item of ``FURNITURE`` or ``YARD``: (length, width, height, kind, hit probability)."""
+    shares = np.array([row[0] for row in table])
+    _, l, w, h, kind, prob = table[int(rng.choice(len(table), p=shares / shares.sum()))]
+    return rng.uniform(*l), rng.uniform(*w), rng.uniform(*h), kind, rng.uniform(*prob)
 
 
 def _resample_path(path_xy: np.ndarray, step_m: float, extend_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -214,6 +244,33 @@ def _poles(w: _Parts, side: float) -> None:
         i += int(w.rng.uniform(*s.pole_spacing_m) / w.step)
 
 
+def _street_furniture(w: _Parts, side: float) -> None:
+    """Small structure on the sidewalk between the kerb and the facades, clear of actors."""
+    s, n = w.style, len(w.xy)
+    if s.furniture_spacing_m[1] <= 0 or s.kerb_offset_m <= 0:
+        return
+    i = int(w.rng.integers(0, 5))
+    while i < n:
+        l, wd, h, kind, prob = draw_item(w.rng, FURNITURE)
+        off = s.kerb_offset_m + w.rng.uniform(0.3, max(0.4, s.facade_offset_m[0] - s.kerb_offset_m - 0.5))
+        c = w.side_point(i, side, off + wd / 2)
+        yaw = float(w.heading[i]) + (np.pi / 2 if w.rng.uniform() < 0.2 else 0.0)
+        if _clear_of(c, np.hypot(l, wd) / 2, w.keepout_xy, w.keepout_radius_m):
+            w.add(c, yaw, l, wd, h, -0.2, kind, prob)
+        i += max(1, int(w.rng.uniform(*s.furniture_spacing_m) / w.step))
+
+
+def _yards(w: _Parts, side: float) -> None:
+    """Clutter behind the facade line (yards, lots, back alleys), seen through the gaps."""
+    s, n = w.style, len(w.xy)
+    for _ in range(w.rng.poisson(s.yard_items_per_100m * n * w.step / 100.0)):
+        i = int(w.rng.integers(0, n))
+        l, wd, h, kind, prob = draw_item(w.rng, YARD)
+        c = w.side_point(i, side, s.facade_offset_m[1] + 3.0 + w.rng.uniform(*s.yard_depth_m))
+        if _clear_of(c, np.hypot(l, wd) / 2, w.keepout_xy, w.keepout_radius_m):
+            w.add(c, float(w.rng.uniform(-np.pi, np.pi)), l, wd, h, -0.3, kind, prob)
+
+
 def _blocks(w: _Parts) -> None:
     """Buildings on the land off the road: the outside of turns and the corners the frontages miss."""
     s = w.style
@@ -248,7 +305,8 @@ def build_world(
 ) -> StaticWorld:
     """Roadside structure along ``path_xy`` (N, 2), avoiding discs (keepout_xy, keepout_radius_m):
     per side of the road facades, street clutter, kerb / barrier, trees and poles; then blocks off the
-    road and frontages across the street's ends (this order fixes the generator's draws)."""
+    road and frontages across the street's ends; then per side street furniture and yard clutter
+    (this order fixes the generator's draws)."""
     xy, tan = _resample_path(path_xy, 1.0, style.extend_m)
     normal = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
     heading = np.arctan2(tan[:, 1], tan[:, 0])
@@ -258,6 +316,9 @@ def build_world(
             section(w, side)
     _blocks(w)
     _street_ends(w)
+    for side in (-1.0, 1.0):
+        _street_furniture(w, side)
+        _yards(w, side)
     return StaticWorld(
         np.asarray(w.boxes, dtype=np.float64).reshape(-1, 7),
         np.asarray(w.kinds, dtype=np.int64),

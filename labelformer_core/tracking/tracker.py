@@ -51,6 +51,10 @@ _BEV = [0, 1, 3, 4, 6]
 
 @dataclass(frozen=True)
 class TrackerConfig:
+    # before tracking (``first_stage_tracks``), where the log has its AV2 map: detections whose
+    # centre lies farther than this from the drivable area are dropped (AV2's region of interest,
+    # which its map API dilates by 5 m); 0 keeps them all
+    map_roi_m: float = 5.0
     nms_iou: float = 0.1  # on each frame's detections
     tracklet_nms_iou: float = 0.1  # over the live tracklets at the end of each frame
     score_threshold: float = 0.3
@@ -70,6 +74,8 @@ class TrackerConfig:
     smooth: SmoothConfig = field(default_factory=SmoothConfig)  # last: one consistent box per object
 
     def __post_init__(self) -> None:
+        if not self.map_roi_m >= 0:
+            raise ValueError(f"tracker.map_roi_m must be >= 0 (0: off), got {self.map_roi_m}")
         if self.min_observed_frames < 1:
             raise ValueError(f"tracker.min_observed_frames must be >= 1, got {self.min_observed_frames}")
         if not 0.0 <= self.min_mean_score <= 1.0:

@@ -18,6 +18,7 @@ from labelformer_core.detection.pointpillars import WEAK, PointPillars
 from labelformer_core.evaluation.evaluate import EvalConfig, evaluate, evaluate_detector
 from labelformer_core.first_stage import (
     first_stage_tracks,
+    in_map_roi,
     interior_points,
     sweep_poses,
     track_rows_to_cuboids,
@@ -113,3 +114,38 @@ def test_auto_labels_count_the_points_inside_each_frames_box():
     cub = track_rows_to_cuboids([row], poses, "labelformer")
     np.testing.assert_array_equal(cub.num_interior_pts, [2, 1, 0])
     assert set(cub.category) == {AUTO_LABEL_CATEGORY}
+
+
+def test_detections_off_the_map_region_are_dropped_before_tracking(tmp_path):
+    """A map whose drivable area is the square (0..20, 0..10): a detection 3 m off it stays, one
+    8 m off goes; without a map, or with ``map_roi_m=0``, all stay."""
+    import json
+
+    from labelformer_core.tracking.tracker import FrameDetections
+
+    simulate_snippet(str(tmp_path), "tiny", 1, duration_s=0.1)
+    log = AV2Log.open(str(tmp_path), "tiny")
+    boxes = np.array(
+        [
+            [10.0, 5.0, 0.0, 4.5, 1.9, 1.6, 0.0],
+            [23.0, 5.0, 0, 4.5, 1.9, 1.6, 0],
+            [28.0, 5, 0, 4.5, 1.9, 1.6, 0],
+        ]
+    )
+    frames = [
+        FrameDetections(1, boxes, np.array([0.9, 0.8, 0.7])),
+        FrameDetections(2, boxes[:0], np.zeros(0)),
+    ]
+    assert in_map_roi(frames, log, 5.0) is frames  # no map yet
+    m = tmp_path / "tiny/map"
+    m.mkdir()
+    area = [{"x": x, "y": y, "z": 0.0} for x, y in ((0, 0), (20, 0), (20, 10), (0, 10))]
+    (m / "log_map_archive_x____TST_city_1.json").write_text(
+        json.dumps({"drivable_areas": {"1": {"area_boundary": area}}})
+    )
+    np.save(m / "x_ground_height_surface____TST.npy", np.zeros((100, 100), np.float16))
+    (m / "x___img_Sim2_city.json").write_text(json.dumps({"R": [1, 0, 0, 1], "t": [10.0, 10.0], "s": 1.0}))
+    kept = in_map_roi(frames, log, 5.0)
+    assert [len(f.scores) for f in kept] == [2, 0]
+    np.testing.assert_array_equal(kept[0].scores, [0.9, 0.8])
+    assert in_map_roi(frames, log, 0.0) is frames

@@ -52,3 +52,7 @@ def test_replay_mode(local_ray, tmp_path, av2_sample):
     rows = run_simulate(cfg)
     assert [r["log_id"] for r in rows] == [f"replay-{lid}" for lid in list_logs(str(av2_sample))]
     assert all(int(r["num_sweeps"]) == 156 for r in rows)
+    for lid in list_logs(str(av2_sample)):  # each replay keeps its log's map, byte for byte
+        src = sorted((av2_sample / lid / "map").iterdir())
+        assert [p.name for p in src] == sorted(p.name for p in (tmp_path / f"replay-{lid}/map").iterdir())
+        assert all((tmp_path / f"replay-{lid}/map" / p.name).read_bytes() == p.read_bytes() for p in src)

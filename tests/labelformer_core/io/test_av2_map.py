@@ -1,12 +1,14 @@
-"""The AV2 map reader: the raster transform by hand, a synthetic map, the real sample maps."""
+"""The AV2 map reader: the raster transform by hand, a synthetic map, its region of interest, the
+copy a replay keeps, the real sample maps."""
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 
 from labelformer_core.io.av2 import AV2Log, list_logs
-from labelformer_core.io.av2_map import read_log_map
+from labelformer_core.io.av2_map import RegionOfInterest, copy_log_map, map_files, read_log_map
 from labelformer_core.io.errors import AV2FormatError
 from labelformer_core.sim import simulate_snippet
 
@@ -35,6 +37,40 @@ def test_a_synthetic_map_by_hand(tmp_path):
     np.testing.assert_array_equal(
         m.in_drivable(np.array([[5.0, 5.0], [25.0, 5.0], [-1.0, 5.0]])), [True, False, False]
     )
+
+
+def test_region_of_interest_by_hand(tmp_path):
+    """The drivable square (0..20, 0..10) dilated by 5 m; the raster covers city -10..90 in x and y
+    (image = city + (10, 10), 100 x 100 cells): outside it the map cannot say, so kept."""
+    simulate_snippet(str(tmp_path), "tiny", 1, duration_s=0.1)
+    _write_map(tmp_path / "tiny", np.zeros((100, 100)), sim2={"R": [1, 0, 0, 1], "t": [10.0, 10.0], "s": 1.0})
+    m = read_log_map(AV2Log.open(str(tmp_path), "tiny"))
+    roi = RegionOfInterest.of(m, 5.0)
+    xy = np.array(
+        [[10.0, 5.0], [24.0, 5.0], [26.0, 5.0], [10.0, -4.5], [10.0, -5.5], [60.0, 30.0], [200.0, 0.0]]
+    )
+    np.testing.assert_array_equal(roi.contains(xy), [True, True, False, True, False, False, True])
+    #                            on it, 4 m off, 6 m off, 4.5 m, 5.5 m, mapped land, off the map
+    unmapped = RegionOfInterest(
+        roi.area, dataclasses.replace(m, ground_height_m=np.full((1, 1), np.nan)), 5.0
+    )
+    assert unmapped.contains(xy).all()
+    assert RegionOfInterest.of(m, 1.0).contains(np.array([[24.0, 5.0]])).tolist() == [False]
+    with pytest.raises(ValueError, match="dilation_m must be > 0"):
+        RegionOfInterest.of(m, 0.0)
+
+
+def test_copy_log_map_keeps_the_three_files(tmp_path):
+    simulate_snippet(str(tmp_path / "src"), "tiny", 1, duration_s=0.1)
+    log = AV2Log.open(str(tmp_path / "src"), "tiny")
+    assert copy_log_map(log, str(tmp_path / "dst"), "copy") == 0 and not (tmp_path / "dst").exists()
+    _write_map(tmp_path / "src/tiny", np.zeros((4, 4)))
+    assert copy_log_map(log, str(tmp_path / "dst"), "copy") == 3
+    for path in map_files(log):
+        name = path.rsplit("/", 1)[-1]
+        assert (tmp_path / "dst/copy/map" / name).read_bytes() == (
+            tmp_path / "src/tiny/map" / name
+        ).read_bytes()
 
 
 def test_no_map_folder_is_none_and_bad_json_names_the_file(tmp_path):

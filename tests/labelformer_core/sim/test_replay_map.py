@@ -48,6 +48,9 @@ def test_structure_on_the_road_goes_and_kerbs_line_it():
     assert len(along) > 40 and np.allclose(np.abs(along[:, 1]), 5.15)  # just outside both edges
     frontages = out.city_boxes[(out.city_boxes[:, 5] >= 6.0) & (np.abs(out.city_boxes[:, 0]) < 45)]
     assert len(frontages) and (np.abs(frontages[:, 1]) >= 5.0 + 2.5).all()  # behind a sidewalk
+    furniture = out.city_boxes[np.isclose(out.city_boxes[:, 2], -0.2) & (np.abs(out.city_boxes[:, 0]) < 45)]
+    assert len(furniture) > 10
+    assert ((np.abs(furniture[:, 1]) > 5.0) & (np.abs(furniture[:, 1]) < 5.0 + 6.0 + 1.3)).all()
 
 
 def test_map_ground_plane_by_hand():

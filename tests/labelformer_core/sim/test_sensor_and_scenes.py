@@ -1,8 +1,11 @@
+import dataclasses
+
 import numpy as np
 
 from labelformer_core.io.schemas import VEHICLE_CATEGORIES
 from labelformer_core.sim.scenes import make_scenario
 from labelformer_core.sim.sensor import VLP32C_ELEVATION_DEG, av2_rig, highway128_rig
+from labelformer_core.sim.world import URBAN_STYLE, build_world
 
 
 def test_av2_rig_rays():
@@ -72,3 +75,21 @@ def test_vehicles_never_overlap_in_bev():
 def test_large_seeds_give_valid_timestamps():
     sc = make_scenario("urban", 90_000_999, 0.2)
     assert sc.timestamps_ns.dtype == np.int64 and (sc.timestamps_ns > 0).all()
+
+
+def test_street_furniture_on_the_sidewalk_and_yard_clutter_behind_the_frontages():
+    path = np.c_[np.linspace(0.0, 200.0, 50), np.zeros(50)]  # a straight street along x
+    keep_xy, keep_r = np.array([[100.0, 8.0], [60.0, -8.0]]), np.array([3.0, 3.0])
+    none = dataclasses.replace(URBAN_STYLE, furniture_spacing_m=(0.0, 0.0), yard_items_per_100m=0.0)
+    bare = build_world(np.random.default_rng(3), path, none, keep_xy, keep_r)
+    full = build_world(np.random.default_rng(3), path, URBAN_STYLE, keep_xy, keep_r)
+    n = len(bare.city_boxes)  # the two sections draw last: the rest of the world is unchanged
+    np.testing.assert_array_equal(full.city_boxes[:n], bare.city_boxes)
+    extra = full.city_boxes[n:]
+    lateral = np.abs(extra[:, 1])
+    furniture, yards = extra[lateral < 12.0], extra[lateral >= 12.0]
+    assert len(furniture) > 40 and len(yards) > 10  # ~2 x 440 m / 8.5 m and ~2 x 4.4 x 6
+    assert (np.abs(furniture[:, 1]) > URBAN_STYLE.kerb_offset_m).all()  # off the road, behind the kerb
+    assert (furniture[:, 5] <= 2.8).all() and (np.abs(yards[:, 1]) > URBAN_STYLE.facade_offset_m[1] + 3).all()
+    for c, r in zip(keep_xy, keep_r):  # clear of the actors
+        assert (np.hypot(*(extra[:, :2] - c).T) > r).all()
