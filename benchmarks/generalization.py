@@ -3,7 +3,7 @@ sample, and the real sweeps themselves, in one table.
 
     python benchmarks/generalization.py [--detector models/detector_urban.pt] [--sample AV2_FOLDER]
         [--procedural DIR] [--replay DIR] [--work DIR] [--columns procedural replay real real-replay]
-        [--frame-stride 1] [--map-roi-m 5] [--no-tracks] [--threads 1] [--json PATH]
+        [--frame-stride 1] [--map-roi-m 5] [--map-roi-drop-unmapped] [--no-tracks] [--threads 1] [--json PATH]
 
 Columns (scoring: ``labelformer_core/evaluation/generalization.py``, the detector's region, ego frame):
 - ``procedural``: ``procedural val``, simulated urban snippets in ``--procedural`` (made when absent with
@@ -21,7 +21,8 @@ stage's track mean IoU and RC@0.7 (``procedural`` and ``replay`` only: detect ev
 scores every n-th sweep of ``procedural`` / ``replay``; with tracks every sweep is still detected
 (tracking needs them), so it saves detector time only with ``--no-tracks``. Every column scores the
 detections the first stage keeps: where a log has its AV2 map (the real logs, their replays), those
-within ``--map-roi-m`` of its drivable area (``tracker.map_roi_m``; 0 scores them all).
+within ``--map-roi-m`` of its drivable area or off the map's extent (``tracker.map_roi_m``; 0 scores
+them all; ``--map-roi-drop-unmapped``: also drop those off the map's extent).
 
 The simulated folders are reused when present; a simulated folder carries ``_generalization_sim.json``
 (a digest of ``labelformer_core/sim`` and ``io`` sources), and a warning says when the simulator has
@@ -139,7 +140,7 @@ def detect_and_track(
     """(timestamp_ns, ego boxes (D, 7), scores (D,)) of every ``frame_stride``-th sweep, within the
     log map's region of interest as the first stage keeps them (``tracker.map_roi_m``), and the tracks
     (``track_objects`` on the same detections: detect every sweep once) when ``track``."""
-    roi = map_region(log, tracker.map_roi_m)
+    roi = map_region(log, tracker.map_roi_m, tracker.map_roi_keep_unmapped)
     frames = []
     for ts, b, s in detect_frames(model, log, frame_stride=1 if track else frame_stride):
         city = transform_boxes(log.poses.city_SE3_ego(ts), b) if len(b) else np.zeros((0, 7))
@@ -240,6 +241,11 @@ def _parser() -> argparse.ArgumentParser:
         default=TrackerConfig().map_roi_m,
         help="the first stage's map region of interest (tracker.map_roi_m; 0: keep every detection)",
     )
+    ap.add_argument(
+        "--map-roi-drop-unmapped",
+        action="store_true",
+        help="drop detections off the map's extent too (tracker.map_roi_keep_unmapped=false)",
+    )
     ap.add_argument("--no-tracks", action="store_true", help="skip the track rows (first stage + evaluate)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     ap.add_argument("--json", type=Path, default=None)
@@ -252,6 +258,7 @@ def _payload(args, results: dict, made_by: dict, ratio: float, wall_s: float, t_
         "detector": {"path": str(args.detector), "sha256_prefix": sha256_prefix(args.detector)},
         "frame_stride": args.frame_stride,
         "map_roi_m": args.map_roi_m,
+        "map_roi_keep_unmapped": not args.map_roi_drop_unmapped,
         "sim_digest": {"now": sim_digest(), **{f"{k}_data": v for k, v in made_by.items()}},
         "columns": {
             k: {
@@ -293,7 +300,7 @@ def main() -> int:
     t_sim = time.perf_counter() - t_start
 
     model = load_detector(args.detector)
-    tracker = TrackerConfig(map_roi_m=args.map_roi_m)
+    tracker = TrackerConfig(map_roi_m=args.map_roi_m, map_roi_keep_unmapped=not args.map_roi_drop_unmapped)
     results = {}
     for key in columns:
         logs, truth_root = column_logs(key, args)
@@ -307,7 +314,8 @@ def main() -> int:
     sha = sha256_prefix(args.detector)
     print(
         f"detector {args.detector} (sha256 {sha}), frame stride {args.frame_stride}, map region of interest "
-        f"{args.map_roi_m:g} m, {args.threads} threads"
+        f"{args.map_roi_m:g} m ({'dropping' if args.map_roi_drop_unmapped else 'keeping'} what lies off the map), "
+        f"{args.threads} threads"
     )
     for k, r in results.items():
         m = r.metrics

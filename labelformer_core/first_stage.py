@@ -24,19 +24,22 @@ def first_stage_tracks(
     model: PointPillars, log: AV2Log, tracker: TrackerConfig | None = None, cache: SweepCache | None = None
 ) -> list[Track]:
     tracker = tracker or TrackerConfig()
-    return track_objects(in_map_roi(detect_log(model, log, cache), log, tracker.map_roi_m), tracker)
+    frames = in_map_roi(detect_log(model, log, cache), log, tracker.map_roi_m, tracker.map_roi_keep_unmapped)
+    return track_objects(frames, tracker)
 
 
-def map_region(log: AV2Log, map_roi_m: float) -> RegionOfInterest | None:
-    """The region of interest of the log's map (``map_roi_m`` around its drivable area); None where
-    the log has no map or ``map_roi_m`` is 0."""
+def map_region(log: AV2Log, map_roi_m: float, keep_unmapped: bool = True) -> RegionOfInterest | None:
+    """The region of interest of the log's map (``map_roi_m`` around its drivable area, and with
+    ``keep_unmapped`` the land off the map's extent); None where the log has no map or ``map_roi_m`` is 0."""
     log_map = read_log_map(log) if map_roi_m > 0 else None
-    return None if log_map is None else RegionOfInterest.of(log_map, map_roi_m)
+    return None if log_map is None else RegionOfInterest.of(log_map, map_roi_m, keep_unmapped)
 
 
-def in_map_roi(frames: list[FrameDetections], log: AV2Log, map_roi_m: float) -> list[FrameDetections]:
+def in_map_roi(
+    frames: list[FrameDetections], log: AV2Log, map_roi_m: float, keep_unmapped: bool = True
+) -> list[FrameDetections]:
     """The detections (city frame) within ``map_region``; all of them where there is none."""
-    roi = map_region(log, map_roi_m)
+    roi = map_region(log, map_roi_m, keep_unmapped)
     if roi is None:
         return frames
     kept = [roi.contains(f.city_boxes[:, :2]) for f in frames]

@@ -55,25 +55,28 @@ class LogMap:
 @dataclass(frozen=True)
 class RegionOfInterest:
     """AV2's region of interest: the drivable area dilated by ``dilation_m`` (the AV2 map API dilates
-    by 5 m and its detection evaluation drops what lies outside), plus the land off the mapped area
-    (no ground height there: the map cannot say)."""
+    by 5 m and its detection evaluation drops what lies outside), plus, with ``keep_unmapped``, the
+    land off the mapped area (no ground height there: the map cannot say)."""
 
     area: shapely.Geometry  # the dilated drivable area, prepared
     log_map: LogMap
     dilation_m: float
+    keep_unmapped: bool = True
 
     @classmethod
-    def of(cls, log_map: LogMap, dilation_m: float) -> RegionOfInterest:
+    def of(cls, log_map: LogMap, dilation_m: float, keep_unmapped: bool = True) -> RegionOfInterest:
         if not dilation_m > 0:
             raise ValueError(f"region of interest: dilation_m must be > 0, got {dilation_m}")
         area = shapely.buffer(log_map.drivable, dilation_m)
         shapely.prepare(area)
-        return cls(area, log_map, float(dilation_m))
+        return cls(area, log_map, float(dilation_m), keep_unmapped)
 
     def contains(self, city_xy: np.ndarray) -> np.ndarray:
-        """(N,) bool: the city-frame xy lies in the region (or off the mapped area)."""
+        """(N,) bool: the city-frame xy lies in the region (or, with ``keep_unmapped``, off the mapped area)."""
         xy = np.asarray(city_xy, dtype=np.float64).reshape(-1, 2)
         inside = shapely.contains_xy(self.area, xy[:, 0], xy[:, 1])
+        if not self.keep_unmapped:
+            return inside
         return inside | np.isnan(self.log_map.ground_height_at(xy))
 
 

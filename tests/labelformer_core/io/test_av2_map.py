@@ -51,6 +51,8 @@ def test_region_of_interest_by_hand(tmp_path):
     )
     np.testing.assert_array_equal(roi.contains(xy), [True, True, False, True, False, False, True])
     #                            on it, 4 m off, 6 m off, 4.5 m, 5.5 m, mapped land, off the map
+    strict = RegionOfInterest.of(m, 5.0, keep_unmapped=False)  # AV2's own: off the map is outside
+    np.testing.assert_array_equal(strict.contains(xy), [True, True, False, True, False, False, False])
     unmapped = RegionOfInterest(
         roi.area, dataclasses.replace(m, ground_height_m=np.full((1, 1), np.nan)), 5.0
     )
