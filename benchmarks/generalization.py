@@ -3,7 +3,7 @@ sample, and the real sweeps themselves, in one table.
 
     python benchmarks/generalization.py [--detector models/detector_urban.pt] [--sample AV2_FOLDER]
         [--procedural DIR] [--replay DIR] [--work DIR] [--columns procedural replay real real-replay]
-        [--frame-stride 1] [--map-roi-m 5] [--map-roi-drop-unmapped] [--no-tracks] [--threads 1] [--json PATH]
+        [--frame-stride 1] [--map-roi-m 5] [--map-roi-keep-unmapped] [--no-tracks] [--threads 1] [--json PATH]
 
 Columns (scoring: ``labelformer_core/evaluation/generalization.py``, the detector's region, ego frame):
 - ``procedural``: ``procedural val``, simulated urban snippets in ``--procedural`` (made when absent with
@@ -21,8 +21,8 @@ stage's track mean IoU and RC@0.7 (``procedural`` and ``replay`` only: detect ev
 scores every n-th sweep of ``procedural`` / ``replay``; with tracks every sweep is still detected
 (tracking needs them), so it saves detector time only with ``--no-tracks``. Every column scores the
 detections the first stage keeps: where a log has its AV2 map (the real logs, their replays), those
-within ``--map-roi-m`` of its drivable area or off the map's extent (``tracker.map_roi_m``; 0 scores
-them all; ``--map-roi-drop-unmapped``: also drop those off the map's extent).
+within ``--map-roi-m`` of its drivable area (``tracker.map_roi_m``; 0 scores them all;
+``--map-roi-keep-unmapped``: also those off the map's extent).
 
 The simulated folders are reused when present; a simulated folder carries ``_generalization_sim.json``
 (a digest of ``labelformer_core/sim`` and ``io`` sources), and a warning says when the simulator has
@@ -242,9 +242,9 @@ def _parser() -> argparse.ArgumentParser:
         help="the first stage's map region of interest (tracker.map_roi_m; 0: keep every detection)",
     )
     ap.add_argument(
-        "--map-roi-drop-unmapped",
+        "--map-roi-keep-unmapped",
         action="store_true",
-        help="drop detections off the map's extent too (tracker.map_roi_keep_unmapped=false)",
+        help="keep the detections off the map's extent (tracker.map_roi_keep_unmapped=true)",
     )
     ap.add_argument("--no-tracks", action="store_true", help="skip the track rows (first stage + evaluate)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
@@ -258,7 +258,7 @@ def _payload(args, results: dict, made_by: dict, ratio: float, wall_s: float, t_
         "detector": {"path": str(args.detector), "sha256_prefix": sha256_prefix(args.detector)},
         "frame_stride": args.frame_stride,
         "map_roi_m": args.map_roi_m,
-        "map_roi_keep_unmapped": not args.map_roi_drop_unmapped,
+        "map_roi_keep_unmapped": args.map_roi_keep_unmapped,
         "sim_digest": {"now": sim_digest(), **{f"{k}_data": v for k, v in made_by.items()}},
         "columns": {
             k: {
@@ -300,7 +300,7 @@ def main() -> int:
     t_sim = time.perf_counter() - t_start
 
     model = load_detector(args.detector)
-    tracker = TrackerConfig(map_roi_m=args.map_roi_m, map_roi_keep_unmapped=not args.map_roi_drop_unmapped)
+    tracker = TrackerConfig(map_roi_m=args.map_roi_m, map_roi_keep_unmapped=args.map_roi_keep_unmapped)
     results = {}
     for key in columns:
         logs, truth_root = column_logs(key, args)
@@ -314,7 +314,7 @@ def main() -> int:
     sha = sha256_prefix(args.detector)
     print(
         f"detector {args.detector} (sha256 {sha}), frame stride {args.frame_stride}, map region of interest "
-        f"{args.map_roi_m:g} m ({'dropping' if args.map_roi_drop_unmapped else 'keeping'} what lies off the map), "
+        f"{args.map_roi_m:g} m ({'keeping' if args.map_roi_keep_unmapped else 'dropping'} what lies off the map), "
         f"{args.threads} threads"
     )
     for k, r in results.items():

@@ -28,7 +28,7 @@ def first_stage_tracks(
     return track_objects(frames, tracker)
 
 
-def map_region(log: AV2Log, map_roi_m: float, keep_unmapped: bool = True) -> RegionOfInterest | None:
+def map_region(log: AV2Log, map_roi_m: float, keep_unmapped: bool = False) -> RegionOfInterest | None:
     """The region of interest of the log's map (``map_roi_m`` around its drivable area, and with
     ``keep_unmapped`` the land off the map's extent); None where the log has no map or ``map_roi_m`` is 0."""
     log_map = read_log_map(log) if map_roi_m > 0 else None
@@ -36,7 +36,7 @@ def map_region(log: AV2Log, map_roi_m: float, keep_unmapped: bool = True) -> Reg
 
 
 def in_map_roi(
-    frames: list[FrameDetections], log: AV2Log, map_roi_m: float, keep_unmapped: bool = True
+    frames: list[FrameDetections], log: AV2Log, map_roi_m: float, keep_unmapped: bool = False
 ) -> list[FrameDetections]:
     """The detections (city frame) within ``map_region``; all of them where there is none."""
     roi = map_region(log, map_roi_m, keep_unmapped)

@@ -55,16 +55,16 @@ class LogMap:
 @dataclass(frozen=True)
 class RegionOfInterest:
     """AV2's region of interest: the drivable area dilated by ``dilation_m`` (the AV2 map API dilates
-    by 5 m and its detection evaluation drops what lies outside), plus, with ``keep_unmapped``, the
-    land off the mapped area (no ground height there: the map cannot say)."""
+    by 5 m and its detection evaluation drops what lies outside); with ``keep_unmapped`` also the
+    land off the map's extent (no ground height there: the map cannot say)."""
 
     area: shapely.Geometry  # the dilated drivable area, prepared
     log_map: LogMap
     dilation_m: float
-    keep_unmapped: bool = True
+    keep_unmapped: bool = False
 
     @classmethod
-    def of(cls, log_map: LogMap, dilation_m: float, keep_unmapped: bool = True) -> RegionOfInterest:
+    def of(cls, log_map: LogMap, dilation_m: float, keep_unmapped: bool = False) -> RegionOfInterest:
         if not dilation_m > 0:
             raise ValueError(f"region of interest: dilation_m must be > 0, got {dilation_m}")
         area = shapely.buffer(log_map.drivable, dilation_m)

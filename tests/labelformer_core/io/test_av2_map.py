@@ -41,20 +41,20 @@ def test_a_synthetic_map_by_hand(tmp_path):
 
 def test_region_of_interest_by_hand(tmp_path):
     """The drivable square (0..20, 0..10) dilated by 5 m; the raster covers city -10..90 in x and y
-    (image = city + (10, 10), 100 x 100 cells): outside it the map cannot say, so kept."""
+    (image = city + (10, 10), 100 x 100 cells): AV2's region drops what lies off it, ``keep_unmapped``
+    keeps it (the map cannot say)."""
     simulate_snippet(str(tmp_path), "tiny", 1, duration_s=0.1)
     _write_map(tmp_path / "tiny", np.zeros((100, 100)), sim2={"R": [1, 0, 0, 1], "t": [10.0, 10.0], "s": 1.0})
     m = read_log_map(AV2Log.open(str(tmp_path), "tiny"))
-    roi = RegionOfInterest.of(m, 5.0)
     xy = np.array(
         [[10.0, 5.0], [24.0, 5.0], [26.0, 5.0], [10.0, -4.5], [10.0, -5.5], [60.0, 30.0], [200.0, 0.0]]
     )
-    np.testing.assert_array_equal(roi.contains(xy), [True, True, False, True, False, False, True])
-    #                            on it, 4 m off, 6 m off, 4.5 m, 5.5 m, mapped land, off the map
-    strict = RegionOfInterest.of(m, 5.0, keep_unmapped=False)  # AV2's own: off the map is outside
-    np.testing.assert_array_equal(strict.contains(xy), [True, True, False, True, False, False, False])
+    #         on it, 4 m off, 6 m off, 4.5 m, 5.5 m, mapped land, off the map
+    np.testing.assert_array_equal(RegionOfInterest.of(m, 5.0).contains(xy), [1, 1, 0, 1, 0, 0, 0])
+    roi = RegionOfInterest.of(m, 5.0, keep_unmapped=True)
+    np.testing.assert_array_equal(roi.contains(xy), [1, 1, 0, 1, 0, 0, 1])
     unmapped = RegionOfInterest(
-        roi.area, dataclasses.replace(m, ground_height_m=np.full((1, 1), np.nan)), 5.0
+        roi.area, dataclasses.replace(m, ground_height_m=np.full((1, 1), np.nan)), 5.0, True
     )
     assert unmapped.contains(xy).all()
     assert RegionOfInterest.of(m, 1.0).contains(np.array([[24.0, 5.0]])).tolist() == [False]
