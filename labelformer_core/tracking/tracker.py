@@ -56,8 +56,7 @@ class TrackerConfig:
     # which its map API dilates by 5 m); 0 keeps them all
     map_roi_m: float = 5.0
     # off the map's extent (no ground height there): dropped too, as AV2's own region of interest
-    # does (on the sample replay: 10 % fewer false positives, RC@0.7 +0.9, recall at 40-60 m -0.04,
-    # vehicles beyond the map); true keeps them
+    # does; true keeps them (vehicles beyond the mapped streets, and more false positives)
     map_roi_keep_unmapped: bool = False
     nms_iou: float = 0.1  # on each frame's detections
     tracklet_nms_iou: float = 0.1  # over the live tracklets at the end of each frame
