@@ -125,7 +125,7 @@ def read_log_map(log: AV2Log) -> LogMap | None:
     paths = map_files(log)
     if not paths:
         return None
-    vector, sim2, raster = paths[0], paths[2], paths[1]
+    vector, raster, sim2 = paths
 
     def read_json(path: str) -> dict:
         try:
