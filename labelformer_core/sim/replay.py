@@ -22,7 +22,7 @@ from labelformer_core.io.av2 import AV2Log
 from labelformer_core.io.av2_map import LogMap, read_log_map
 from labelformer_core.sim.raycast import KIND_SOLID
 from labelformer_core.sim.scenario import Actors, Scenario, StaticWorld
-from labelformer_core.sim.world import FURNITURE, URBAN_STYLE, WorldStyle, build_world, draw_item
+from labelformer_core.sim.world import FURNITURE, URBAN_STYLE, WorldStyle, build_world, clear_of, draw_item
 
 logger = logging.getLogger(__name__)
 KERB_PIECE_M = 3.0
@@ -184,9 +184,7 @@ def _sidewalk_furniture(
         l, w, h, kind, prob = draw_item(rng, FURNITURE)
         c = mid[k] + outward[k] * (rng.uniform(0.4, max(0.5, setback[k] - 0.4)) + w / 2)
         r = np.hypot(l, w) / 2
-        if log_map.in_drivable(c)[0] or (
-            len(keepout_xy) and (np.hypot(*(keepout_xy - c).T) <= keepout_r + r).any()
-        ):
+        if log_map.in_drivable(c)[0] or not clear_of(c, r, keepout_xy, keepout_r):
             continue
         boxes.append([c[0], c[1], -0.2, l, w, h, yaw[k]])
         kinds.append(kind)

@@ -112,7 +112,7 @@ def _resample_path(path_xy: np.ndarray, step_m: float, extend_m: float) -> tuple
     return xy, tan
 
 
-def _clear_of(xy: np.ndarray, radius: float, keepout_xy: np.ndarray, keepout_r: np.ndarray) -> bool:
+def clear_of(xy: np.ndarray, radius: float, keepout_xy: np.ndarray, keepout_r: np.ndarray) -> bool:
     if len(keepout_xy) == 0:
         return True
     d = np.hypot(keepout_xy[:, 0] - xy[0], keepout_xy[:, 1] - xy[1])
@@ -222,7 +222,7 @@ def _trees(w: _Parts, side: float) -> None:
             off = (s.kerb_offset_m if s.kerb_offset_m > 0 else 12.0) + w.rng.uniform(0.8, 3.0)
             c = w.side_point(i, side, off)
             r = w.rng.uniform(1.5, 3.5)
-            if _clear_of(c, r, w.keepout_xy, w.keepout_radius_m):
+            if clear_of(c, r, w.keepout_xy, w.keepout_radius_m):
                 w.add(c, float(w.heading[i]), 0.35, 0.35, w.rng.uniform(2.5, 4.0), -0.2, KIND_SOLID, 1.0)
                 yaw, h, z = (
                     float(w.rng.uniform(-np.pi, np.pi)),
@@ -239,7 +239,7 @@ def _poles(w: _Parts, side: float) -> None:
     while i < n:
         off = (s.kerb_offset_m if s.kerb_offset_m > 0 else s.barrier_offset_m + 3.0) + w.rng.uniform(0.3, 1.0)
         c = w.side_point(i, side, off)
-        if _clear_of(c, 0.3, w.keepout_xy, w.keepout_radius_m):
+        if clear_of(c, 0.3, w.keepout_xy, w.keepout_radius_m):
             w.add(c, float(w.heading[i]), 0.25, 0.25, w.rng.uniform(4.0, 9.0), -0.2, KIND_SOLID, 1.0)
         i += int(w.rng.uniform(*s.pole_spacing_m) / w.step)
 
@@ -255,7 +255,7 @@ def _street_furniture(w: _Parts, side: float) -> None:
         off = s.kerb_offset_m + w.rng.uniform(0.3, max(0.4, s.facade_offset_m[0] - s.kerb_offset_m - 0.5))
         c = w.side_point(i, side, off + wd / 2)
         yaw = float(w.heading[i]) + (np.pi / 2 if w.rng.uniform() < 0.2 else 0.0)
-        if _clear_of(c, np.hypot(l, wd) / 2, w.keepout_xy, w.keepout_radius_m):
+        if clear_of(c, np.hypot(l, wd) / 2, w.keepout_xy, w.keepout_radius_m):
             w.add(c, yaw, l, wd, h, -0.2, kind, prob)
         i += max(1, int(w.rng.uniform(*s.furniture_spacing_m) / w.step))
 
@@ -267,7 +267,7 @@ def _yards(w: _Parts, side: float) -> None:
         i = int(w.rng.integers(0, n))
         l, wd, h, kind, prob = draw_item(w.rng, YARD)
         c = w.side_point(i, side, s.facade_offset_m[1] + 3.0 + w.rng.uniform(*s.yard_depth_m))
-        if _clear_of(c, np.hypot(l, wd) / 2, w.keepout_xy, w.keepout_radius_m):
+        if clear_of(c, np.hypot(l, wd) / 2, w.keepout_xy, w.keepout_radius_m):
             w.add(c, float(w.rng.uniform(-np.pi, np.pi)), l, wd, h, -0.3, kind, prob)
 
 
@@ -290,7 +290,7 @@ def _street_ends(w: _Parts) -> None:
     n, ext = len(w.xy), int(w.style.extend_m / w.step)
     for idx, sign in ((min(ext, n - 1), -1.0), (max(n - 1 - ext, 0), 1.0)):
         c = w.xy[idx] + sign * w.tan[idx] * w.rng.uniform(*w.style.street_end_m)
-        if _clear_of(c, 30.0, w.keepout_xy, w.keepout_radius_m):
+        if clear_of(c, 30.0, w.keepout_xy, w.keepout_radius_m):
             height = w.rng.uniform(*w.style.facade_height_m)
             w.add(c, float(w.heading[idx]) + np.pi / 2, 80.0, 6.0, height, -0.5, KIND_SOLID, 1.0)
 

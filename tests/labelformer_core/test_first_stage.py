@@ -29,7 +29,9 @@ from labelformer_core.io import AV2Log
 from labelformer_core.io.av2 import EgoPoses
 from labelformer_core.io.schemas import AUTO_LABEL_CATEGORY
 from labelformer_core.sim import simulate_snippet
+from labelformer_core.tracking.tracker import FrameDetections
 from labelformer_core.tracks import TrackRow
+from tests.av2_maps import write_map
 
 SMALL = dataclasses.replace(WEAK, roi_x_m=(-30.0, 30.0), roi_y_m=(-20.0, 20.0))
 
@@ -119,10 +121,6 @@ def test_auto_labels_count_the_points_inside_each_frames_box():
 def test_detections_off_the_map_region_are_dropped_before_tracking(tmp_path):
     """A map whose drivable area is the square (0..20, 0..10): a detection 3 m off it stays, one
     8 m off goes; without a map, or with ``map_roi_m=0``, all stay."""
-    import json
-
-    from labelformer_core.tracking.tracker import FrameDetections
-
     simulate_snippet(str(tmp_path), "tiny", 1, duration_s=0.1)
     log = AV2Log.open(str(tmp_path), "tiny")
     boxes = np.array(
@@ -137,14 +135,7 @@ def test_detections_off_the_map_region_are_dropped_before_tracking(tmp_path):
         FrameDetections(2, boxes[:0], np.zeros(0)),
     ]
     assert in_map_roi(frames, log, 5.0) is frames  # no map yet
-    m = tmp_path / "tiny/map"
-    m.mkdir()
-    area = [{"x": x, "y": y, "z": 0.0} for x, y in ((0, 0), (20, 0), (20, 10), (0, 10))]
-    (m / "log_map_archive_x____TST_city_1.json").write_text(
-        json.dumps({"drivable_areas": {"1": {"area_boundary": area}}})
-    )
-    np.save(m / "x_ground_height_surface____TST.npy", np.zeros((100, 100), np.float16))
-    (m / "x___img_Sim2_city.json").write_text(json.dumps({"R": [1, 0, 0, 1], "t": [10.0, 10.0], "s": 1.0}))
+    write_map(tmp_path / "tiny", np.zeros((100, 100)), sim2={"R": [1, 0, 0, 1], "t": [10.0, 10.0], "s": 1.0})
     kept = in_map_roi(frames, log, 5.0)
     assert [len(f.scores) for f in kept] == [2, 0]
     np.testing.assert_array_equal(kept[0].scores, [0.9, 0.8])

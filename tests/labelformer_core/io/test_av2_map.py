@@ -2,7 +2,6 @@
 copy a replay keeps, the real sample maps."""
 
 import dataclasses
-import json
 
 import numpy as np
 import pytest
@@ -11,26 +10,14 @@ from labelformer_core.io.av2 import AV2Log, list_logs
 from labelformer_core.io.av2_map import RegionOfInterest, copy_log_map, map_files, read_log_map
 from labelformer_core.io.errors import AV2FormatError
 from labelformer_core.sim import simulate_snippet
-
-
-def _write_map(log_dir, heights, square=((0, 0), (20, 0), (20, 10), (0, 10)), sim2=None):
-    m = log_dir / "map"
-    m.mkdir()
-    area = [{"x": float(x), "y": float(y), "z": 0.0} for x, y in square]
-    (m / "log_map_archive_x____TST_city_1.json").write_text(
-        json.dumps({"drivable_areas": {"7": {"id": 7, "area_boundary": area}}, "lane_segments": {}})
-    )
-    np.save(m / "x_ground_height_surface____TST.npy", heights.astype(np.float16))
-    (m / "x___img_Sim2_city.json").write_text(
-        json.dumps(sim2 or {"R": [1, 0, 0, 1], "t": [-100.0, -50.0], "s": 2.0})
-    )
+from tests.av2_maps import write_map
 
 
 def test_a_synthetic_map_by_hand(tmp_path):
     simulate_snippet(str(tmp_path), "tiny", 1, duration_s=0.1)
     heights = np.full((40, 60), np.nan)
     heights[10, 20] = 3.5  # image (x=20, y=10) = 2 * (city - (100, 50)) -> city (110, 55)
-    _write_map(tmp_path / "tiny", heights)
+    write_map(tmp_path / "tiny", heights)
     m = read_log_map(AV2Log.open(str(tmp_path), "tiny"))
     h = m.ground_height_at(np.array([[110.0, 55.0], [110.2, 55.1], [0.0, 0.0], [111.0, 55.0]]))
     assert h[0] == h[1] == 3.5 and np.isnan(h[2]) and np.isnan(h[3])
@@ -44,7 +31,7 @@ def test_region_of_interest_by_hand(tmp_path):
     (image = city + (10, 10), 100 x 100 cells): AV2's region drops what lies off it, ``keep_unmapped``
     keeps it (the map cannot say)."""
     simulate_snippet(str(tmp_path), "tiny", 1, duration_s=0.1)
-    _write_map(tmp_path / "tiny", np.zeros((100, 100)), sim2={"R": [1, 0, 0, 1], "t": [10.0, 10.0], "s": 1.0})
+    write_map(tmp_path / "tiny", np.zeros((100, 100)), sim2={"R": [1, 0, 0, 1], "t": [10.0, 10.0], "s": 1.0})
     m = read_log_map(AV2Log.open(str(tmp_path), "tiny"))
     xy = np.array(
         [[10.0, 5.0], [24.0, 5.0], [26.0, 5.0], [10.0, -4.5], [10.0, -5.5], [60.0, 30.0], [200.0, 0.0]]
@@ -66,7 +53,7 @@ def test_copy_log_map_keeps_the_three_files(tmp_path):
     simulate_snippet(str(tmp_path / "src"), "tiny", 1, duration_s=0.1)
     log = AV2Log.open(str(tmp_path / "src"), "tiny")
     assert copy_log_map(log, str(tmp_path / "dst"), "copy") == 0 and not (tmp_path / "dst").exists()
-    _write_map(tmp_path / "src/tiny", np.zeros((4, 4)))
+    write_map(tmp_path / "src/tiny", np.zeros((4, 4)))
     assert copy_log_map(log, str(tmp_path / "dst"), "copy") == 3
     for path in map_files(log):
         name = path.rsplit("/", 1)[-1]
@@ -79,7 +66,7 @@ def test_no_map_folder_is_none_and_bad_json_names_the_file(tmp_path):
     simulate_snippet(str(tmp_path), "tiny", 1, duration_s=0.1)
     log = AV2Log.open(str(tmp_path), "tiny")
     assert read_log_map(log) is None
-    _write_map(tmp_path / "tiny", np.zeros((4, 4)))
+    write_map(tmp_path / "tiny", np.zeros((4, 4)))
     (tmp_path / "tiny/map/x___img_Sim2_city.json").write_text("{not json")
     with pytest.raises(AV2FormatError, match="x___img_Sim2_city.json.*not valid JSON"):
         read_log_map(log)
