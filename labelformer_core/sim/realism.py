@@ -6,7 +6,8 @@ Two comparisons, both on the same timestamps and the same cuboids:
 - per sweep: points per sweep and the range histogram of all points, at the real sweeps' times;
 - per sweep: the intensity distribution by surface (inside vehicle cuboids, ground, everything
   else) and range, the same classification for both;
-- per sweep: the return pattern, points per laser elevation band (both sensors pooled).
+- per sweep: the return pattern, points per laser elevation band (both sensors pooled);
+- per vehicle at a real sweep: where its returns lie in its cuboid (:func:`vehicle_returns`).
 """
 
 from __future__ import annotations
@@ -28,6 +29,16 @@ INTENSITY_RANGE_BINS_M = (0.0, 20.0, 40.0, np.inf)
 SURFACES = ("vehicle", "ground", "other")
 ELEVATION_BANDS_DEG = (-26.0, -10.0, -3.0, 0.0, 3.0, 16.0)
 GROUND_BELOW_Z_M = -0.1  # ego frame: a point below this and outside every vehicle counts as ground
+SHAPE_MIN_POINTS = 100  # vehicles measured by vehicle_returns: this many returns, within SHAPE_MAX_RANGE_M
+SHAPE_MAX_RANGE_M = 30.0
+SHAPE_COLUMNS = (
+    "gap at the visible side (m)",
+    "gap at the visible end (m)",
+    "share in the far half",
+    "height above the bottom p10 (m)",
+    "p50",
+    "p90",
+)
 
 
 @dataclass(frozen=True)
@@ -49,6 +60,32 @@ class SweepCounts:
     real_intensity: np.ndarray
     sim_bands: np.ndarray  # points per ELEVATION_BANDS_DEG band
     real_bands: np.ndarray
+    sim_shape: np.ndarray  # (V, len(SHAPE_COLUMNS)) vehicle_returns of the same cuboids
+    real_shape: np.ndarray
+
+
+def vehicle_returns(xyz: np.ndarray, boxes: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """(V, len(SHAPE_COLUMNS)): for each box (N, 7) with >= SHAPE_MIN_POINTS of ``counts`` within
+    SHAPE_MAX_RANGE_M of the ego, where its returns above the lowest 0.25 m lie: how far the
+    outermost (98th percentile) lies inside the face the sensor sees at the side and at the end
+    (NaN where that face is not in view), the share beyond the centre along the line of sight,
+    and the 10th / 50th / 90th percentile height above the cuboid's bottom."""
+    rows = []
+    for box, n in zip(np.asarray(boxes, dtype=np.float64).reshape(-1, 7), counts):
+        if n < SHAPE_MIN_POINTS or np.hypot(box[0], box[1]) > SHAPE_MAX_RANGE_M:
+            continue
+        c, s = np.cos(box[6]), np.sin(box[6])
+        d = xyz - box[:3]
+        lx, ly, lz = d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c, d[:, 2] + box[5] / 2  # box frame
+        m = (np.abs(lx) <= box[3] / 2) & (np.abs(ly) <= box[4] / 2) & (lz > 0.25) & (lz <= box[5])
+        if m.sum() < 20:
+            continue
+        ox, oy = -box[0] * c - box[1] * s, box[0] * s - box[1] * c  # the ego origin in the box frame
+        side = box[4] / 2 - np.percentile(np.sign(oy) * ly[m], 98) if abs(oy) > box[4] / 2 else np.nan
+        end = box[3] / 2 - np.percentile(np.sign(ox) * lx[m], 98) if abs(ox) > box[3] / 2 else np.nan
+        far = float(((lx[m] * ox + ly[m] * oy) < 0).mean())
+        rows.append([side, end, far, *np.percentile(lz[m], [10, 50, 90])])
+    return np.array(rows, dtype=np.float64).reshape(-1, len(SHAPE_COLUMNS))
 
 
 def elevation_bands(sweep: Sweep) -> np.ndarray:
@@ -137,6 +174,8 @@ def compare_log(
         if f in sweep_frames:
             real_sweep = log.sweep(sweep_frames[f])
             vehicles = at.ego_boxes[np.isin(at.category, VEHICLE_CATEGORIES)]
+            cars = at.ego_boxes[at.category == category]
+            real_counts = at.num_interior_pts[at.category == category]
             sweeps.append(
                 SweepCounts(
                     ts,
@@ -147,6 +186,8 @@ def compare_log(
                     intensity_by_surface(real_sweep, vehicles),
                     elevation_bands(sweep),
                     elevation_bands(real_sweep),
+                    vehicle_returns(sweep.xyz_m, cars, real_counts),
+                    vehicle_returns(real_sweep.xyz_m, cars, real_counts),
                 )
             )
     return BoxCounts(np.array(rng_m), np.array(sim_c), np.array(real_c)), sweeps
@@ -201,7 +242,7 @@ def realism_report(
         lines.append(f"| {s.log_id[:8]} {s.timestamp_ns} | {total} | {cells} |")
     lines.append("")
     lines.append("(range-histogram cells are sim/real point counts per bin)")
-    lines += ["", _intensity_table(sweeps), "", _bands_table(sweeps)]
+    lines += ["", _intensity_table(sweeps), "", _bands_table(sweeps), "", _shape_table(sweeps)]
     return "\n".join(lines) + "\n"
 
 
@@ -234,4 +275,22 @@ def _bands_table(sweeps: list[SweepCounts]) -> str:
         lines.append(f"| {s.log_id[:8]} {s.timestamp_ns} | {cells} |")
     lines.append("")
     lines.append("(return pattern: sim/real points per laser elevation band)")
+    return "\n".join(lines)
+
+
+def _shape_table(sweeps: list[SweepCounts]) -> str:
+    sim = np.concatenate([s.sim_shape for s in sweeps]) if sweeps else np.zeros((0, len(SHAPE_COLUMNS)))
+    real = np.concatenate([s.real_shape for s in sweeps]) if sweeps else np.zeros((0, len(SHAPE_COLUMNS)))
+
+    def cell(v: np.ndarray) -> str:
+        return f"{np.nanmedian(v):.2f} ({int(np.isfinite(v).sum())})" if np.isfinite(v).any() else "-"
+
+    lines = ["| vehicle returns (median over vehicles) | sim | real |", "|---|---|---|"]
+    for k, name in enumerate(SHAPE_COLUMNS):
+        lines.append(f"| {name} | {cell(sim[:, k])} | {cell(real[:, k])} |")
+    lines.append("")
+    lines.append(
+        f"(REGULAR_VEHICLE cuboids with >= {SHAPE_MIN_POINTS} real returns within {SHAPE_MAX_RANGE_M:.0f} m"
+        " at the real sweeps, the same cuboids in both; returns above their lowest 0.25 m; (n) vehicles)"
+    )
     return "\n".join(lines)

@@ -28,6 +28,13 @@ from labelformer_core.sim.sensor import IntensityModel, LidarRig, LidarSensor, S
 logger = logging.getLogger(__name__)
 
 _CARLIKE = ("REGULAR_VEHICLE",)
+# AV2's cuboids enclose mirrors and a rounded body: the outermost real returns of a vehicle lie
+# inside its cuboid (median 0.14 m at the visible side, 0.11 m at the visible end, quartiles
+# about 0.08-0.25 and 0.03-0.31, REGULAR_VEHICLEs within 30 m of the sample's real sweeps; the
+# vehicle-returns table of ``benchmarks/realism.py``). Each simulated body is inset by a stable
+# per-actor draw from these ranges.
+BODY_INSET_SIDE_M = (0.05, 0.25)
+BODY_INSET_END_M = (0.0, 0.2)
 
 
 @dataclass(frozen=True)
@@ -144,14 +151,25 @@ def _ego_ground(city_ground: np.ndarray, city_SE3_ego: SE3) -> np.ndarray:
 
 
 def actor_parts(
-    ego_boxes: np.ndarray, categories: np.ndarray, ego_v_xy: np.ndarray, paint: np.ndarray | None = None
+    ego_boxes: np.ndarray,
+    categories: np.ndarray,
+    ego_v_xy: np.ndarray,
+    paint: np.ndarray | None = None,
+    inset_m: np.ndarray | None = None,
+    glass_hit_prob: float = 1.0,
 ) -> np.ndarray:
     """Raycast primitives of the actors: cars as a body plus a glassy cabin, other vehicles as a
     body with ground clearance, everything else as a slimmer solid. ``paint`` (K,) in [0, 1] is
-    each actor's reflectivity (how light it is; default 1)."""
+    each actor's reflectivity (how light it is; default 1). ``inset_m`` (K, 2): how far a vehicle's
+    body lies inside its cuboid at the sides and at the ends (default 0). A ray meets the cabin's
+    glass with ``glass_hit_prob``; otherwise it passes through to the interior (the body's top
+    under the cabin) or beyond the vehicle."""
     b = np.asarray(ego_boxes, dtype=np.float64).reshape(-1, 7)
     refl = np.ones(len(b)) if paint is None else np.asarray(paint, dtype=np.float64)
+    inset = np.zeros((len(b), 2)) if inset_m is None else np.asarray(inset_m, dtype=np.float64).reshape(-1, 2)
     x, y, z, l, w, h, yaw = b.T
+    body_hl = np.maximum(l / 2 - inset[:, 1], 0.25 * l)
+    body_hw = np.maximum(w / 2 - inset[:, 0], 0.25 * w)
     vx, vy = np.asarray(ego_v_xy, dtype=np.float64).reshape(-1, 2).T
     bottom = z - h / 2
     car = np.isin(categories, _CARLIKE)
@@ -177,9 +195,21 @@ def actor_parts(
         )
 
     parts = [
-        part(car, x, y, bottom + np.minimum(0.2, 0.12 * h), waist, l / 2, w / 2, 1.0, rc.KIND_VEHICLE),
-        part(car, cab_x, cab_y, waist, bottom + h, 0.32 * l, 0.46 * w, 1.0, rc.KIND_GLASS),
-        part(veh, x, y, bottom + np.minimum(0.4, 0.12 * h), bottom + h, l / 2, w / 2, 1.0, rc.KIND_VEHICLE),
+        part(car, x, y, bottom + np.minimum(0.2, 0.12 * h), waist, body_hl, body_hw, 1.0, rc.KIND_VEHICLE),
+        part(
+            car,
+            cab_x,
+            cab_y,
+            waist,
+            bottom + h,
+            0.64 * body_hl,
+            0.92 * body_hw,
+            glass_hit_prob,
+            rc.KIND_GLASS,
+        ),
+        part(
+            veh, x, y, bottom + np.minimum(0.4, 0.12 * h), bottom + h, body_hl, body_hw, 1.0, rc.KIND_VEHICLE
+        ),
         part(other, x, y, bottom, bottom + h, 0.4 * l, 0.4 * w, 0.9, rc.KIND_OTHER_ACTOR),
     ]
     return np.concatenate([p.reshape(-1, 13) for p in parts])
@@ -228,7 +258,7 @@ def _returns(
     reach = noise.static_max_range_m * np.sqrt(np.where(hit >= 0, prims[idx, 12], 1.0))
     p = np.ones(len(hit))
     p = np.where(kind == rc.KIND_VEHICLE, noise.vehicle_return * vehicle, p)
-    p = np.where(kind == rc.KIND_GLASS, noise.glass_return * vehicle, p)
+    p = np.where(kind == rc.KIND_GLASS, vehicle, p)  # the caster let 1 - glass_return pass through
     p = np.where(
         hit == rc.HIT_GROUND,
         _ramp(r_m, noise.ground_falloff_start_m, noise.ground_falloff_span_m, noise.ground_return_floor),
@@ -245,6 +275,18 @@ def _returns(
 def paint(track_uuid: np.ndarray) -> np.ndarray:
     """(K,) a stable per-actor value in [0, 1) from its uuid: how light its paint is."""
     return np.array([zlib.crc32(str(u).encode()) / 2**32 for u in track_uuid], dtype=np.float64)
+
+
+def body_inset(track_uuid: np.ndarray) -> np.ndarray:
+    """(K, 2) a stable per-actor side and end inset (m) of the body inside its cuboid, uniform in
+    ``BODY_INSET_SIDE_M`` x ``BODY_INSET_END_M``."""
+    u = np.array(
+        [[zlib.crc32(f"{t}/{k}".encode()) / 2**32 for k in ("side", "end")] for t in track_uuid],
+        dtype=np.float64,
+    ).reshape(-1, 2)
+    lo = np.array([BODY_INSET_SIDE_M[0], BODY_INSET_END_M[0]])
+    hi = np.array([BODY_INSET_SIDE_M[1], BODY_INSET_END_M[1]])
+    return lo + (hi - lo) * u
 
 
 def intensity(
@@ -313,6 +355,8 @@ def render_sweep(scenario: Scenario, frame: int, rig: LidarRig, rays: RigRays) -
                     acts.category[present],
                     _actor_velocities(scenario, frame, present, ego_SE3_city),
                     paint(acts.track_uuid[present]),
+                    body_inset(acts.track_uuid[present]),
+                    rig.noise.glass_return,
                 ),
                 ego_body,
             ]

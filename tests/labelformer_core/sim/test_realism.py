@@ -1,9 +1,17 @@
 """The simulator against the real AV2 sample (benchmarks/realism.py prints the full tables)."""
 
 import numpy as np
+import pytest
 
 from labelformer_core.io import AV2Log, list_logs
-from labelformer_core.sim.realism import binned_medians, compare_log, merge, rankdata, spearman_rho
+from labelformer_core.sim.realism import (
+    binned_medians,
+    compare_log,
+    merge,
+    rankdata,
+    spearman_rho,
+    vehicle_returns,
+)
 from labelformer_core.sim.sensor import av2_rig
 
 
@@ -51,3 +59,26 @@ def test_elevation_bands_and_intensity_by_surface_by_hand():
         7.0,
     )  # vehicle 20-40, ground 0-20
     assert np.isnan(stats[2]).all() and np.isnan(stats[0, 0]).all()  # nothing else, too few points
+
+
+def test_vehicle_returns_by_hand():
+    """A 4 x 2 x 1.5 m car at (0, 10) turned to yaw = pi/2 (its length along +y), seen from the ego
+    origin: its rear end faces the ego. Returns on a plane 0.1 m inside that end, heights 0.3-1.5 m,
+    and a few on the top of the body beyond its centre."""
+    box = np.array([[0.0, 10.0, 0.75, 4.0, 2.0, 1.5, np.pi / 2]])
+    xs, zs = np.meshgrid(np.linspace(-0.9, 0.9, 10), np.linspace(0.3, 1.5, 13))
+    end = np.stack([xs.ravel(), np.full(xs.size, 8.1), zs.ravel()], axis=1)  # 130 returns, y = 10 - 2 + 0.1
+    top = np.stack([np.linspace(-0.5, 0.5, 20), np.linspace(10.5, 11.5, 20), np.full(20, 0.8)], axis=1)
+    rows = vehicle_returns(np.vstack([end, top]), box, np.array([150]))
+    assert rows.shape == (1, 6)
+    side, gap_end, far, p10, p50, p90 = rows[0]
+    assert np.isnan(side)  # the ego sits within the car's width: no side face in view
+    assert gap_end == pytest.approx(0.1, abs=1e-9)
+    assert far == pytest.approx(20 / 150)
+    heights = np.concatenate([zs.ravel(), np.full(20, 0.8)])
+    np.testing.assert_allclose([p10, p50, p90], np.percentile(heights[heights > 0.25], [10, 50, 90]))
+    # too few returns, too far, or no points: not measured
+    assert vehicle_returns(end, box, np.array([99])).shape == (0, 6)
+    assert vehicle_returns(end + [0, 30, 0], box + [0, 30, 0, 0, 0, 0, 0], np.array([150])).shape == (0, 6)
+    assert vehicle_returns(np.zeros((0, 3)), box, np.array([150])).shape == (0, 6)
+    assert vehicle_returns(end, np.zeros((0, 7)), np.zeros(0)).shape == (0, 6)

@@ -126,5 +126,55 @@ def test_actor_parts_zero_one_and_mixed_actors():
     assert sorted(mixed[:, 11].tolist()) == sorted(
         [rc.KIND_VEHICLE, rc.KIND_OTHER_ACTOR, rc.KIND_VEHICLE, rc.KIND_GLASS]
     )
+    inset = actor_parts(
+        car, np.array(["REGULAR_VEHICLE"], dtype=object), np.zeros((1, 2)), inset_m=[[0.1, 0.2]]
+    )
+    np.testing.assert_allclose(inset[0, [4, 5]], [1.8, 0.9])  # the body lies inside its cuboid
+    np.testing.assert_allclose(inset[1, [4, 5]], [0.64 * 1.8, 0.92 * 0.9])  # the cabin inside the body
     one = dict(x=1.0, y=2.0, z_bottom=0.0, z_top=1.0, half_l=1.0, half_w=1.0, yaw=0.0, vx=0.0, vy=0.0)
     assert prim_rows(**one, hit_prob=1.0, kind=0, reflectivity=1.0).shape == (1, 13)
+
+
+def test_body_inset_is_stable_per_actor_and_within_its_ranges():
+    from labelformer_core.sim.simulate import BODY_INSET_END_M, BODY_INSET_SIDE_M, body_inset
+
+    uuids = np.array([f"car-{i}" for i in range(200)], dtype=object)
+    a = body_inset(uuids)
+    assert a.shape == (200, 2) and body_inset(np.zeros(0, dtype=object)).shape == (0, 2)
+    np.testing.assert_array_equal(a, body_inset(uuids))  # the same actor, the same body every sweep
+    np.testing.assert_array_equal(body_inset(uuids[[5]]), a[[5]])  # independent of who else is present
+    assert BODY_INSET_SIDE_M[0] <= a[:, 0].min() and a[:, 0].max() <= BODY_INSET_SIDE_M[1]
+    assert BODY_INSET_END_M[0] <= a[:, 1].min() and a[:, 1].max() <= BODY_INSET_END_M[1]
+    assert np.corrcoef(a[:, 0], a[:, 1])[0, 1] < 0.3  # side and end drawn apart
+
+
+def test_a_ray_through_the_cabin_glass_lands_on_the_interior():
+    """With glass_hit_prob 0 a ray descending through the window meets the body's top under the
+    cabin; with 1 it stops at the glass."""
+    from labelformer_core.sim import raycast as rc
+    from labelformer_core.sim.simulate import actor_parts
+
+    car = np.array([[10.0, 0.0, 0.75, 4.0, 2.0, 1.5, 0.0]])  # bottom 0, waist 0.825 m, roof 1.5 m
+    origin = np.array([0.0, 0.0, 2.0])
+    target = np.array([9.0, 0.0, 0.825])  # a point on the body's top inside the cabin footprint
+    d = (target - origin) / np.linalg.norm(target - origin)
+    for glass, kind in ((1.0, rc.KIND_GLASS), (0.0, rc.KIND_VEHICLE)):
+        prims = actor_parts(
+            car, np.array(["REGULAR_VEHICLE"], dtype=object), np.zeros((1, 2)), glass_hit_prob=glass
+        )
+        start, items = rc.build_bins(prims, origin, np.zeros(3), 0.1, rc.N_BINS)
+        r, hit = rc.cast_rays(
+            origin,
+            d[None],
+            np.zeros(1),
+            np.zeros(3),
+            prims,
+            start,
+            items,
+            np.array([0.0, 0.0, 0.0]),
+            200.0,
+            np.uint64(1),
+        )
+        assert prims[hit[0], 11] == kind
+        if glass == 0.0:
+            np.testing.assert_allclose(origin + r[0] * d, target, atol=1e-9)
