@@ -15,7 +15,8 @@ Columns (scoring: ``labelformer_core/evaluation/generalization.py``, the detecto
 - ``real-replay``: ``same sweeps replayed``, the replay logs restricted to the real sweeps' timestamps,
   so the detector sees the same (missing) context as on the real sweeps.
 
-Rows: recall of >= 20-point vehicles by range, AP@0.5 / AP@0.7, false positives per sweep, the first
+Rows: recall of >= 20-point vehicles by range, AP@0.5 / AP@0.7, false positives per sweep, the median
+offset of the matched boxes along the line of sight within 30 m (positive: too far), the first
 stage's track mean IoU and RC@0.7 (``procedural`` and ``replay`` only: detect every sweep, track,
 ``evaluate``; labels under ``<work>/<column>-labels``) and real / replay AP@0.5. ``--frame-stride``
 scores every n-th sweep of ``procedural`` / ``replay``; with tracks every sweep is still detected
@@ -216,6 +217,10 @@ def table(results: dict[str, ColumnResult]) -> tuple[str, float]:
     for thr in (0.5, 0.7):
         row(f"AP@{thr}", [fmt(results[k].metrics.ap_at(thr)) for k in keys])
     row("FP per sweep", [fmt(results[k].metrics.false_positives_per_sweep) for k in keys])
+    row(
+        "box offset along the line of sight, 0-30 m (m)",
+        [fmt(results[k].metrics.line_of_sight_offset_m) for k in keys],
+    )
     tracks = {k: results[k].tracks for k in keys}
     row("track mean IoU (%)", [fmt(t["mean_iou"], 1, 100) if t else "-" for t in tracks.values()])
     row("track RC@0.7 (%)", [fmt(t["rc@0.7"], 1, 100) if t else "-" for t in tracks.values()])

@@ -12,6 +12,9 @@ ground truth and detections alike. Vehicles are ground-truth categories in ``VEH
   is >= 0.5 counts neither as TP nor as FP. Other detections are FP (also on 0-point vehicles).
 - false positives per sweep: detections of score >= 0.3 whose IoU with every vehicle in the region
   (any point count) is < 0.1, over the number of frames.
+- offset along the line of sight: for the recall vehicles within ``offset_max_range_m`` that are
+  matched, how far the matched detection's centre lies beyond the vehicle's (m, positive: farther
+  from the ego origin); the summary holds the median.
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ class GeneralizationConfig:
     dont_care_iou: float = 0.5
     fp_min_score: float = 0.3
     fp_iou: float = 0.1
+    offset_max_range_m: float = 30.0
 
 
 @dataclass(frozen=True)
@@ -60,6 +64,7 @@ class FrameScore:
     ap_num_gt: int  # vehicles with >= ap_min_points points
     num_false_positives: int
     num_vehicles: int  # vehicles in the region, any point count
+    line_of_sight_offset_m: np.ndarray  # (M,) matched near recall vehicles: detection centre beyond theirs
 
 
 @dataclass(frozen=True)
@@ -76,6 +81,7 @@ class GeneralizationResult:
     ap_ious: tuple[float, ...]
     ap: tuple[float, ...]  # per AP IoU; NaN without ground truth
     false_positives_per_sweep: float  # NaN without frames
+    line_of_sight_offset_m: float  # median over matched near vehicles; NaN without any
     num_sweeps: int
     num_vehicles: int
     num_ap_gt: int
@@ -96,6 +102,7 @@ class GeneralizationResult:
             ],
             **{f"ap@{t}": num(a) for t, a in zip(self.ap_ious, self.ap)},
             "false_positives_per_sweep": num(self.false_positives_per_sweep),
+            "line_of_sight_offset_m": num(self.line_of_sight_offset_m),
             "num_sweeps": self.num_sweeps,
             "num_vehicles": self.num_vehicles,
             "num_ap_gt": self.num_ap_gt,
@@ -145,6 +152,11 @@ def score_frame(
     bins = [(range_m >= lo) & (range_m < hi) & rec_gt for lo, hi in cfg.range_bins_m]
     recall_total = np.array([b.sum() for b in bins], dtype=np.int64)
     recall_matched = np.array([(b & matched).sum() for b in bins], dtype=np.int64)
+    g_of = np.full(len(gt), -1, dtype=np.int64)  # the recall detection matched to each vehicle
+    g_of[np.flatnonzero(rec_gt)[det_gt[det_gt >= 0]]] = np.flatnonzero(rec_det)[det_gt >= 0]
+    near = (g_of >= 0) & (range_m > 0) & (range_m <= cfg.offset_max_range_m)
+    sight = gt[near, :2] / range_m[near, None]  # (M, 2) unit vectors from the ego origin
+    offset = np.einsum("md,md->m", det[g_of[near], :2] - gt[near, :2], sight)
 
     # AP with don't-care vehicles
     ap_gt = pts >= cfg.ap_min_points
@@ -166,6 +178,7 @@ def score_frame(
         ap_num_gt=int(ap_gt.sum()),
         num_false_positives=int(fp.sum()),
         num_vehicles=len(gt),
+        line_of_sight_offset_m=offset,
     )
 
 
@@ -188,6 +201,7 @@ def summarize(
         ap.append(average_precision(s, tp, num_ap_gt))
     n = len(frames)
     fps = sum(f.num_false_positives for f in frames) / n if n else float("nan")
+    offsets = np.concatenate([f.line_of_sight_offset_m for f in frames]) if frames else np.zeros(0)
     logger.info(
         "scored %d frames: %d vehicles, %d AP ground truth", n, sum(f.num_vehicles for f in frames), num_ap_gt
     )
@@ -196,6 +210,7 @@ def summarize(
         ap_ious=tuple(cfg.ap_ious),
         ap=tuple(ap),
         false_positives_per_sweep=float(fps),
+        line_of_sight_offset_m=float(np.median(offsets)) if len(offsets) else float("nan"),
         num_sweeps=n,
         num_vehicles=int(sum(f.num_vehicles for f in frames)),
         num_ap_gt=int(num_ap_gt),

@@ -160,3 +160,17 @@ def test_to_dict_is_strict_json():
     d = json.loads(json.dumps(res.to_dict(), allow_nan=False))
     assert d["ap@0.5"] == 1.0 and d["recall_by_range"][1]["recall"] is None
     assert GeneralizationConfig().range_bins_m[-1] == (40.0, 60.0)
+
+
+def test_line_of_sight_offset_by_hand():
+    """A car at (10, 0) boxed 1 m farther (x = 11): +1 m; one at (0, -10) turned yaw = pi/2 boxed
+    0.5 m nearer the ego (y = -9.5): -0.5 m; one at (40, 0) beyond 30 m and one missed: not counted.
+    Median of (+1, -0.5): +0.25."""
+    truth = _truth([_box(10, 0), _box(0, -10, np.pi / 2), _box(40, 0), _box(-20, 0)], [100, 100, 100, 100])
+    dets = [_box(11, 0), _box(0, -9.5, np.pi / 2), _box(41, 0)]
+    frame = score_frame(np.array(dets, dtype=np.float64), np.array([0.9, 0.8, 0.7]), truth)
+    np.testing.assert_allclose(np.sort(frame.line_of_sight_offset_m), [-0.5, 1.0], atol=1e-12)
+    assert summarize([frame]).line_of_sight_offset_m == pytest.approx(0.25)
+    empty = summarize([score_frame(np.zeros((0, 7)), np.zeros(0), truth)])
+    assert math.isnan(empty.line_of_sight_offset_m)
+    assert json.loads(json.dumps(empty.to_dict()))["line_of_sight_offset_m"] is None
