@@ -145,18 +145,17 @@ def score_frame(
     # recall by range
     rec_gt = pts >= cfg.recall_min_points
     rec_det = scores >= cfg.recall_min_score
-    matched = np.zeros(len(gt), dtype=bool)
     det_gt = greedy_match(iou[np.ix_(rec_det, rec_gt)], scores[rec_det], cfg.recall_iou)
-    matched[np.flatnonzero(rec_gt)[det_gt[det_gt >= 0]]] = True
+    det_of_gt = np.full(len(gt), -1, dtype=np.int64)  # the recall detection matched to each vehicle
+    det_of_gt[np.flatnonzero(rec_gt)[det_gt[det_gt >= 0]]] = np.flatnonzero(rec_det)[det_gt >= 0]
+    matched = det_of_gt >= 0
     range_m = np.hypot(gt[:, 0], gt[:, 1])
     bins = [(range_m >= lo) & (range_m < hi) & rec_gt for lo, hi in cfg.range_bins_m]
     recall_total = np.array([b.sum() for b in bins], dtype=np.int64)
     recall_matched = np.array([(b & matched).sum() for b in bins], dtype=np.int64)
-    g_of = np.full(len(gt), -1, dtype=np.int64)  # the recall detection matched to each vehicle
-    g_of[np.flatnonzero(rec_gt)[det_gt[det_gt >= 0]]] = np.flatnonzero(rec_det)[det_gt >= 0]
-    near = (g_of >= 0) & (range_m > 0) & (range_m <= cfg.offset_max_range_m)
+    near = matched & (range_m > 0) & (range_m <= cfg.offset_max_range_m)
     sight = gt[near, :2] / range_m[near, None]  # (M, 2) unit vectors from the ego origin
-    offset = np.einsum("md,md->m", det[g_of[near], :2] - gt[near, :2], sight)
+    offset = np.einsum("md,md->m", det[det_of_gt[near], :2] - gt[near, :2], sight)
 
     # AP with don't-care vehicles
     ap_gt = pts >= cfg.ap_min_points
