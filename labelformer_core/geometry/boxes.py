@@ -56,14 +56,19 @@ def box_corners_bev(bev_boxes: np.ndarray) -> np.ndarray:
     return np.stack([x, y], axis=-1)
 
 
-def points_in_box_3d(points_xyz: np.ndarray, box: np.ndarray) -> np.ndarray:
-    """(P, 3) points, one (7,) box -> (P,) bool, faces inclusive."""
+def to_box_frame(points_xyz: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """(P, 3) points -> (P, 3) in the frame of one (7,) box: origin at its centre, x along its heading."""
     b = np.asarray(box, dtype=np.float64).reshape(7)
     d = np.asarray(points_xyz, dtype=np.float64)[:, :3] - b[:3]
     c, s = np.cos(b[6]), np.sin(b[6])
-    u = c * d[:, 0] + s * d[:, 1]
-    v = -s * d[:, 0] + c * d[:, 1]
-    return (np.abs(u) <= b[3] / 2) & (np.abs(v) <= b[4] / 2) & (np.abs(d[:, 2]) <= b[5] / 2)
+    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]], axis=1)
+
+
+def points_in_box_3d(points_xyz: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """(P, 3) points, one (7,) box -> (P,) bool, faces inclusive."""
+    b = np.asarray(box, dtype=np.float64).reshape(7)
+    q = to_box_frame(points_xyz, b)
+    return (np.abs(q[:, 0]) <= b[3] / 2) & (np.abs(q[:, 1]) <= b[4] / 2) & (np.abs(q[:, 2]) <= b[5] / 2)
 
 
 def points_in_bev_box(points_xy: np.ndarray, bev_box: np.ndarray, enlarge: float = 1.0) -> np.ndarray:

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from labelformer_core.geometry.boxes import count_points_in_boxes_3d, points_in_box_3d
+from labelformer_core.geometry.boxes import count_points_in_boxes_3d, points_in_box_3d, to_box_frame
 from labelformer_core.io.av2 import AV2Log, Sweep, list_logs
 from labelformer_core.io.schemas import VEHICLE_CATEGORIES
 from labelformer_core.sim.replay import replay_scenario
@@ -74,13 +74,12 @@ def vehicle_returns(xyz: np.ndarray, boxes: np.ndarray, counts: np.ndarray) -> n
     for box, n in zip(np.asarray(boxes, dtype=np.float64).reshape(-1, 7), counts):
         if n < SHAPE_MIN_POINTS or np.hypot(box[0], box[1]) > SHAPE_MAX_RANGE_M:
             continue
-        c, s = np.cos(box[6]), np.sin(box[6])
-        d = xyz - box[:3]
-        lx, ly, lz = d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c, d[:, 2] + box[5] / 2  # box frame
+        q = to_box_frame(xyz, box)
+        lx, ly, lz = q[:, 0], q[:, 1], q[:, 2] + box[5] / 2  # height above the cuboid's bottom
         m = (np.abs(lx) <= box[3] / 2) & (np.abs(ly) <= box[4] / 2) & (lz > 0.25) & (lz <= box[5])
         if m.sum() < 20:
             continue
-        ox, oy = -box[0] * c - box[1] * s, box[0] * s - box[1] * c  # the ego origin in the box frame
+        ox, oy, _ = to_box_frame(np.zeros((1, 3)), box)[0]  # the ego origin in the box frame
         side = box[4] / 2 - np.percentile(np.sign(oy) * ly[m], 98) if abs(oy) > box[4] / 2 else np.nan
         end = box[3] / 2 - np.percentile(np.sign(ox) * lx[m], 98) if abs(ox) > box[3] / 2 else np.nan
         far = float(((lx[m] * ox + ly[m] * oy) < 0).mean())

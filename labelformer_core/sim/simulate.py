@@ -272,18 +272,20 @@ def _returns(
     return keep & (rng.uniform(size=len(hit)) < p)
 
 
+def _actor_uniform(track_uuid: np.ndarray, salt: str = "") -> np.ndarray:
+    """(K,) a stable per-actor value in [0, 1): a hash of its uuid (and ``salt``), the same every sweep."""
+    return np.array([zlib.crc32(f"{u}{salt}".encode()) / 2**32 for u in track_uuid], dtype=np.float64)
+
+
 def paint(track_uuid: np.ndarray) -> np.ndarray:
     """(K,) a stable per-actor value in [0, 1) from its uuid: how light its paint is."""
-    return np.array([zlib.crc32(str(u).encode()) / 2**32 for u in track_uuid], dtype=np.float64)
+    return _actor_uniform(track_uuid)
 
 
 def body_inset(track_uuid: np.ndarray) -> np.ndarray:
     """(K, 2) a stable per-actor side and end inset (m) of the body inside its cuboid, uniform in
     ``BODY_INSET_SIDE_M`` x ``BODY_INSET_END_M``."""
-    u = np.array(
-        [[zlib.crc32(f"{t}/{k}".encode()) / 2**32 for k in ("side", "end")] for t in track_uuid],
-        dtype=np.float64,
-    ).reshape(-1, 2)
+    u = np.stack([_actor_uniform(track_uuid, "/side"), _actor_uniform(track_uuid, "/end")], axis=1)  # (K, 2)
     lo = np.array([BODY_INSET_SIDE_M[0], BODY_INSET_END_M[0]])
     hi = np.array([BODY_INSET_SIDE_M[1], BODY_INSET_END_M[1]])
     return lo + (hi - lo) * u
