@@ -7,7 +7,8 @@ Two comparisons, both on the same timestamps and the same cuboids:
 - per sweep: the intensity distribution by surface (inside vehicle cuboids, ground, everything
   else) and range, the same classification for both;
 - per sweep: the return pattern, points per laser elevation band (both sensors pooled);
-- per vehicle at a real sweep: where its returns lie in its cuboid (:func:`vehicle_returns`).
+- per vehicle at a real sweep: where its returns lie in its cuboid (:func:`vehicle_returns`) and
+  whether structure (tree canopies) stands over it (:func:`returns_above`).
 """
 
 from __future__ import annotations
@@ -31,6 +32,10 @@ ELEVATION_BANDS_DEG = (-26.0, -10.0, -3.0, 0.0, 3.0, 16.0)
 GROUND_BELOW_Z_M = -0.1  # ego frame: a point below this and outside every vehicle counts as ground
 SHAPE_MIN_POINTS = 100  # vehicles measured by vehicle_returns: this many returns, within SHAPE_MAX_RANGE_M
 SHAPE_MAX_RANGE_M = 30.0
+ABOVE_MIN_POINTS = 20  # vehicles measured by returns_above: this many real returns, within ABOVE_RANGE_BINS_M
+ABOVE_RANGE_BINS_M = (0.0, 15.0, 25.0, 40.0)
+ABOVE_COLUMN_M = (0.2, 4.2)  # the column over the roof, metres above the cuboid's top
+ABOVE_HIT = 5  # returns in that column that count as "structure above"
 SHAPE_COLUMNS = (
     "gap at the visible side (m)",
     "gap at the visible end (m)",
@@ -62,6 +67,8 @@ class SweepCounts:
     real_bands: np.ndarray
     sim_shape: np.ndarray  # (V, len(SHAPE_COLUMNS)) vehicle_returns of the same cuboids
     real_shape: np.ndarray
+    sim_above: np.ndarray  # (V, 2) returns_above of the same cuboids
+    real_above: np.ndarray
 
 
 def vehicle_returns(xyz: np.ndarray, boxes: np.ndarray, counts: np.ndarray) -> np.ndarray:
@@ -85,6 +92,23 @@ def vehicle_returns(xyz: np.ndarray, boxes: np.ndarray, counts: np.ndarray) -> n
         far = float(((lx[m] * ox + ly[m] * oy) < 0).mean())
         rows.append([side, end, far, *np.percentile(lz[m], [10, 50, 90])])
     return np.array(rows, dtype=np.float64).reshape(-1, len(SHAPE_COLUMNS))
+
+
+def returns_above(xyz: np.ndarray, boxes: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """(V, 2) range (m) and the number of returns in the column ABOVE_COLUMN_M over the roof (the
+    cuboid's footprint) of each box (N, 7) with >= ABOVE_MIN_POINTS of ``counts`` within the last
+    ABOVE_RANGE_BINS_M bin: tree canopies and other structure overhanging the vehicles."""
+    rows = []
+    for box, n in zip(np.asarray(boxes, dtype=np.float64).reshape(-1, 7), counts):
+        r = float(np.hypot(box[0], box[1]))
+        if n < ABOVE_MIN_POINTS or r >= ABOVE_RANGE_BINS_M[-1]:
+            continue
+        lo, hi = ABOVE_COLUMN_M
+        column = box.copy()
+        column[2] = box[2] + box[5] / 2 + (lo + hi) / 2
+        column[5] = hi - lo
+        rows.append([r, int(points_in_box_3d(xyz, column).sum())])
+    return np.array(rows, dtype=np.float64).reshape(-1, 2)
 
 
 def elevation_bands(sweep: Sweep) -> np.ndarray:
@@ -175,6 +199,8 @@ def compare_log(
             vehicles = at.ego_boxes[np.isin(at.category, VEHICLE_CATEGORIES)]
             cars = at.ego_boxes[at.category == category]
             real_counts = at.num_interior_pts[at.category == category]
+            is_vehicle = np.isin(at.category, VEHICLE_CATEGORIES)
+            vehicle_counts = at.num_interior_pts[is_vehicle]
             sweeps.append(
                 SweepCounts(
                     ts,
@@ -187,6 +213,8 @@ def compare_log(
                     elevation_bands(real_sweep),
                     vehicle_returns(sweep.xyz_m, cars, real_counts),
                     vehicle_returns(real_sweep.xyz_m, cars, real_counts),
+                    returns_above(sweep.xyz_m, vehicles, vehicle_counts),
+                    returns_above(real_sweep.xyz_m, vehicles, vehicle_counts),
                 )
             )
     return BoxCounts(np.array(rng_m), np.array(sim_c), np.array(real_c)), sweeps
@@ -241,7 +269,16 @@ def realism_report(
         lines.append(f"| {s.log_id[:8]} {s.timestamp_ns} | {total} | {cells} |")
     lines.append("")
     lines.append("(range-histogram cells are sim/real point counts per bin)")
-    lines += ["", _intensity_table(sweeps), "", _bands_table(sweeps), "", _shape_table(sweeps)]
+    lines += [
+        "",
+        _intensity_table(sweeps),
+        "",
+        _bands_table(sweeps),
+        "",
+        _shape_table(sweeps),
+        "",
+        _above_table(sweeps),
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -291,5 +328,26 @@ def _shape_table(sweeps: list[SweepCounts]) -> str:
     lines.append(
         f"(REGULAR_VEHICLE cuboids with >= {SHAPE_MIN_POINTS} real returns within {SHAPE_MAX_RANGE_M:.0f} m"
         " at the real sweeps, the same cuboids in both; returns above their lowest 0.25 m; (n) vehicles)"
+    )
+    return "\n".join(lines)
+
+
+def _above_table(sweeps: list[SweepCounts]) -> str:
+    def cells(key: str) -> list[str]:
+        a = np.concatenate([getattr(s, key) for s in sweeps]) if sweeps else np.zeros((0, 2))
+        out = []
+        for lo, hi in zip(ABOVE_RANGE_BINS_M[:-1], ABOVE_RANGE_BINS_M[1:]):
+            k = (a[:, 0] >= lo) & (a[:, 0] < hi)
+            out.append(f"{(a[k, 1] >= ABOVE_HIT).mean():.2f} ({int(k.sum())})" if k.any() else "-")
+        return out
+
+    bins = [_bin_name(lo, hi) for lo, hi in zip(ABOVE_RANGE_BINS_M[:-1], ABOVE_RANGE_BINS_M[1:])]
+    lines = ["| vehicles with structure above | " + " | ".join(bins) + " |", "|---|" + "---|" * len(bins)]
+    lines.append("| sim | " + " | ".join(cells("sim_above")) + " |")
+    lines.append("| real | " + " | ".join(cells("real_above")) + " |")
+    lines.append("")
+    lines.append(
+        f"(share of vehicle cuboids with >= {ABOVE_MIN_POINTS} real returns that have >= {ABOVE_HIT} returns"
+        f" {ABOVE_COLUMN_M[0]:.1f}-{ABOVE_COLUMN_M[1]:.1f} m over their roof, at the real sweeps; (n) vehicles)"
     )
     return "\n".join(lines)

@@ -22,10 +22,20 @@ from labelformer_core.io.av2 import AV2Log
 from labelformer_core.io.av2_map import LogMap, read_log_map
 from labelformer_core.sim.raycast import KIND_SOLID
 from labelformer_core.sim.scenario import Actors, Scenario, StaticWorld
-from labelformer_core.sim.world import FURNITURE, URBAN_STYLE, WorldStyle, build_world, clear_of, draw_item
+from labelformer_core.sim.world import (
+    FURNITURE,
+    URBAN_STYLE,
+    WorldStyle,
+    build_world,
+    clear_of,
+    draw_item,
+    tree_parts,
+)
 
 logger = logging.getLogger(__name__)
 KERB_PIECE_M = 3.0
+TREES_PER_KERB_PIECE = 0.6  # street trees on the sidewalk: one per 5 m of kerb before the keep-outs
+CANOPY_BOTTOM_M = 2.0  # world elements this far above the ground (tree canopies) may overhang the road
 
 
 def replay_scenario(
@@ -56,14 +66,18 @@ def replay_scenario(
     ego_xy = np.array([log.poses.city_SE3_ego(int(ts)).translation[:2] for ts in timestamps])
     keep_xy = city_boxes[present][:, :2]
     keep_r = np.hypot(city_boxes[present][:, 3], city_boxes[present][:, 4]) / 2 + 0.3
-    # the road itself: no structure within 4 m of the ego path
+    keep_top = city_boxes[present][:, 5]  # tree canopies may overhang them
+    # the road itself: no structure within 4 m of the ego path, nothing over it
     keep_xy = np.vstack([keep_xy, ego_xy])
     keep_r = np.concatenate([keep_r, np.full(len(ego_xy), 4.0)])
+    keep_top = np.concatenate([keep_top, np.full(len(ego_xy), np.inf)])
     rng = np.random.default_rng([seed, 7])
-    world = build_world(rng, ego_xy, style, keep_xy, keep_r)
     log_map = read_log_map(log)
+    if log_map is not None:  # street trees stand along the map's kerbs (fit_world_to_map)
+        style = dataclasses.replace(style, tree_prob=0.0)
+    world = build_world(rng, ego_xy, style, keep_xy, keep_r, keepout_top_m=keep_top)
     if log_map is not None:
-        world = fit_world_to_map(world, log_map, ego_xy, rng, keep_xy, keep_r)
+        world = fit_world_to_map(world, log_map, ego_xy, rng, keep_xy, keep_r, keep_top)
     actors = Actors(uuids.astype(object), category, city_boxes, present)
     return Scenario(log_id or log.log_id, timestamps.astype(np.int64), log.poses, actors, world, seed)
 
@@ -88,14 +102,22 @@ def fit_world_to_map(
     rng: np.random.Generator,
     keepout_xy: np.ndarray,
     keepout_r: np.ndarray,
+    keepout_top_m: np.ndarray | None = None,
     reach_m: float = 150.0,
 ) -> StaticWorld:
-    """The world on the real map: structure touching the drivable area removed; kerbs along the
-    drivable boundary within ``reach_m`` of the path and, behind a sidewalk, building frontages
-    with gaps (clear of the keep-out discs); the map's ground."""
+    """The world on the real map: structure touching the drivable area removed (a tree canopy only
+    where its centre is on it); kerbs along the drivable boundary within ``reach_m`` of the path
+    and, behind a sidewalk, building frontages with gaps (clear of the keep-out discs), street
+    furniture and street trees (``world.tree_parts``, canopies over the kerb lane clearing what is
+    under them, ``keepout_top_m``); the map's ground."""
+    if keepout_top_m is None:
+        keepout_top_m = np.full(len(keepout_xy), np.inf)
     bev = world.city_boxes[:, [0, 1, 3, 4, 6]]
     corners = box_corners_bev(bev).reshape(-1, 2)  # (W * 4, 2)
-    on_road = log_map.in_drivable(corners).reshape(-1, 4).any(axis=1) | log_map.in_drivable(bev[:, :2])
+    overhangs = world.city_boxes[:, 2] >= CANOPY_BOTTOM_M
+    on_road = (log_map.in_drivable(corners).reshape(-1, 4).any(axis=1) & ~overhangs) | log_map.in_drivable(
+        bev[:, :2]
+    )
     line = shapely.LineString(path_xy) if len(path_xy) > 1 else shapely.Point(path_xy[0])
     pieces = _boundary_pieces(log_map, shapely.buffer(line, reach_m), KERB_PIECE_M)  # (N, 2, 2)
     mid = pieces.mean(axis=1)
@@ -147,6 +169,14 @@ def fit_world_to_map(
     added = np.vstack(rows)
     added_refl = rng.uniform(0.05, 1.0, len(added))
     furniture = _sidewalk_furniture(rng, log_map, mid, yaw, outward, setback, keepout_xy, keepout_r)
+    trees = _sidewalk_trees(rng, log_map, mid, yaw, outward, setback, keepout_xy, keepout_r, keepout_top_m)
+    furniture = dataclasses.replace(
+        furniture,
+        city_boxes=np.vstack([furniture.city_boxes, trees.city_boxes]),
+        kind=np.r_[furniture.kind, trees.kind],
+        hit_prob=np.r_[furniture.hit_prob, trees.hit_prob],
+        reflectivity=np.r_[furniture.reflectivity, trees.reflectivity],
+    )
     keep = ~on_road
     logger.debug(
         "map: %d of %d world elements on the drivable area removed; %d kerb pieces, %d frontage pieces",
@@ -195,5 +225,37 @@ def _sidewalk_furniture(
         np.asarray(kinds, dtype=np.int64),
         np.asarray(probs, dtype=np.float64),
         rng.uniform(0.05, 1.0, n),
+        None,
+    )
+
+
+def _sidewalk_trees(
+    rng: np.random.Generator,
+    log_map: LogMap,
+    mid: np.ndarray,
+    yaw: np.ndarray,
+    outward: np.ndarray,
+    setback: np.ndarray,
+    keepout_xy: np.ndarray,
+    keepout_r: np.ndarray,
+    keepout_top_m: np.ndarray,
+    per_piece: float = TREES_PER_KERB_PIECE,
+) -> StaticWorld:
+    """Street trees 0.6-2 m behind the kerb pieces (within the sidewalk), trunks off the drivable
+    area; on average ``per_piece`` per kerb piece before the keep-out check."""
+    boxes, kinds, probs = [], [], []
+    for k in np.flatnonzero(rng.uniform(size=len(mid)) < per_piece):
+        c = mid[k] + outward[k] * min(rng.uniform(0.6, 2.0), max(0.6, setback[k] - 0.5))
+        if log_map.in_drivable(c)[0]:
+            continue
+        for box, kind, prob in tree_parts(rng, c, float(yaw[k]), keepout_xy, keepout_r, keepout_top_m):
+            boxes.append(box)
+            kinds.append(kind)
+            probs.append(prob)
+    return StaticWorld(
+        np.asarray(boxes, dtype=np.float64).reshape(-1, 7),
+        np.asarray(kinds, dtype=np.int64),
+        np.asarray(probs, dtype=np.float64),
+        rng.uniform(0.05, 1.0, len(boxes)),
         None,
     )

@@ -217,8 +217,15 @@ def _finish(
     # keep-outs: every actor's footprint over time, and the carriageway around the ego path
     keep_xy = city_boxes[:, :, :2].reshape(-1, 2)[::3]
     keep_r = (np.hypot(city_boxes[:, :, 3], city_boxes[:, :, 4]).reshape(-1) / 2 + 0.3)[::3]
+    keep_top = city_boxes[:, :, 5].reshape(-1)[::3]  # tree canopies may overhang them
     world = build_world(
-        rng, ego_xy, style, np.vstack([keep_xy, ego_xy]), np.r_[keep_r, np.full(t, 4.0)], ground
+        rng,
+        ego_xy,
+        style,
+        np.vstack([keep_xy, ego_xy]),
+        np.r_[keep_r, np.full(t, 4.0)],
+        ground,
+        keepout_top_m=np.r_[keep_top, np.full(t, np.inf)],
     )
     present = np.ones((t, k), dtype=bool)
     uuids = np.array([str(uuid.UUID(bytes=rng.bytes(16), version=4)) for _ in range(k)], dtype=object)

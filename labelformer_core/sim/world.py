@@ -32,8 +32,8 @@ class WorldStyle:
     clutter_length_m: tuple[float, float] = (3.0, 15.0)
     clutter_gap_m: tuple[float, float] = (1.0, 8.0)
     clutter_height_m: tuple[float, float] = (0.8, 1.8)
-    tree_spacing_m: tuple[float, float] = (7.0, 25.0)
-    tree_prob: float = 0.6
+    tree_spacing_m: tuple[float, float] = (3.0, 8.0)  # street trees (``tree_parts``)
+    tree_prob: float = 0.9
     pole_spacing_m: tuple[float, float] = (15.0, 40.0)
     barrier_offset_m: float = 0.0  # > 0: highway jersey barriers at this lateral offset
     extend_m: float = 120.0  # world beyond the ends of the path
@@ -68,6 +68,16 @@ HIGHWAY_STYLE = WorldStyle(
     block_clearance_m=35.0,
 )
 
+
+# Street trees (``tree_parts``): canopy bottoms above the ground as the real AV2 sample's returns
+# over its vehicles (lowest 2.2-4.6 m, median ~4 m, ``benchmarks/realism.py``)
+TREE_TRUNK_RADIUS_M = 0.5  # its clearance from the keep-outs
+TREE_TRUNK_WIDTH_M = 0.25
+TREE_CANOPY_RADIUS_M = (1.5, 3.5)
+TREE_CANOPY_HEIGHT_M = (2.5, 6.0)
+TREE_CANOPY_BOTTOM_M = (2.5, 4.5)
+TREE_CANOPY_CLEARANCE_M = 0.3
+TREE_CANOPY_HIT_PROB = (0.25, 0.6)
 
 # Sidewalk furniture: (share, length, width, height (m), kind, hit probability) ranges, drawn uniform
 FURNITURE = (
@@ -132,6 +142,7 @@ class _Parts:
     heading: np.ndarray  # (n,)
     keepout_xy: np.ndarray
     keepout_radius_m: np.ndarray
+    keepout_top_m: np.ndarray  # the keep-outs' tops above the ground (inf: nothing may overhang)
     step: float = 1.0
     boxes: list = field(default_factory=list)
     kinds: list = field(default_factory=list)
@@ -214,22 +225,57 @@ def _edge_strips(w: _Parts, side: float) -> None:
                 w.add_segment(a, b, width_m, height_m, -0.1, KIND_SOLID, 1.0)
 
 
+def tree_parts(
+    rng: np.random.Generator,
+    c: np.ndarray,
+    trunk_yaw: float,
+    keepout_xy: np.ndarray,
+    keepout_r: np.ndarray,
+    keepout_top_m: np.ndarray,
+) -> list[tuple[list[float], int, float]]:
+    """A street tree at ``c``: (box [x, y, z_rel, l, w, h, yaw], kind, hit probability) rows for a
+    trunk and a porous canopy, or none where the trunk is not clear of the keep-out discs. The
+    canopy may overhang what stands near (parked cars, the sidewalk, the kerb lane): its bottom,
+    ``TREE_CANOPY_BOTTOM_M`` above the ground, rises to clear the tallest keep-out under it by
+    ``TREE_CANOPY_CLEARANCE_M``; a tree with a disc of unbounded top (the ego's carriageway) under
+    its canopy is not planted."""
+    if not clear_of(c, TREE_TRUNK_RADIUS_M, keepout_xy, keepout_r):
+        return []
+    r = rng.uniform(*TREE_CANOPY_RADIUS_M)
+    yaw, h, z = (
+        float(rng.uniform(-np.pi, np.pi)),
+        rng.uniform(*TREE_CANOPY_HEIGHT_M),
+        rng.uniform(*TREE_CANOPY_BOTTOM_M),
+    )
+    prob = rng.uniform(*TREE_CANOPY_HIT_PROB)
+    trunk_h = rng.uniform(2.5, 4.0)
+    if len(keepout_xy):
+        under = np.hypot(keepout_xy[:, 0] - c[0], keepout_xy[:, 1] - c[1]) < r + keepout_r
+        if under.any():
+            z = max(z, float(keepout_top_m[under].max()) + TREE_CANOPY_CLEARANCE_M)
+    if not np.isfinite(z):
+        return []
+    return [
+        (
+            [c[0], c[1], -0.2, TREE_TRUNK_WIDTH_M, TREE_TRUNK_WIDTH_M, max(trunk_h, z + 0.5), trunk_yaw],
+            KIND_SOLID,
+            1.0,
+        ),
+        ([c[0], c[1], z, 2 * r, 2 * r, h, yaw], KIND_POROUS, prob),
+    ]
+
+
 def _trees(w: _Parts, side: float) -> None:
-    """A trunk and a porous canopy, behind the kerb."""
+    """Street trees behind the kerb (``tree_parts``), their canopies over the sidewalk and kerb lane."""
     s, n, i = w.style, len(w.xy), int(w.rng.integers(0, 10))
     while i < n:
         if w.rng.uniform() < s.tree_prob:
             off = (s.kerb_offset_m if s.kerb_offset_m > 0 else 12.0) + w.rng.uniform(0.8, 3.0)
             c = w.side_point(i, side, off)
-            r = w.rng.uniform(1.5, 3.5)
-            if clear_of(c, r, w.keepout_xy, w.keepout_radius_m):
-                w.add(c, float(w.heading[i]), 0.35, 0.35, w.rng.uniform(2.5, 4.0), -0.2, KIND_SOLID, 1.0)
-                yaw, h, z = (
-                    float(w.rng.uniform(-np.pi, np.pi)),
-                    w.rng.uniform(2.5, 6.0),
-                    w.rng.uniform(2.3, 3.5),
-                )
-                w.add(c, yaw, 2 * r, 2 * r, h, z, KIND_POROUS, w.rng.uniform(0.25, 0.6))
+            for box, kind, prob in tree_parts(
+                w.rng, c, float(w.heading[i]), w.keepout_xy, w.keepout_radius_m, w.keepout_top_m
+            ):
+                w.add(box[:2], box[6], *box[3:6], box[2], kind, prob)
         i += int(w.rng.uniform(*s.tree_spacing_m) / w.step)
 
 
@@ -302,15 +348,20 @@ def build_world(
     keepout_xy: np.ndarray,
     keepout_radius_m: np.ndarray,
     city_ground: np.ndarray | None = None,
+    keepout_top_m: np.ndarray | None = None,
 ) -> StaticWorld:
-    """Roadside structure along ``path_xy`` (N, 2), avoiding discs (keepout_xy, keepout_radius_m):
+    """Roadside structure along ``path_xy`` (N, 2), avoiding discs (keepout_xy, keepout_radius_m);
+    tree canopies overhang the discs whose tops (``keepout_top_m`` above the ground, default
+    unbounded) they clear:
     per side of the road facades, street clutter, kerb / barrier, trees and poles; then blocks off the
     road and frontages across the street's ends; then per side street furniture and yard clutter
     (this order fixes the generator's draws)."""
     xy, tan = _resample_path(path_xy, 1.0, style.extend_m)
     normal = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
     heading = np.arctan2(tan[:, 1], tan[:, 0])
-    w = _Parts(rng, style, xy, tan, normal, heading, keepout_xy, keepout_radius_m)
+    if keepout_top_m is None:
+        keepout_top_m = np.full(len(keepout_xy), np.inf)
+    w = _Parts(rng, style, xy, tan, normal, heading, keepout_xy, keepout_radius_m, keepout_top_m)
     for side in (-1.0, 1.0):
         for section in (_facades, _street_clutter, _edge_strips, _trees, _poles):
             section(w, side)

@@ -9,6 +9,7 @@ from labelformer_core.sim.realism import (
     compare_log,
     merge,
     rankdata,
+    returns_above,
     spearman_rho,
     vehicle_returns,
 )
@@ -82,3 +83,19 @@ def test_vehicle_returns_by_hand():
     assert vehicle_returns(end + [0, 30, 0], box + [0, 30, 0, 0, 0, 0, 0], np.array([150])).shape == (0, 6)
     assert vehicle_returns(np.zeros((0, 3)), box, np.array([150])).shape == (0, 6)
     assert vehicle_returns(end, np.zeros((0, 7)), np.zeros(0)).shape == (0, 6)
+
+
+def test_returns_above_by_hand():
+    """A 4 x 2 x 1.5 m car at (0, 10), yaw = pi/2 (its footprint x in [-1, 1], y in [8, 12], roof at
+    1.5 m): the column 1.7-5.7 m over the roof holds 6 canopy returns at 3 m; returns higher up,
+    beside the footprint or on the roof itself do not count."""
+    box = np.array([[0.0, 10.0, 0.75, 4.0, 2.0, 1.5, np.pi / 2]])
+    canopy = np.c_[np.linspace(-0.8, 0.8, 6), np.linspace(8.5, 11.5, 6), np.full(6, 3.0)]
+    higher = np.c_[np.zeros(3), np.full(3, 10.0), np.full(3, 6.0)]
+    beside = np.c_[np.full(4, 1.5), np.full(4, 10.0), np.full(4, 3.0)]
+    roof = np.c_[np.zeros(5), np.linspace(9, 11, 5), np.full(5, 1.6)]
+    rows = returns_above(np.vstack([canopy, higher, beside, roof]), box, np.array([50]))
+    np.testing.assert_allclose(rows, [[10.0, 6.0]])
+    assert returns_above(canopy, box, np.array([19])).shape == (0, 2)  # too few of its own returns
+    assert returns_above(canopy, box + [0, 30, 0, 0, 0, 0, 0], np.array([50])).shape == (0, 2)  # 40 m: out
+    assert returns_above(canopy, np.zeros((0, 7)), np.zeros(0)).shape == (0, 2)

@@ -5,10 +5,11 @@ import shapely
 
 from labelformer_core.geometry.transforms import SE3
 from labelformer_core.io.av2_map import LogMap
-from labelformer_core.sim.raycast import KIND_SOLID
+from labelformer_core.sim.raycast import KIND_POROUS, KIND_SOLID
 from labelformer_core.sim.replay import fit_world_to_map
 from labelformer_core.sim.scenario import StaticWorld
 from labelformer_core.sim.simulate import map_ground
+from labelformer_core.sim.world import TREE_TRUNK_WIDTH_M
 
 
 def _square_map(heights: np.ndarray | None = None) -> LogMap:
@@ -61,3 +62,29 @@ def test_map_ground_plane_by_hand():
     g = map_ground(_square_map(heights), ego)
     # ego x is city y (flat), ego y is city -x: z_ego = -0.3 + 0.1 * (-y_ego)
     np.testing.assert_allclose(g, [-0.3, 0.0, -0.1], atol=2e-3)
+
+
+def test_canopies_overhang_the_road_and_street_trees_line_the_kerbs():
+    world = StaticWorld(
+        np.array(
+            [
+                [0.0, 6.5, 3.0, 5.0, 5.0, 3.0, 0.0],  # a canopy over the road edge, its tree beside it
+                [20.0, 6.5, -0.2, 5.0, 5.0, 3.0, 0.0],  # a shed the same size on the ground
+            ]
+        ),
+        np.array([KIND_POROUS, KIND_SOLID]),
+        np.ones(2),
+        np.ones(2),
+    )
+    path = np.c_[np.linspace(-30, 30, 20), np.zeros(20)]
+    none = np.zeros((0, 2)), np.zeros(0), np.zeros(0)
+    out = fit_world_to_map(world, _square_map(), path, np.random.default_rng(0), *none)
+    boxes = out.city_boxes.tolist()
+    assert world.city_boxes[0].tolist() in boxes and world.city_boxes[1].tolist() not in boxes
+    trunks = out.city_boxes[
+        np.isclose(out.city_boxes[:, 3], TREE_TRUNK_WIDTH_M) & (np.abs(out.city_boxes[:, 0]) < 45)
+    ]
+    assert len(trunks) > 20  # ~0.6 per 3 m kerb piece, both sides of 90 m
+    assert ((np.abs(trunks[:, 1]) >= 5.0 + 0.6) & (np.abs(trunks[:, 1]) <= 5.0 + 2.0)).all()
+    canopies = out.city_boxes[out.city_boxes[:, 2] >= 2.0]
+    assert (canopies[:, 4] / 2 > np.abs(canopies[:, 1]) - 5.0).any()  # some reach over the road
