@@ -196,11 +196,10 @@ def compare_log(
             real_c.append(int(at.num_interior_pts[row_of[str(scenario.actors.track_uuid[present[j]])]]))
         if f in sweep_frames:
             real_sweep = log.sweep(sweep_frames[f])
-            vehicles = at.ego_boxes[np.isin(at.category, VEHICLE_CATEGORIES)]
+            is_vehicle = np.isin(at.category, VEHICLE_CATEGORIES)
+            vehicles, vehicle_counts = at.ego_boxes[is_vehicle], at.num_interior_pts[is_vehicle]
             cars = at.ego_boxes[at.category == category]
             real_counts = at.num_interior_pts[at.category == category]
-            is_vehicle = np.isin(at.category, VEHICLE_CATEGORIES)
-            vehicle_counts = at.num_interior_pts[is_vehicle]
             sweeps.append(
                 SweepCounts(
                     ts,

@@ -69,8 +69,8 @@ HIGHWAY_STYLE = WorldStyle(
 )
 
 
-# Street trees (``tree_parts``): canopy bottoms above the ground as the real AV2 sample's returns
-# over its vehicles (lowest 2.2-4.6 m, median ~4 m, ``benchmarks/realism.py``)
+# Street trees (``tree_parts``): canopy bottoms as high above the ground as the lowest returns over
+# the vehicles of the real AV2 sample's sweeps (2.2-4.6 m above its map's ground, median about 4 m)
 TREE_TRUNK_RADIUS_M = 0.5  # its clearance from the keep-outs
 TREE_TRUNK_WIDTH_M = 0.25
 TREE_CANOPY_RADIUS_M = (1.5, 3.5)
