@@ -168,8 +168,9 @@ def fit_world_to_map(
     kinds.append(np.full(f.sum(), KIND_SOLID))
     added = np.vstack(rows)
     added_refl = rng.uniform(0.05, 1.0, len(added))
-    furniture = _sidewalk_furniture(rng, log_map, mid, yaw, outward, setback, keepout_xy, keepout_r)
-    trees = _sidewalk_trees(rng, log_map, mid, yaw, outward, setback, keepout_xy, keepout_r, keepout_top_m)
+    kerb = _KerbPieces(mid, yaw, outward, setback)
+    furniture = _sidewalk_furniture(rng, log_map, kerb, keepout_xy, keepout_r)
+    trees = _sidewalk_trees(rng, log_map, kerb, (keepout_xy, keepout_r, keepout_top_m))
     furniture = dataclasses.replace(
         furniture,
         city_boxes=np.vstack([furniture.city_boxes, trees.city_boxes]),
@@ -195,63 +196,18 @@ def fit_world_to_map(
     )
 
 
-def _sidewalk_furniture(
-    rng: np.random.Generator,
-    log_map: LogMap,
-    mid: np.ndarray,
-    yaw: np.ndarray,
-    outward: np.ndarray,
-    setback: np.ndarray,
-    keepout_xy: np.ndarray,
-    keepout_r: np.ndarray,
-    per_piece: float = 0.35,
-) -> StaticWorld:
-    """Street furniture (``world.FURNITURE``) on the sidewalk between the kerb pieces (``mid``,
-    ``yaw``, ``outward`` off the road) and the frontage set back by ``setback``, off the drivable
-    area and clear of the keep-out discs; on average ``per_piece`` items per kerb piece."""
-    boxes, kinds, probs = [], [], []
-    for k in np.flatnonzero(rng.uniform(size=len(mid)) < per_piece):
-        l, w, h, kind, prob = draw_item(rng, FURNITURE)
-        c = mid[k] + outward[k] * (rng.uniform(0.4, max(0.5, setback[k] - 0.4)) + w / 2)
-        r = np.hypot(l, w) / 2
-        if log_map.in_drivable(c)[0] or not clear_of(c, r, keepout_xy, keepout_r):
-            continue
-        boxes.append([c[0], c[1], -0.2, l, w, h, yaw[k]])
-        kinds.append(kind)
-        probs.append(prob)
-    n = len(boxes)
-    return StaticWorld(
-        np.asarray(boxes, dtype=np.float64).reshape(-1, 7),
-        np.asarray(kinds, dtype=np.int64),
-        np.asarray(probs, dtype=np.float64),
-        rng.uniform(0.05, 1.0, n),
-        None,
-    )
+@dataclasses.dataclass(frozen=True)
+class _KerbPieces:
+    """The kerb pieces along a map's drivable boundary and the sidewalk behind each."""
+
+    mid: np.ndarray  # (N, 2) centres
+    yaw: np.ndarray  # (N,)
+    outward: np.ndarray  # (N, 2) unit normals off the road
+    setback: np.ndarray  # (N,) how far behind the kerb the frontage stands
 
 
-def _sidewalk_trees(
-    rng: np.random.Generator,
-    log_map: LogMap,
-    mid: np.ndarray,
-    yaw: np.ndarray,
-    outward: np.ndarray,
-    setback: np.ndarray,
-    keepout_xy: np.ndarray,
-    keepout_r: np.ndarray,
-    keepout_top_m: np.ndarray,
-    per_piece: float = TREES_PER_KERB_PIECE,
-) -> StaticWorld:
-    """Street trees 0.6-2 m behind the kerb pieces (within the sidewalk), trunks off the drivable
-    area; on average ``per_piece`` per kerb piece before the keep-out check."""
-    boxes, kinds, probs = [], [], []
-    for k in np.flatnonzero(rng.uniform(size=len(mid)) < per_piece):
-        c = mid[k] + outward[k] * min(rng.uniform(0.6, 2.0), max(0.6, setback[k] - 0.5))
-        if log_map.in_drivable(c)[0]:
-            continue
-        for box, kind, prob in tree_parts(rng, c, float(yaw[k]), keepout_xy, keepout_r, keepout_top_m):
-            boxes.append(box)
-            kinds.append(kind)
-            probs.append(prob)
+def _static_world(rng: np.random.Generator, boxes: list, kinds: list, probs: list) -> StaticWorld:
+    """Rows (box, kind, hit probability) as a ``StaticWorld``, each with a reflectivity drawn."""
     return StaticWorld(
         np.asarray(boxes, dtype=np.float64).reshape(-1, 7),
         np.asarray(kinds, dtype=np.int64),
@@ -259,3 +215,49 @@ def _sidewalk_trees(
         rng.uniform(0.05, 1.0, len(boxes)),
         None,
     )
+
+
+def _sidewalk_furniture(
+    rng: np.random.Generator,
+    log_map: LogMap,
+    kerb: _KerbPieces,
+    keepout_xy: np.ndarray,
+    keepout_r: np.ndarray,
+    per_piece: float = 0.35,
+) -> StaticWorld:
+    """Street furniture (``world.FURNITURE``) on the sidewalk between the kerb pieces and the
+    frontage, off the drivable area and clear of the keep-out discs; on average ``per_piece`` items
+    per kerb piece."""
+    boxes, kinds, probs = [], [], []
+    for k in np.flatnonzero(rng.uniform(size=len(kerb.mid)) < per_piece):
+        l, w, h, kind, prob = draw_item(rng, FURNITURE)
+        c = kerb.mid[k] + kerb.outward[k] * (rng.uniform(0.4, max(0.5, kerb.setback[k] - 0.4)) + w / 2)
+        r = np.hypot(l, w) / 2
+        if log_map.in_drivable(c)[0] or not clear_of(c, r, keepout_xy, keepout_r):
+            continue
+        boxes.append([c[0], c[1], -0.2, l, w, h, kerb.yaw[k]])
+        kinds.append(kind)
+        probs.append(prob)
+    return _static_world(rng, boxes, kinds, probs)
+
+
+def _sidewalk_trees(
+    rng: np.random.Generator,
+    log_map: LogMap,
+    kerb: _KerbPieces,
+    keepout: tuple[np.ndarray, np.ndarray, np.ndarray],
+    per_piece: float = TREES_PER_KERB_PIECE,
+) -> StaticWorld:
+    """Street trees 0.6-2 m behind the kerb pieces (within the sidewalk), trunks off the drivable
+    area; on average ``per_piece`` per kerb piece before the keep-out check (``keepout``: the discs'
+    centres, radii and tops, ``world.tree_parts``)."""
+    boxes, kinds, probs = [], [], []
+    for k in np.flatnonzero(rng.uniform(size=len(kerb.mid)) < per_piece):
+        c = kerb.mid[k] + kerb.outward[k] * min(rng.uniform(0.6, 2.0), max(0.6, kerb.setback[k] - 0.5))
+        if log_map.in_drivable(c)[0]:
+            continue
+        for box, kind, prob in tree_parts(rng, c, float(kerb.yaw[k]), *keepout):
+            boxes.append(box)
+            kinds.append(kind)
+            probs.append(prob)
+    return _static_world(rng, boxes, kinds, probs)
