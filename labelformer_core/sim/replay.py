@@ -171,13 +171,6 @@ def fit_world_to_map(
     kerb = _KerbPieces(mid, yaw, outward, setback)
     furniture = _sidewalk_furniture(rng, log_map, kerb, keepout_xy, keepout_r)
     trees = _sidewalk_trees(rng, log_map, kerb, (keepout_xy, keepout_r, keepout_top_m))
-    furniture = dataclasses.replace(
-        furniture,
-        city_boxes=np.vstack([furniture.city_boxes, trees.city_boxes]),
-        kind=np.r_[furniture.kind, trees.kind],
-        hit_prob=np.r_[furniture.hit_prob, trees.hit_prob],
-        reflectivity=np.r_[furniture.reflectivity, trees.reflectivity],
-    )
     keep = ~on_road
     logger.debug(
         "map: %d of %d world elements on the drivable area removed; %d kerb pieces, %d frontage pieces",
@@ -188,10 +181,10 @@ def fit_world_to_map(
     )
     return dataclasses.replace(
         world,
-        city_boxes=np.vstack([world.city_boxes[keep], added, furniture.city_boxes]),
-        kind=np.r_[world.kind[keep], np.concatenate(kinds), furniture.kind],
-        hit_prob=np.r_[world.hit_prob[keep], np.ones(len(added)), furniture.hit_prob],
-        reflectivity=np.r_[world.reflectivity[keep], added_refl, furniture.reflectivity],
+        city_boxes=np.vstack([world.city_boxes[keep], added, furniture.city_boxes, trees.city_boxes]),
+        kind=np.r_[world.kind[keep], np.concatenate(kinds), furniture.kind, trees.kind],
+        hit_prob=np.r_[world.hit_prob[keep], np.ones(len(added)), furniture.hit_prob, trees.hit_prob],
+        reflectivity=np.r_[world.reflectivity[keep], added_refl, furniture.reflectivity, trees.reflectivity],
         ground_map=log_map,
     )
 
