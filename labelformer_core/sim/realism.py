@@ -8,7 +8,8 @@ Two comparisons, both on the same timestamps and the same cuboids:
   else) and range, the same classification for both;
 - per sweep: the return pattern, points per laser elevation band (both sensors pooled);
 - per vehicle at a real sweep: where its returns lie in its cuboid (:func:`vehicle_returns`) and
-  whether structure (tree canopies) stands over it (:func:`returns_above`).
+  whether structure (tree canopies) stands over it (:func:`returns_above`), and for a near vehicle
+  seen from its side how its returns spread across its width (:func:`side_profile`).
 """
 
 from __future__ import annotations
@@ -36,6 +37,9 @@ ABOVE_MIN_POINTS = 20  # vehicles measured by returns_above: this many real retu
 ABOVE_RANGE_BINS_M = (0.0, 15.0, 25.0, 40.0)
 ABOVE_COLUMN_M = (0.2, 4.2)  # the column over the roof, metres above the cuboid's top
 ABOVE_HIT = 5  # returns in that column that count as "structure above"
+PROFILE_MIN_POINTS = 100  # vehicles measured by side_profile: this many real returns, within PROFILE_RANGE_M
+PROFILE_RANGE_M = (3.0, 15.0)
+PROFILE_BINS = 6  # equal slices of the width, the far side first
 SHAPE_COLUMNS = (
     "gap at the visible side (m)",
     "gap at the visible end (m)",
@@ -69,6 +73,8 @@ class SweepCounts:
     real_shape: np.ndarray
     sim_above: np.ndarray  # (V, 2) returns_above of the same cuboids
     real_above: np.ndarray
+    sim_profile: np.ndarray  # (V, PROFILE_BINS) side_profile of the same cuboids
+    real_profile: np.ndarray
 
 
 def vehicle_returns(xyz: np.ndarray, boxes: np.ndarray, counts: np.ndarray) -> np.ndarray:
@@ -109,6 +115,30 @@ def returns_above(xyz: np.ndarray, boxes: np.ndarray, counts: np.ndarray) -> np.
         column[5] = hi - lo
         rows.append([r, int(points_in_box_3d(xyz, column).sum())])
     return np.array(rows, dtype=np.float64).reshape(-1, 2)
+
+
+def side_profile(xyz: np.ndarray, boxes: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """(V, PROFILE_BINS): for each box (N, 7) with >= PROFILE_MIN_POINTS of ``counts`` at a range in
+    PROFILE_RANGE_M whose side faces the sensor (the ego origin lies further off the side face than
+    off the end face, relative to the box's width and length), the share of its returns in each
+    equal slice of its width, from the far side to the side the sensor sees. Where a body's flanks
+    and cabin lie, inside its cuboid."""
+    rows = []
+    edges = np.linspace(-1.0, 1.0, PROFILE_BINS + 1)
+    for box, n in zip(np.asarray(boxes, dtype=np.float64).reshape(-1, 7), counts):
+        r = float(np.hypot(box[0], box[1]))
+        if n < PROFILE_MIN_POINTS or not PROFILE_RANGE_M[0] <= r < PROFILE_RANGE_M[1]:
+            continue
+        ox, oy, _ = to_box_frame(np.zeros((1, 3)), box)[0]  # the ego origin in the box frame
+        if abs(oy) / box[4] < abs(ox) / box[3]:
+            continue  # seen end-on
+        inside = points_in_box_3d(xyz, box)
+        if not inside.any():
+            continue
+        across = np.sign(oy) * to_box_frame(xyz[inside], box)[:, 1] / (box[4] / 2)  # +1: the visible side
+        hist = np.histogram(np.clip(across, -1.0, np.nextafter(1.0, 0.0)), edges)[0]
+        rows.append(hist / hist.sum())
+    return np.array(rows, dtype=np.float64).reshape(-1, PROFILE_BINS)
 
 
 def elevation_bands(sweep: Sweep) -> np.ndarray:
@@ -214,6 +244,8 @@ def compare_log(
                     vehicle_returns(real_sweep.xyz_m, cars, real_counts),
                     returns_above(sweep.xyz_m, vehicles, vehicle_counts),
                     returns_above(real_sweep.xyz_m, vehicles, vehicle_counts),
+                    side_profile(sweep.xyz_m, cars, real_counts),
+                    side_profile(real_sweep.xyz_m, cars, real_counts),
                 )
             )
     return BoxCounts(np.array(rng_m), np.array(sim_c), np.array(real_c)), sweeps
@@ -277,6 +309,8 @@ def realism_report(
         _shape_table(sweeps),
         "",
         _above_table(sweeps),
+        "",
+        _profile_table(sweeps),
     ]
     return "\n".join(lines) + "\n"
 
@@ -348,5 +382,25 @@ def _above_table(sweeps: list[SweepCounts]) -> str:
     lines.append(
         f"(share of vehicle cuboids with >= {ABOVE_MIN_POINTS} real returns that have >= {ABOVE_HIT} returns"
         f" {ABOVE_COLUMN_M[0]:.1f}-{ABOVE_COLUMN_M[1]:.1f} m over their roof, at the real sweeps; (n) vehicles)"
+    )
+    return "\n".join(lines)
+
+
+def _profile_table(sweeps: list[SweepCounts]) -> str:
+    lines = [
+        "| returns across a side-on vehicle's width | "
+        + " | ".join(f"{k + 1}/{PROFILE_BINS}" for k in range(PROFILE_BINS))
+        + " | vehicles |",
+        "|---|" + "---|" * (PROFILE_BINS + 1),
+    ]
+    for name, key in (("sim", "sim_profile"), ("real", "real_profile")):
+        a = np.concatenate([getattr(s, key) for s in sweeps]) if sweeps else np.zeros((0, PROFILE_BINS))
+        cells = [f"{v:.2f}" for v in a.mean(axis=0)] if len(a) else ["-"] * PROFILE_BINS
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {len(a)} |")
+    lines.append("")
+    lines.append(
+        f"(REGULAR_VEHICLE cuboids with >= {PROFILE_MIN_POINTS} real returns {PROFILE_RANGE_M[0]:.0f}-"
+        f"{PROFILE_RANGE_M[1]:.0f} m away, seen from the side, at the real sweeps: the mean share of a"
+        " vehicle's returns in each slice of its width, the far side first, the visible side last)"
     )
     return "\n".join(lines)

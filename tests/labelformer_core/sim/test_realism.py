@@ -10,6 +10,7 @@ from labelformer_core.sim.realism import (
     merge,
     rankdata,
     returns_above,
+    side_profile,
     spearman_rho,
     vehicle_returns,
 )
@@ -99,3 +100,22 @@ def test_returns_above_by_hand():
     assert returns_above(canopy, box, np.array([19])).shape == (0, 2)  # too few of its own returns
     assert returns_above(canopy, box + [0, 30, 0, 0, 0, 0, 0], np.array([50])).shape == (0, 2)  # 40 m: out
     assert returns_above(canopy, np.zeros((0, 7)), np.zeros(0)).shape == (0, 2)
+
+
+def test_side_profile_by_hand():
+    """A 4 x 2 x 1.5 m car at (0, 10), yaw = 0, seen from its side (the sensor at the origin, off its
+    y = 9 face): 3 returns 0.1 m inside that face fall in the last (visible) sixth of the width, one
+    0.5 m beyond the centre in the second sixth; a return outside the cuboid does not count."""
+    box = np.array([[0.0, 10.0, 0.75, 4.0, 2.0, 1.5, 0.0]])
+    near = np.c_[np.array([-1.0, 0.0, 1.0]), np.full(3, 9.1), np.full(3, 0.5)]
+    far = np.array([[0.0, 10.5, 1.0]])
+    outside = np.array([[0.0, 8.5, 0.5]])
+    rows = side_profile(np.vstack([near, far, outside]), box, np.array([150]))
+    np.testing.assert_allclose(rows, [[0.0, 0.25, 0.0, 0.0, 0.0, 0.75]])
+    # the same car turned end-on to the sensor (yaw = pi/2) is not measured; nor too few returns,
+    # beyond 15 m, nearer than 3 m, or no boxes
+    assert side_profile(near, box + [0, 0, 0, 0, 0, 0, np.pi / 2], np.array([150])).shape == (0, 6)
+    assert side_profile(near, box, np.array([99])).shape == (0, 6)
+    assert side_profile(near + [0, 10, 0], box + [0, 10, 0, 0, 0, 0, 0], np.array([150])).shape == (0, 6)
+    assert side_profile(near, box - [0, 8, 0, 0, 0, 0, 0], np.array([150])).shape == (0, 6)
+    assert side_profile(near, np.zeros((0, 7)), np.zeros(0)).shape == (0, 6)
