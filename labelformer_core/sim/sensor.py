@@ -96,7 +96,7 @@ class SensorNoise:
     vehicle_return_floor: float = 0.2
     # The share of rays a car's cabin glass returns; the rest cross it (clear glass passes 905 nm light;
     # the returns come off frames, pillars and tinted panes) to the interior or beyond the car.
-    glass_return: float = 0.3
+    glass_return: float = 0.5
     # Ground returns weaken at grazing incidence far away: p = clip(1 - (r - r0) / span, floor, 1).
     ground_falloff_start_m: float = 35.0
     ground_falloff_span_m: float = 45.0

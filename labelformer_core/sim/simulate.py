@@ -35,6 +35,15 @@ _CARLIKE = ("REGULAR_VEHICLE",)
 # per-actor draw from these ranges.
 BODY_INSET_SIDE_M = (0.05, 0.25)
 BODY_INSET_END_M = (0.0, 0.2)
+# Seen from its side, a real car's returns lie mostly 0.3-0.6 m inside the cuboid's visible side
+# (44 % in that sixth of the width, 21 % in the outermost sixth; the side-profile table of
+# ``benchmarks/realism.py``): the doors curve in below the belt line and the cabin is much
+# narrower than the body. A car is a lower body tucked in by LOWER_BODY_TUCK_M up to
+# LOWER_BODY_TOP_SHARE of its height, a full-width upper body up to its waist, and a cabin of
+# CABIN_HALF_WIDTH_SHARE of the body's width.
+LOWER_BODY_TUCK_M = 0.2
+LOWER_BODY_TOP_SHARE = 0.4
+CABIN_HALF_WIDTH_SHARE = 0.7
 
 
 @dataclass(frozen=True)
@@ -158,7 +167,7 @@ def actor_parts(
     inset_m: np.ndarray | None = None,
     glass_hit_prob: float = 1.0,
 ) -> np.ndarray:
-    """Raycast primitives of the actors: cars as a body plus a glassy cabin, other vehicles as a
+    """Raycast primitives of the actors: cars as a lower and an upper body plus a glassy cabin, other vehicles as a
     body with ground clearance, everything else as a slimmer solid. ``paint`` (K,) in [0, 1] is
     each actor's reflectivity (how light it is; default 1). ``inset_m`` (K, 2): how far a vehicle's
     body lies inside its cuboid at the sides and at the ends (default 0). A ray meets the cabin's
@@ -175,7 +184,9 @@ def actor_parts(
     car = np.isin(categories, _CARLIKE)
     veh = np.isin(categories, VEHICLE_CATEGORIES) & ~car
     other = ~car & ~veh
+    belt = bottom + LOWER_BODY_TOP_SHARE * h
     waist = bottom + 0.55 * h
+    lower_hw = np.maximum(body_hw - LOWER_BODY_TUCK_M, 0.25 * w)
     cab_x, cab_y = x - 0.08 * l * np.cos(yaw), y - 0.08 * l * np.sin(yaw)
 
     def part(m, px, py, z0, z1, half_l, half_w, weight, kind):  # the actors of mask m, one primitive each
@@ -195,7 +206,8 @@ def actor_parts(
         )
 
     parts = [
-        part(car, x, y, bottom + np.minimum(0.2, 0.12 * h), waist, body_hl, body_hw, 1.0, rc.KIND_VEHICLE),
+        part(car, x, y, bottom + np.minimum(0.2, 0.12 * h), belt, body_hl, lower_hw, 1.0, rc.KIND_VEHICLE),
+        part(car, x, y, belt, waist, body_hl, body_hw, 1.0, rc.KIND_VEHICLE),
         part(
             car,
             cab_x,
@@ -203,7 +215,7 @@ def actor_parts(
             waist,
             bottom + h,
             0.64 * body_hl,
-            0.92 * body_hw,
+            CABIN_HALF_WIDTH_SHARE * body_hw,
             glass_hit_prob,
             rc.KIND_GLASS,
         ),

@@ -115,22 +115,27 @@ def test_actor_parts_zero_one_and_mixed_actors():
     assert actor_parts(np.zeros((0, 7)), np.zeros(0, dtype=object), np.zeros((0, 2))).shape == (0, 13)
     car = np.array([[10.0, 0.0, 0.75, 4.0, 2.0, 1.5, np.pi / 2]])
     parts = actor_parts(car, np.array(["REGULAR_VEHICLE"], dtype=object), np.zeros((1, 2)))
-    assert parts.shape == (2, 13)  # body + cabin
-    np.testing.assert_allclose(parts[0, [4, 5]], [2.0, 1.0])  # half length / width of the body
-    assert parts[1, 11] == rc.KIND_GLASS and parts[1, 3] == 1.5  # the cabin reaches the roof
+    assert parts.shape == (3, 13)  # lower body + upper body + cabin
+    # bottom 0, height 1.5 m: the lower body from 0.18 m to 0.4 * 1.5 = 0.6 m, 0.2 m in from the side;
+    # the upper body full width up to the waist 0.55 * 1.5 = 0.825 m; the cabin 0.7 of its width.
+    np.testing.assert_allclose(parts[0, [2, 3, 4, 5]], [0.18, 0.6, 2.0, 0.8])
+    np.testing.assert_allclose(parts[1, [2, 3, 4, 5]], [0.6, 0.825, 2.0, 1.0])
+    np.testing.assert_allclose(parts[2, [2, 3, 5]], [0.825, 1.5, 0.7])
+    assert parts[2, 11] == rc.KIND_GLASS and parts[2, 3] == 1.5  # the cabin reaches the roof
     mixed = actor_parts(
         np.tile(car, (3, 1)),
         np.array(["BUS", "PEDESTRIAN", "REGULAR_VEHICLE"], dtype=object),
         np.zeros((3, 2)),
     )
     assert sorted(mixed[:, 11].tolist()) == sorted(
-        [rc.KIND_VEHICLE, rc.KIND_OTHER_ACTOR, rc.KIND_VEHICLE, rc.KIND_GLASS]
+        [rc.KIND_VEHICLE, rc.KIND_OTHER_ACTOR, rc.KIND_VEHICLE, rc.KIND_VEHICLE, rc.KIND_GLASS]
     )
     inset = actor_parts(
         car, np.array(["REGULAR_VEHICLE"], dtype=object), np.zeros((1, 2)), inset_m=[[0.1, 0.2]]
     )
-    np.testing.assert_allclose(inset[0, [4, 5]], [1.8, 0.9])  # the body lies inside its cuboid
-    np.testing.assert_allclose(inset[1, [4, 5]], [0.64 * 1.8, 0.92 * 0.9])  # the cabin inside the body
+    np.testing.assert_allclose(inset[1, [4, 5]], [1.8, 0.9])  # the body lies inside its cuboid
+    np.testing.assert_allclose(inset[0, [4, 5]], [1.8, 0.7])  # the lower body tucked in further
+    np.testing.assert_allclose(inset[2, [4, 5]], [0.64 * 1.8, 0.7 * 0.9])  # the cabin inside the body
     one = dict(x=1.0, y=2.0, z_bottom=0.0, z_top=1.0, half_l=1.0, half_w=1.0, yaw=0.0, vx=0.0, vy=0.0)
     assert prim_rows(**one, hit_prob=1.0, kind=0, reflectivity=1.0).shape == (1, 13)
 
