@@ -2,18 +2,21 @@
 
 Beyond the paper. The first stage's ``score`` is the tracklet confidence of the tracker (near 1 on
 any long track), which says little about how good one box is. ``ConfidenceModel`` maps features of
-each box (below) to a predicted IoU: a logistic model fitted to the boxes' IoUs as soft targets
-(cross-entropy, so the mean prediction matches the mean IoU), then a monotone (isotonic) map of its
-output fitted on the same boxes, so that among the boxes scored ~s the mean IoU is ~s. A team can
-route the low-confidence boxes to humans.
+each box (below) to a predicted IoU: a logistic model of the odds that the box is good (IoU >=
+GOOD_IOU, the bar a reviewer routes by), then a monotone (isotonic) map of its output to the
+boxes' IoUs, fitted on the same boxes, so that among the boxes scored ~s the mean IoU is ~s. A team
+can route the low-confidence boxes to humans.
 
 Features of frame i of a track (``box_features``; the initial and the refined row of one track):
 the tracker's score at i and its mean over the track; the score of the detection at i (0 where the
-tracker coasted), its mean over the track's detected frames and the share of frames without one;
-log(1 + points) in the frame's crop; log of the track's length; how far refinement moved the box
-(centre m, heading rad mod pi, size m); how far the initial centre lies from the mean of its two
-neighbours (a jittery first stage); where in the track the frame lies (0 the middle frame, 1 the
-first or the last: refinement has context on one side only there).
+tracker coasted), its mean over the track's detected frames, the share of frames without one, the
+lowest detection score over frames i-2..i+2 and log(1 + frames to the nearest detected frame);
+log(1 + points) in the frame's crop and log(1 + the track's median points); log of the track's
+length; how far refinement moved the box (centre m, heading rad mod pi, size m); how far the
+initial and the refined centre lie from the mean of their two neighbours (a jittery track); where
+in the track the frame lies (0 the middle frame, 1 the first or the last: refinement has context on
+one side only there); log of the refined box's length and width; the track's speed (first to last
+refined centre over its duration, m/s).
 """
 
 from __future__ import annotations
@@ -26,6 +29,10 @@ import numpy as np
 
 from labelformer_core.geometry.rotation import wrap_angle
 from labelformer_core.tracks import TrackRow
+
+# The logistic ranks boxes by their odds of IoU >= GOOD_IOU, the bar a reviewer routes by (review
+# cost in ``evaluation/metrics.py``); its isotonic map then turns that rank into the expected IoU.
+GOOD_IOU = 0.7
 
 FEATURES = (
     "track score",
@@ -40,6 +47,13 @@ FEATURES = (
     "refinement size change m",
     "initial jitter m",
     "track end",
+    "log refined length",
+    "log refined width",
+    "log median points",
+    "refined jitter m",
+    "lowest detection score within 2 frames",
+    "track speed m/s",
+    "log frames to the nearest detection",
 )
 
 
@@ -51,12 +65,18 @@ def box_features(initial: TrackRow, refined: TrackRow) -> np.ndarray:
         )
     a, b = initial.traj_boxes, refined.traj_boxes  # (M, 7) each, the same trajectory frame
     m = len(a)
-    jitter = np.zeros(m)
-    if m >= 3:
-        jitter[1:-1] = np.hypot(*(a[1:-1, :2] - (a[:-2, :2] + a[2:, :2]) / 2).T)
     position = np.abs(np.linspace(-1.0, 1.0, m)) if m > 1 else np.zeros(1)
-    detected = initial.detection_scores > 0  # (M,) frames the tracker did not coast
-    mean_detection = initial.detection_scores[detected].mean() if detected.any() else 0.0
+    det = initial.detection_scores  # (M,)
+    detected = det > 0  # (M,) frames the tracker did not coast
+    mean_detection = det[detected].mean() if detected.any() else 0.0
+    nearest = np.flatnonzero(detected)
+    to_detection = (
+        np.abs(np.arange(m)[:, None] - nearest[None]).min(axis=1) if len(nearest) else np.full(m, m)
+    )  # (M,) frames to the nearest frame with a detection
+    window = np.pad(det, 2, mode="edge")
+    lowest_near = np.stack([window[k : k + m] for k in range(5)]).min(axis=0)  # (M,) over frames i-2..i+2
+    duration_s = max((initial.timestamps_ns[-1] - initial.timestamps_ns[0]) / 1e9, 0.1)
+    points = np.diff(initial.points_offsets)  # (M,)
     return np.stack(
         [
             initial.scores,
@@ -64,16 +84,31 @@ def box_features(initial: TrackRow, refined: TrackRow) -> np.ndarray:
             initial.detection_scores,
             np.full(m, mean_detection),
             np.full(m, 1.0 - detected.mean()),
-            np.log1p(np.diff(initial.points_offsets)),
+            np.log1p(points),
             np.full(m, np.log(m)),
             np.hypot(*(b[:, :2] - a[:, :2]).T),
             np.abs(wrap_angle(2 * (b[:, 6] - a[:, 6]))) / 2,
             np.abs(b[:, 3:5] - a[:, 3:5]).sum(axis=1),
-            jitter,
+            _jitter(a),
             position,
+            np.log(np.maximum(b[:, 3], 1e-3)),
+            np.log(np.maximum(b[:, 4], 1e-3)),
+            np.full(m, np.log1p(np.median(points))),
+            _jitter(b),
+            lowest_near,
+            np.full(m, np.hypot(*(b[-1, :2] - b[0, :2])) / duration_s),
+            np.log1p(to_detection),
         ],
         axis=1,
     )  # (M, F)
+
+
+def _jitter(boxes: np.ndarray) -> np.ndarray:
+    """(M,) how far each centre lies from the mean of its two neighbours (0 at the ends)."""
+    out = np.zeros(len(boxes))
+    if len(boxes) >= 3:
+        out[1:-1] = np.hypot(*(boxes[1:-1, :2] - (boxes[:-2, :2] + boxes[2:, :2]) / 2).T)
+    return out
 
 
 @dataclass(frozen=True)
@@ -126,11 +161,16 @@ def load_confidence(path: str | Path) -> ConfidenceModel:
 
 
 def fit_confidence(
-    features: np.ndarray, iou: np.ndarray, l2: float = 1e-3, steps: int = 50
+    features: np.ndarray,
+    iou: np.ndarray,
+    good_iou: float | None = GOOD_IOU,
+    l2: float = 1e-3,
+    steps: int = 50,
 ) -> ConfidenceModel:
     """Fit on (N, F) features and (N,) IoUs in [0, 1]: the logistic by Newton's method on the
-    cross-entropy with the IoUs as soft targets (+ ``l2`` on the weights), then the isotonic map
-    (pool-adjacent-violators on the logistic outputs)."""
+    cross-entropy (+ ``l2`` on the weights) with the targets IoU >= ``good_iou`` (None: the IoUs
+    themselves as soft targets), then the isotonic map of its outputs to the mean IoU
+    (pool-adjacent-violators), so the model predicts the IoU whatever its logistic was fitted to."""
     x = np.asarray(features, dtype=np.float64)
     y = np.clip(np.asarray(iou, dtype=np.float64), 0.0, 1.0)
     if x.ndim != 2 or x.shape[1] != len(FEATURES) or len(x) != len(y) or len(y) < len(FEATURES) + 1:
@@ -140,13 +180,16 @@ def fit_confidence(
     mean, std = x.mean(axis=0), x.std(axis=0)
     std = np.where(std > 1e-9, std, 1.0)
     z = np.hstack([(x - mean) / std, np.ones((len(x), 1))])  # (N, F + 1)
+    t = y if good_iou is None else (y >= good_iou).astype(np.float64)  # (N,) the logistic's targets
+    if t.min() == t.max():
+        t = y  # every box on one side of the bar: rank by the IoUs themselves
     theta = np.zeros(z.shape[1])
-    theta[-1] = np.log(y.mean() + 1e-6) - np.log(1 - y.mean() + 1e-6)
+    theta[-1] = np.log(t.mean() + 1e-6) - np.log(1 - t.mean() + 1e-6)
     reg = np.full(z.shape[1], l2 * len(y))
     reg[-1] = 0.0
     for _ in range(steps):
         p = 1.0 / (1.0 + np.exp(-(z @ theta)))
-        grad = z.T @ (p - y) + reg * theta
+        grad = z.T @ (p - t) + reg * theta
         hess = (z * (p * (1 - p))[:, None]).T @ z + np.diag(reg) + 1e-9 * np.eye(len(theta))
         step = np.linalg.solve(hess, grad)
         theta -= step

@@ -27,7 +27,7 @@ def test_box_features_by_hand():
     boxes[0, 3] += 0.5  # and makes the first one 0.5 m longer
     refined = dataclasses.replace(initial, traj_boxes=boxes)
     f = dict(zip(FEATURES, box_features(initial, refined).T))
-    assert len(f) == len(FEATURES) == 12
+    assert len(f) == len(FEATURES) == 19
     np.testing.assert_allclose(f["track score"], 0.9)
     np.testing.assert_allclose(f["detection score"], [0.8, 0, 0.6, 0.8, 0])  # 0: coasted
     np.testing.assert_allclose(f["mean detection score"], (0.8 + 0.6 + 0.8) / 3)  # over detected frames
@@ -39,6 +39,25 @@ def test_box_features_by_hand():
     np.testing.assert_allclose(f["refinement size change m"], [0.5, 0, 0, 0, 0])
     np.testing.assert_allclose(f["initial jitter m"], 0.0)  # the initial centres lie on a line
     np.testing.assert_allclose(f["track end"], [1, 0.5, 0, 0.5, 1])
+    np.testing.assert_allclose(f["log refined length"], np.log([4.5, 4, 4, 4, 4]))
+    np.testing.assert_allclose(f["log refined width"], np.log(2.0))
+    np.testing.assert_allclose(f["log median points"], np.log(6.0))
+    # refined centres (-2, 0), (-1, 0), (3, 4), (1, 0), (2, 0): frame 1 lies hypot(1.5, 2) from the
+    # mean of its neighbours (0.5, 2), frame 2 5 m from (0, 0), frame 3 2.5 m from (2.5, 2)
+    np.testing.assert_allclose(f["refined jitter m"], [0, 2.5, 5, 2.5, 0])
+    np.testing.assert_allclose(f["track speed m/s"], 4.0 / 0.4)  # first to last centre, 0.4 s
+    np.testing.assert_allclose(f["lowest detection score within 2 frames"], 0.0)  # a coasted frame near each
+    np.testing.assert_allclose(f["log frames to the nearest detection"], np.log1p([0, 1, 0, 0, 1]))
+
+
+def test_detection_features_over_the_neighbouring_frames():
+    row = dataclasses.replace(make_row(7), detection_scores=np.array([0.9, 0.5, 0.9, 0.9, 0.9, 0.9, 0.0]))
+    f = dict(zip(FEATURES, box_features(row, row).T))
+    np.testing.assert_allclose(f["lowest detection score within 2 frames"], [0.5, 0.5, 0.5, 0.5, 0, 0, 0])
+    np.testing.assert_allclose(f["log frames to the nearest detection"], np.log1p([0, 0, 0, 0, 0, 0, 1]))
+    never = dataclasses.replace(row, detection_scores=np.zeros(7))
+    g = dict(zip(FEATURES, box_features(never, never).T))
+    np.testing.assert_allclose(g["log frames to the nearest detection"], np.log1p(7))
 
 
 def test_a_track_never_detected_has_detection_features_of_zero():
@@ -66,6 +85,24 @@ def test_fit_recovers_a_calibrated_score():
     assert expected_calibration_error(held_out, iou[2000:]) < 0.03
     assert np.corrcoef(held_out, iou[2000:])[0, 1] > 0.9
     assert expected_calibration_error(np.full(2000, 0.9), iou[2000:]) > 0.3  # a constant score is not
+
+
+def test_fit_ranks_by_the_bar_and_predicts_the_iou():
+    # IoU 0.6 or 0.8 by one feature, plus noise another feature explains: ranked by the odds of
+    # IoU >= 0.7 the boxes split by the first feature; the score is still the mean IoU of each side
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(3000, len(FEATURES)))
+    good = x[:, 0] > 0
+    iou = np.where(good, 0.8, 0.6) + 0.05 * np.tanh(x[:, 1])
+    model = fit_confidence(x, iou)
+    s = model.predict(x)
+    top = np.argsort(-s)[: good.sum()]
+    assert good[top].mean() > 0.97  # ranked by the bar: the good boxes first
+    np.testing.assert_allclose([s[good].mean(), s[~good].mean()], [0.8, 0.6], atol=0.02)
+    soft = fit_confidence(x, iou, good_iou=None)  # the soft fit also uses the noise feature
+    assert abs(soft.weights[1]) > abs(model.weights[1])
+    all_bad = fit_confidence(x, np.full(3000, 0.5) + 0.1 * np.tanh(x[:, 2]))  # nobody over the bar
+    assert np.isfinite(all_bad.weights).all() and np.corrcoef(all_bad.predict(x), x[:, 2])[0, 1] > 0.9
 
 
 def test_isotonic_is_the_monotone_fit():
