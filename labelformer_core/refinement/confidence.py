@@ -81,7 +81,7 @@ def box_features(initial: TrackRow, refined: TrackRow) -> np.ndarray:
         [
             initial.scores,
             np.full(m, initial.scores.mean()),
-            initial.detection_scores,
+            det,
             np.full(m, mean_detection),
             np.full(m, 1.0 - detected.mean()),
             np.log1p(points),
