@@ -81,7 +81,7 @@ def multi_frame_points(
         start += len(pts)
     if radius_m is not None:
         return torch.from_numpy(out[np.hypot(out[:, 0], out[:, 1]) < radius_m])
-    return crop_to_roi(torch.from_numpy(out), cfg)
+    return crop_to_roi(out, cfg)
 
 
 @dataclass(frozen=True)

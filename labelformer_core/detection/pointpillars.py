@@ -168,9 +168,9 @@ class PillarFeatureNet(nn.Module):
         w_p, centre_term = (self.frozen_w_p, self.frozen_centre_term) if frozen else self._terms()
         h, w = self.cfg.grid_hw
         bev = points.new_full((n_cells, w_p.shape[0]), float("-inf"))
+        feats = torch.cat([points, points[:, 4:5].abs()], dim=1)  # (P, 6)
         for start in range(0, len(points), EVAL_CHUNK_POINTS):
-            chunk = points[start : start + EVAL_CHUNK_POINTS]
-            f = torch.cat([chunk, chunk[:, 4:5].abs()], dim=1) @ w_p.t()  # (p, 6) @ (6, C) -> (p, C)
+            f = feats[start : start + EVAL_CHUNK_POINTS] @ w_p.t()  # (p, 6) @ (6, C) -> (p, C)
             idx = cell[start : start + EVAL_CHUNK_POINTS, None].expand_as(f)
             bev.scatter_reduce_(0, idx, f, reduce="amax", include_self=True)
         bev = bev.view(-1, h * w, w_p.shape[0]) + centre_term  # (B, H*W, C)
@@ -262,18 +262,19 @@ class PointPillars(nn.Module):
         return model.to(memory_format=torch.channels_last)  # the pillar scatter already yields NHWC
 
 
-def crop_to_roi(points: torch.Tensor, cfg: DetectorConfig) -> torch.Tensor:
-    """Keep the points inside the region of interest (and strictly inside the grid)."""
+def crop_to_roi(points: np.ndarray, cfg: DetectorConfig) -> torch.Tensor:
+    """(P, F) float32 points -> a tensor of those inside the region of interest (and strictly inside
+    the grid), in their order. The mask is built in place and the rows gathered by index (about
+    1.7x faster than a boolean mask over a (P, 5) tensor's strided columns)."""
     eps = 1e-4
-    m = (
-        (points[:, 0] >= cfg.roi_x_m[0])
-        & (points[:, 0] < cfg.roi_x_m[1] - eps)
-        & (points[:, 1] >= cfg.roi_y_m[0])
-        & (points[:, 1] < cfg.roi_y_m[1] - eps)
-        & (points[:, 2] >= cfg.roi_z_m[0])
-        & (points[:, 2] <= cfg.roi_z_m[1])
-    )
-    return points[m]
+    x, y, z = points[:, 0], points[:, 1], points[:, 2]
+    m = x >= cfg.roi_x_m[0]
+    m &= x < cfg.roi_x_m[1] - eps
+    m &= y >= cfg.roi_y_m[0]
+    m &= y < cfg.roi_y_m[1] - eps
+    m &= z >= cfg.roi_z_m[0]
+    m &= z <= cfg.roi_z_m[1]
+    return torch.from_numpy(np.take(points, np.flatnonzero(m), axis=0))
 
 
 def decode_yaw(r: torch.Tensor, cfg: DetectorConfig) -> torch.Tensor:

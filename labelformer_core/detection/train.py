@@ -88,7 +88,7 @@ def iter_samples(
             aug_points, aug_boxes = augment_sample(points, boxes, rng, cfg.augment, database)
             if database is not None and rng.uniform() < cfg.database_add_prob:
                 database.add(points, boxes)
-            yield crop_to_roi(torch.from_numpy(aug_points), det), make_targets(in_roi(aug_boxes, det), det)
+            yield crop_to_roi(aug_points, det), make_targets(in_roi(aug_boxes, det), det)
 
 
 def train_detector(

@@ -345,7 +345,9 @@ class AV2Log:
         table, name = self._read(f"{schemas.LIDAR_DIR}/{int(timestamp_ns)}.feather", schemas.LIDAR_SWEEP)
         if table.num_rows == 0:
             raise AV2FormatError(name, "empty sweep (0 points)")
-        xyz = np.stack([table[c].to_numpy().astype(np.float32) for c in ("x", "y", "z")], axis=1)
+        xyz = np.empty((table.num_rows, 3), dtype=np.float32)  # filled column by column: no temporaries
+        for k, c in enumerate(("x", "y", "z")):
+            xyz[:, k] = table[c].to_numpy()
         keep = np.isfinite(xyz).all(axis=1)
         dropped = int(len(keep) - np.count_nonzero(keep))
         if dropped:

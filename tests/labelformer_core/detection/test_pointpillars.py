@@ -19,6 +19,7 @@ from labelformer_core.detection.pointpillars import (
     PointPillars,
     config_from_dict,
     config_to_dict,
+    crop_to_roi,
     decode,
     decode_yaw,
 )
@@ -205,3 +206,24 @@ def test_fused_model_matches_the_unfused_one():
         )
     torch.testing.assert_close(a[0], b[0], atol=1e-4, rtol=1e-4)
     torch.testing.assert_close(a[1], b[1], atol=1e-4, rtol=1e-4)
+
+
+def test_crop_to_roi_keeps_the_region_in_order_and_its_bounds():
+    # SMALL: x in [-30, 30), y in [-20, 20), z in [-2, 4]; the far x and y edges are open (strictly
+    # inside the grid), the z bounds closed
+    pts = np.array(
+        [
+            [0.0, 0.0, 0.0, 0.1, 0.0],  # kept
+            [-30.0, -20.0, -2.0, 0.2, 0.0],  # every lower bound: kept
+            [30.0, 0.0, 0.0, 0.3, 0.0],  # x at the open upper edge: dropped
+            [29.99, 19.99, 4.0, 0.4, 0.0],  # just inside, z at its closed top: kept
+            [0.0, 20.0, 0.0, 0.5, 0.0],  # y at the open edge: dropped
+            [0.0, 0.0, 4.01, 0.6, 0.0],  # above the region: dropped
+            [-30.01, 0.0, 0.0, 0.7, 0.0],  # behind it: dropped
+        ],
+        dtype=np.float32,
+    )
+    got = crop_to_roi(pts, SMALL)
+    assert got.dtype == torch.float32
+    np.testing.assert_array_equal(got.numpy(), pts[[0, 1, 3]])
+    assert crop_to_roi(np.zeros((0, 5), np.float32), SMALL).shape == (0, 5)
