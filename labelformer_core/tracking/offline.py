@@ -33,8 +33,11 @@ the tracklet NMS later ends the older. Offline the whole log is known, so:
 
 from __future__ import annotations
 
+import bisect
+import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -87,20 +90,26 @@ class StitchConfig:
             )
 
 
-def _velocity(frame_index: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """(2,) m per frame of a constant-velocity least-squares fit to (K, 2) centres observed at (K,)
-    frames; one frame: zero."""
-    if len(frame_index) == 1:
-        return np.zeros(2)
-    t = frame_index - frame_index.sum() / len(frame_index)  # (K,) centred times
-    return (t @ xy) / (t @ t)
+def _velocity(obs: Sequence[int], x: Sequence[float], y: Sequence[float]) -> tuple[float, float]:
+    """(m per frame in x, in y) of a constant-velocity least-squares fit to centres (x, y) observed
+    at frames ``obs``; one frame: zero. Plain floats: the fits run on 1-10 points, where numpy's
+    per-call cost is most of the time (the stitching's pairs run into the tens of thousands)."""
+    n = len(obs)
+    if n == 1:
+        return 0.0, 0.0
+    mean = sum(obs) / n
+    t = [f - mean for f in obs]  # centred times
+    tt = sum(v * v for v in t)
+    return sum(a * b for a, b in zip(t, x)) / tt, sum(a * b for a, b in zip(t, y)) / tt
 
 
-def _centre_at(frame_index: np.ndarray, xy: np.ndarray, at: int) -> np.ndarray:
-    """(2,) the centre at frame ``at`` of a constant-velocity least-squares fit to (K, 2) centres
-    observed at (K,) frames; one frame: that centre."""
-    n = len(frame_index)
-    return xy.sum(axis=0) / n + _velocity(frame_index, xy) * (at - frame_index.sum() / n)
+def _centre_at(obs: Sequence[int], x: Sequence[float], y: Sequence[float], at: int) -> tuple[float, float]:
+    """The centre at frame ``at`` of a constant-velocity least-squares fit to centres (x, y) observed
+    at frames ``obs``; one frame: that centre."""
+    n = len(obs)
+    vx, vy = _velocity(obs, x, y)
+    dt = at - sum(obs) / n
+    return sum(x) / n + vx * dt, sum(y) / n + vy * dt
 
 
 def junction_cost(a: Track, b: Track, cfg: StitchConfig) -> float:
@@ -114,23 +123,45 @@ def junction_cost(a: Track, b: Track, cfg: StitchConfig) -> float:
 
 @dataclass(frozen=True)
 class _Ends:
-    """What a junction needs of a fragment: its first and last frame, its (K,) observed frames and
-    their (K, 2) centres."""
+    """What a junction needs of a fragment: its first and last frame, its K observed frames and
+    their centres' x and y (lists of K). Its cut versions and their speeds are made once: one
+    fragment meets many partners."""
 
     first: int
     last: int
-    obs: np.ndarray
-    xy: np.ndarray
+    obs: list[int]
+    x: list[float]
+    y: list[float]
+    _cuts: dict[tuple[int, int], _Ends] = field(default_factory=dict, compare=False, repr=False)
 
     @staticmethod
     def of(track: Track) -> _Ends:
         obs = track.frame_index[track.observed]
-        return _Ends(int(track.frame_index[0]), int(track.frame_index[-1]), obs, _centres(track, obs))
+        xy = _centres(track, obs)
+        first, last = int(track.frame_index[0]), int(track.frame_index[-1])
+        return _Ends(first, last, obs.tolist(), xy[:, 0].tolist(), xy[:, 1].tolist())
 
     def cut(self, head: int, tail: int) -> _Ends:
         """Without the first ``head`` and last ``tail`` observed frames (at least one left)."""
-        obs, xy = self.obs[head : len(self.obs) - tail], self.xy[head : len(self.obs) - tail]
-        return _Ends(int(obs[0]) if head else self.first, int(obs[-1]) if tail else self.last, obs, xy)
+        if not head and not tail:
+            return self
+        if (head, tail) not in self._cuts:
+            k = slice(head, len(self.obs) - tail)
+            obs = self.obs[k]
+            self._cuts[head, tail] = _Ends(
+                obs[0] if head else self.first, obs[-1] if tail else self.last, obs, self.x[k], self.y[k]
+            )
+        return self._cuts[head, tail]
+
+    @cached_property
+    def speed_m_per_frame(self) -> float:
+        """From a constant-velocity fit over all its observed frames."""
+        return math.hypot(*_velocity(self.obs, self.x, self.y))
+
+    @cached_property
+    def index(self) -> dict[int, int]:
+        """Observed frame -> its position in ``obs``."""
+        return {f: k for k, f in enumerate(self.obs)}
 
 
 def _junction(a: _Ends, b: _Ends, cfg: StitchConfig, cut: bool = False) -> float:
@@ -140,31 +171,38 @@ def _junction(a: _Ends, b: _Ends, cfg: StitchConfig, cut: bool = False) -> float
     gap = b.first - a.last - 1  # < 0: frames both hold
     longest = max(cfg.max_gap_frames, cfg.max_static_gap_frames)
     if b.last <= a.last or not -cfg.max_overlap_frames <= gap <= longest:
-        return np.inf
-    na = int(np.searchsorted(a.obs, b.obs[0]))  # a's observed frames before b's first
+        return math.inf
+    na = bisect.bisect_left(a.obs, b.obs[0])  # a's observed frames before b's first
     if na == 0:
-        return np.inf
-    later = a.obs[na:]  # a's other frames: those b may also have observed
-    k = np.minimum(np.searchsorted(b.obs, later), len(b.obs) - 1)
-    both = b.obs[k] == later
-    if both.any() and np.linalg.norm(a.xy[na:][both] - b.xy[k[both]], axis=1).mean() > cfg.gate_m:
-        return np.inf  # observed apart at the same time: two objects
-    first_fit = max(0, na - cfg.fit_frames)
-    a_fit, a_xy = a.obs[first_fit:na], a.xy[first_fit:na]  # (K,), (K, 2)
-    nb = int(np.searchsorted(b.obs, a_fit[-1], side="right"))  # b's first observed frames after those
-    b_fit, b_xy = b.obs[nb : nb + cfg.fit_frames], b.xy[nb : nb + cfg.fit_frames]
-    fa, fb = int(a_fit[-1]), int(b_fit[0])
-    forward = np.linalg.norm(_centre_at(a_fit, a_xy, fb) - b_xy[0])  # a carried on to b's first frame
-    backward = np.linalg.norm(_centre_at(b_fit, b_xy, fa) - a_xy[-1])  # b carried back to a's last
-    static = np.linalg.norm(a_xy.mean(axis=0) - b_xy.mean(axis=0))
+        return math.inf
+    # a's other frames, those b may also have observed: observed apart at the same time, two objects
+    b_at = b.index
+    apart = [
+        math.hypot(a.x[i] - b.x[k], a.y[i] - b.y[k])
+        for i in range(na, len(a.obs))
+        if (k := b_at.get(a.obs[i])) is not None
+    ]
+    if apart and sum(apart) / len(apart) > cfg.gate_m:
+        return math.inf
+    k = slice(max(0, na - cfg.fit_frames), na)
+    a_fit, a_x, a_y = a.obs[k], a.x[k], a.y[k]  # a's last fit_frames observed before b starts
+    nb = bisect.bisect_right(b.obs, a_fit[-1])  # b's first observed frames after those
+    k = slice(nb, nb + cfg.fit_frames)
+    b_fit, b_x, b_y = b.obs[k], b.x[k], b.y[k]
+    fa, fb = a_fit[-1], b_fit[0]
+    fx, fy = _centre_at(a_fit, a_x, a_y, fb)
+    forward = math.hypot(fx - b_x[0], fy - b_y[0])  # a carried on to b's first frame
+    bx, by = _centre_at(b_fit, b_x, b_y, fa)
+    backward = math.hypot(bx - a_x[-1], by - a_y[-1])  # b carried back to a's last
+    static = math.hypot(sum(a_x) / len(a_x) - sum(b_x) / len(b_x), sum(a_y) / len(a_y) - sum(b_y) / len(b_y))
     if gap > cfg.max_gap_frames or cut:
         # its speed from all of each fragment's observed frames: a 5-frame fit of noisy detections
         # is too unsure to tell 1 m/s from standing still
-        slow = max(np.linalg.norm(_velocity(a.obs, a.xy)), np.linalg.norm(_velocity(b.obs, b.xy)))
+        slow = max(a.speed_m_per_frame, b.speed_m_per_frame)
         if gap > cfg.max_gap_frames:  # only a parked object waits this long
-            return static / cfg.gate_m if slow <= cfg.static_max_speed_m_per_frame else np.inf
+            return static / cfg.gate_m if slow <= cfg.static_max_speed_m_per_frame else math.inf
         if slow > cfg.static_max_speed_m_per_frame:
-            static = np.inf
+            static = math.inf
     return min(0.5 * (forward + backward), static) / (cfg.gate_m + cfg.gate_per_frame_m * (fb - fa - 1))
 
 
@@ -222,19 +260,24 @@ def trimmed_junction(a: Track, b: Track, cfg: StitchConfig) -> tuple[float, int,
     ``max_trim_frames`` in all and leaving each ``fit_frames``, for which the two join
     (``junction_cost`` <= 1): (that cost, cut from a, cut from b); (inf, 0, 0) where none does.
     Of equal cuts, the lowest cost."""
-    a_ends, b_ends = _Ends.of(a), _Ends.of(b)
-    for total in range(1, cfg.max_trim_frames + 1):
-        best = (np.inf, 0, 0)
-        for cut_a in range(total + 1):
+    return _trimmed_junction(_Ends.of(a), _Ends.of(b), cfg)
+
+
+def _trimmed_junction(a: _Ends, b: _Ends, cfg: StitchConfig) -> tuple[float, int, int]:
+    """``trimmed_junction`` of two fragments' ends."""
+    spare_a, spare_b = len(a.obs) - cfg.fit_frames, len(b.obs) - cfg.fit_frames  # frames each may lose
+    if min(spare_a, spare_b) < 0 or spare_a + spare_b < 1:
+        return (math.inf, 0, 0)  # too short to lose a frame and still be fitted
+    for total in range(1, min(cfg.max_trim_frames, spare_a + spare_b) + 1):
+        best = (math.inf, 0, 0)
+        for cut_a in range(max(0, total - spare_b), min(total, spare_a) + 1):
             cut_b = total - cut_a
-            if min(len(a_ends.obs) - cut_a, len(b_ends.obs) - cut_b) < cfg.fit_frames:
-                continue
-            cost = _junction(a_ends.cut(0, cut_a), b_ends.cut(cut_b, 0), cfg, cut=True)
+            cost = _junction(a.cut(0, cut_a), b.cut(cut_b, 0), cfg, cut=True)
             if cost < best[0]:
                 best = (cost, cut_a, cut_b)
         if best[0] <= 1:
             return best
-    return (np.inf, 0, 0)
+    return (math.inf, 0, 0)
 
 
 def stitch_fragments(
@@ -254,6 +297,7 @@ def stitch_fragments(
     ends = np.array([int(t.frame_index[-1]) for t in order])
     first_xy = np.array([t.city_boxes[0, :2] for t in order]).reshape(-1, 2)  # (N, 2)
     last_xy = np.array([t.city_boxes[-1, :2] for t in order]).reshape(-1, 2)
+    track_ends = [_Ends.of(t) for t in order]
     pairs = []
     for i, a in enumerate(order):
         lo, hi = (
@@ -268,9 +312,9 @@ def stitch_fragments(
         close = near | (starts <= ends[i])  # overlaps: all
         for j in np.flatnonzero((starts >= max(lo, starts[i])) & (starts <= hi) & close):
             if j != i and (a.track_id, order[j].track_id) not in apart:
-                cost, cut_a, cut_b = junction_cost(a, order[j], cfg), 0, 0
+                cost, cut_a, cut_b = _junction(track_ends[i], track_ends[j], cfg), 0, 0
                 if cost > 1 and cfg.max_trim_frames and near[j]:
-                    cost, cut_a, cut_b = trimmed_junction(a, order[j], cfg)
+                    cost, cut_a, cut_b = _trimmed_junction(track_ends[i], track_ends[j], cfg)
                 if cost <= 1:  # ties: the shorter gap
                     pairs.append((cut_a + cut_b, cost, starts[j] - ends[i], i, int(j), cut_a, cut_b))
     successor, predecessor = {}, {}

@@ -105,6 +105,20 @@ class FrameDetections:
         object.__setattr__(self, "scores", s)
 
 
+class _DecaySums:
+    """``upto(n) = sum_{i=1..n} decay^i``, summed in that order once for every n (a tracklet's
+    weight is asked for at every step of every tracklet)."""
+
+    def __init__(self, decay: float) -> None:
+        self.decay = decay
+        self.sums = [0.0]
+
+    def upto(self, n: int) -> float:
+        while len(self.sums) <= n:
+            self.sums.append(self.sums[-1] + self.decay ** len(self.sums))
+        return self.sums[n]
+
+
 class _Tracklet:
     def __init__(self, tid: int, frame: int, box: np.ndarray, score: float) -> None:
         self.tid = tid
@@ -152,6 +166,7 @@ def online_tracks(frames: Sequence[FrameDetections], cfg: TrackerConfig = Tracke
     live: list[_Tracklet] = []
     done: list[_Tracklet] = []
     next_id = 0
+    weights = _DecaySums(cfg.decay)
     for t, det in enumerate(frames):
         keep = rotated_nms(det.city_boxes[:, _BEV], det.scores, cfg.nms_iou)
         keep = keep[det.scores[keep] >= cfg.score_threshold]
@@ -165,7 +180,7 @@ def online_tracks(frames: Sequence[FrameDetections], cfg: TrackerConfig = Tracke
         for j, trk in enumerate(live):
             l = match[j]
             if l >= 0:
-                w = sum(cfg.decay**i for i in range(1, trk.steps + 1))
+                w = weights.upto(trk.steps)
                 trk.scores.append((w * trk.scores[-1] + 1.0) / (w + 1.0))
                 trk.boxes.append(along(boxes[l], trk.boxes[-1][6]))
                 trk.det_scores.append(float(scores[l]))
