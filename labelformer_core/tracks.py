@@ -169,20 +169,31 @@ def list_track_logs(root_url: str) -> list[str]:
 
 
 class _SweepIndex:
-    """A sweep's points bucketed by 1 m of ego x, so a box's neighbourhood is found without
+    """A sweep's points bucketed by 2 m x 2 m cells of ego x and y (cells past +-254 m clipped into
+    the border ones), so a box's neighbourhood is a few runs of a sorted array, found without
     scanning the whole sweep (the same points, in the same order, as a full scan)."""
+
+    CELL_M = 2.0
+    HALF_CELLS = 127  # cell keys x * 256 + y fit int16: a stable argsort of them is a radix sort
 
     def __init__(self, sweep: np.ndarray) -> None:
         self.sweep = sweep
-        bins = np.clip(np.floor(sweep[:, 0]), -30000, 30000).astype(np.int16)
-        self.order = np.argsort(bins, kind="stable")  # (N,) radix sort
-        self.sorted_bins = bins[self.order]
+        cx, cy = (self._cells(sweep[:, k]) for k in (0, 1))
+        keys = (cx * 256 + cy).astype(np.int16)
+        self.order = np.argsort(keys, kind="stable")  # (N,)
+        self.sorted_keys = keys[self.order]
+
+    def _cells(self, v: np.ndarray | float) -> np.ndarray:
+        return np.clip(np.floor(np.asarray(v) / self.CELL_M), -self.HALF_CELLS, self.HALF_CELLS).astype(np.int32)
 
     def near(self, x_m: float, y_m: float, radius_m: float) -> np.ndarray:
         """Indices (ascending) of the points with |x - x_m| <= r and |y - y_m| <= r."""
-        lo = np.searchsorted(self.sorted_bins, np.floor(x_m - radius_m), side="left")
-        hi = np.searchsorted(self.sorted_bins, np.floor(x_m + radius_m), side="right")
-        cand = self.order[lo:hi]
+        x_lo, x_hi = self._cells([x_m - radius_m, x_m + radius_m])
+        y_lo, y_hi = self._cells([y_m - radius_m, y_m + radius_m])
+        rows = np.arange(x_lo, x_hi + 1) * 256  # one run of keys per row of cells
+        lo = np.searchsorted(self.sorted_keys, rows + y_lo, side="left")
+        hi = np.searchsorted(self.sorted_keys, rows + y_hi, side="right")
+        cand = np.concatenate([self.order[a:b] for a, b in zip(lo.tolist(), hi.tolist())])
         pts = self.sweep[cand]
         keep = (np.abs(pts[:, 0] - x_m) <= radius_m) & (np.abs(pts[:, 1] - y_m) <= radius_m)
         return np.sort(cand[keep])

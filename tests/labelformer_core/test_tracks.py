@@ -15,6 +15,7 @@ from labelformer_core.io.schemas import VEHICLE_CATEGORIES
 from labelformer_core.sim import simulate_snippet
 from labelformer_core.tracking.tracker import Track
 from labelformer_core.tracks import (
+    _SweepIndex,
     build_track_rows,
     city_ground_truth,
     list_track_logs,
@@ -147,3 +148,26 @@ def test_track_row_validation(log):
         type(row)(**{**fields, "timestamps_ns": row.timestamps_ns[::-1].copy()})
     with pytest.raises(ValueError, match="points / offsets"):
         type(row)(**{**fields, "points": row.points[:-1]})
+
+
+def test_sweep_index_finds_what_a_full_scan_finds():
+    # points on cell borders (multiples of 2 m), a box straddling them, and points past the clipped
+    # border cells (+-254 m): the same indices, ascending, as scanning every point
+    rng = np.random.default_rng(0)
+    pts = np.zeros((2000, 5), np.float32)
+    pts[:, :2] = rng.uniform(-60, 60, (2000, 2)).round(0)  # many exactly on a cell border
+    pts[:5, :2] = [[300.0, 0.0], [-1000.0, 3.0], [0.0, 400.0], [255.0, -255.0], [2.0, -2.0]]
+    index = _SweepIndex(pts)
+    for x, y, r in [
+        (0.0, 0.0, 2.0),
+        (1.9, -2.1, 0.5),
+        (300.0, 0.0, 1.0),
+        (-1000.0, 3.0, 0.1),
+        (0.0, 400.0, 60.0),
+        (254.5, -254.5, 1.0),
+        (10.0, 10.0, 0.0),
+        (500.0, 500.0, 3.0),
+    ]:
+        full = np.flatnonzero((np.abs(pts[:, 0] - x) <= r) & (np.abs(pts[:, 1] - y) <= r))
+        np.testing.assert_array_equal(index.near(x, y, r), full)
+    assert len(_SweepIndex(np.zeros((0, 5), np.float32)).near(0.0, 0.0, 5.0)) == 0
