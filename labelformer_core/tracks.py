@@ -184,7 +184,9 @@ class _SweepIndex:
         self.sorted_keys = keys[self.order]
 
     def _cells(self, v: np.ndarray | float) -> np.ndarray:
-        return np.clip(np.floor(np.asarray(v) / self.CELL_M), -self.HALF_CELLS, self.HALF_CELLS).astype(np.int32)
+        return np.clip(np.floor(np.asarray(v) / self.CELL_M), -self.HALF_CELLS, self.HALF_CELLS).astype(
+            np.int32
+        )
 
     def near(self, x_m: float, y_m: float, radius_m: float) -> np.ndarray:
         """Indices (ascending) of the points with |x - x_m| <= r and |y - y_m| <= r."""
