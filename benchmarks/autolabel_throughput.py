@@ -2,10 +2,12 @@
 stages in one process (no Ray), on the same input and checkpoints.
 
     python benchmarks/autolabel_throughput.py [--snippets 20] [--duration-s 15] [--data out/bench/snippets]
-        [--detect-actors 1] [--refine-actors 1] [--threads 1] [--max-trim-frames N] [--mirror-average]
+        [--detect-actors 1] [--refine-actors 1] [--threads 1] [--refine-threads N] [--max-trim-frames N]
+        [--mirror-average]
 
 Prints seconds per snippet per stage (from the manifests), the wall time of each run and the ratio
-Ray / in-process. Both runs give each stage ``--threads`` torch threads; the Ray run overlaps the
+Ray / in-process. Both runs give each stage ``--threads`` torch threads (the refine stage
+``--refine-threads``, where given); the Ray run overlaps the
 stages across its actor pools, the in-process run does one snippet after the other.
 """
 
@@ -50,6 +52,9 @@ def main() -> None:
     ap.add_argument("--detect-actors", type=int, default=1)
     ap.add_argument("--refine-actors", type=int, default=1)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument(
+        "--refine-threads", type=int, default=None, help="the refine actors' threads (default: --threads)"
+    )
     ap.add_argument("--ray-only", action="store_true", help="skip the in-process reference run")
     ap.add_argument(
         "--max-trim-frames",
@@ -82,7 +87,9 @@ def main() -> None:
         input=args.data,
         tracker=tracker,
         detect=StageResources(num_actors=args.detect_actors, threads_per_actor=args.threads),
-        refine=StageResources(num_actors=args.refine_actors, threads_per_actor=args.threads),
+        refine=StageResources(
+            num_actors=args.refine_actors, threads_per_actor=args.refine_threads or args.threads
+        ),
         refiner=RefinerChoice(mirror_average=args.mirror_average),
         ray=ray_cfg,
     )
