@@ -13,7 +13,9 @@ detector's peaks are decoded once without NMS; then, per ``--nms-iou``, a vehicl
 - not found: no peak does.
 A vehicle may share a detection with a neighbour here (no one-to-one matching, unlike the
 benchmark's recall), and the map's region of interest is not applied: the shares say where the
-misses come from, the benchmark says how many there are.
+misses come from, the benchmark says how many there are. For the detector's own NMS, the shares are
+also broken down by range, by the vehicle's heading to the line of sight (0 deg: seen end-on), by the
+height of its cuboid's bottom in the ego frame (the ego's ground is at -0.37 m in AV2) and by category.
 """
 
 from __future__ import annotations
@@ -35,6 +37,11 @@ from labelformer_core.io.schemas import VEHICLE_CATEGORIES
 
 _BEV = [0, 1, 3, 4, 6]
 KINDS = ("recalled", "suppressed by the NMS", "low score", "not found")
+BREAKDOWN = {  # name -> bin edges of the per-vehicle value
+    "range (m)": (0.0, 20.0, 30.0, 40.0, 60.0, 300.0),
+    "heading to the line of sight (deg)": (0.0, 20.0, 45.0, 70.0, 90.01),
+    "cuboid bottom z, ego frame (m)": (-9.0, -1.2, -0.7, -0.1, 0.3, 9.0),
+}
 
 
 def classify(
@@ -58,6 +65,34 @@ def classify(
     ]
 
 
+def attributes(gt: np.ndarray) -> dict[str, np.ndarray]:
+    """Vehicles (G, 7), ego frame -> the values ``BREAKDOWN`` bins, each (G,)."""
+    bearing = np.arctan2(gt[:, 1], gt[:, 0])
+    to_sight = np.abs((gt[:, 6] - bearing + np.pi / 2) % np.pi - np.pi / 2)  # 0: seen end-on
+    return {
+        "range (m)": np.hypot(gt[:, 0], gt[:, 1]),
+        "heading to the line of sight (deg)": np.degrees(to_sight),
+        "cuboid bottom z, ego frame (m)": gt[:, 2] - gt[:, 5] / 2,
+    }
+
+
+def print_breakdown(kinds: list[str], values: dict[str, np.ndarray], categories: list[str]) -> None:
+    """Shares of each kind per bin of ``BREAKDOWN`` and per category."""
+    kinds_a = np.array(kinds, dtype=object)
+    groups = []
+    for name, edges in BREAKDOWN.items():
+        v = np.concatenate(values[name]) if values[name] else np.zeros(0)
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            groups.append((f"{name} {lo:g} to {hi:g}", (v >= lo) & (v < hi)))
+    cats = np.array(categories, dtype=object)
+    groups += [(f"category {c}", cats == c) for c in sorted(set(categories))]
+    print(f"{'':48s} {'n':>6s} " + " ".join(f"{k:>10.10s}" for k in KINDS))
+    for label, sel in groups:
+        n = int(sel.sum())
+        if n:
+            print(f"{label:48s} {n:6d} " + " ".join(f"{(kinds_a[sel] == k).mean():10.3f}" for k in KINDS))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("data", nargs="+")
@@ -71,9 +106,11 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     cfg = GeneralizationConfig()
     model = load_detector(args.detector)
-    thresholds = args.nms_iou or [model.cfg.nms_iou]
+    model_nms_iou = model.cfg.nms_iou
+    thresholds = args.nms_iou or [model_nms_iou]
     model.cfg = model.pfn.cfg = dataclasses.replace(model.cfg, nms_iou=1.0 + 1e-9)  # every peak kept
     counts = {t: Counter() for t in thresholds}
+    own_kinds, own_values, own_categories = [], {name: [] for name in BREAKDOWN}, []
     for root in args.data:
         for log_id in list_logs(root):
             log = AV2Log.open(root, log_id)
@@ -90,6 +127,10 @@ def main() -> None:
                 )
                 for t in thresholds:
                     counts[t].update(classify(boxes, scores, at.ego_boxes[counted], t, cfg))
+                own_kinds += classify(boxes, scores, at.ego_boxes[counted], model_nms_iou, cfg)
+                for name, v in attributes(at.ego_boxes[counted]).items():
+                    own_values[name].append(v)
+                own_categories += list(at.category[counted].astype(str))
     lo, hi = args.range_m
     for t, c in counts.items():
         n = max(sum(c.values()), 1)
@@ -97,6 +138,8 @@ def main() -> None:
             f"nms_iou {t:g}: {sum(c.values())} vehicle-sweeps {lo:g}-{hi:g} m; "
             + ", ".join(f"{k} {c[k] / n:.3f}" for k in KINDS)
         )
+    print(f"\nat the detector's nms_iou {model_nms_iou:g}, by vehicle:")
+    print_breakdown(own_kinds, own_values, own_categories)
 
 
 if __name__ == "__main__":

@@ -148,11 +148,11 @@ def transform_points_xy(dst_SE3_src: SE3, xy: np.ndarray) -> np.ndarray:
 
 
 def _ego_ground(city_ground: np.ndarray, city_SE3_ego: SE3) -> np.ndarray:
-    """A city-frame ground plane seen from the ego frame (yaw-only ego, ground under its origin)."""
+    """A city-frame ground plane ``z = g0 + gx x + gy y`` seen from a yaw-only ego frame."""
     g, r, t = city_ground, city_SE3_ego.rotation, city_SE3_ego.translation
     return np.array(
         [
-            g[0] + g[1] * t[0] + g[2] * t[1] - t[2] + EGO_GROUND_Z_M,
+            g[0] + g[1] * t[0] + g[2] * t[1] - t[2],
             g[1] * r[0, 0] + g[2] * r[1, 0],
             g[1] * r[0, 1] + g[2] * r[1, 1],
         ]

@@ -183,3 +183,35 @@ def test_a_ray_through_the_cabin_glass_lands_on_the_interior():
         assert prims[hit[0], 11] == kind
         if glass == 0.0:
             np.testing.assert_allclose(origin + r[0] * d, target, atol=1e-9)
+
+
+def test_ego_ground_plane_by_hand():
+    from labelformer_core.geometry.rotation import yaw_to_mat
+    from labelformer_core.geometry.transforms import SE3
+    from labelformer_core.sim.scenario import EGO_GROUND_Z_M
+    from labelformer_core.sim.simulate import _ego_ground
+
+    # city ground z = 2 + 0.1 x; the ego at city (10, 0), yawed 90 deg, its origin 0.37 m above the
+    # ground (z = 3 there): ego x is city +y (level), ego y is city -x (falling 0.1 per metre)
+    ego = SE3(yaw_to_mat(np.pi / 2), np.array([10.0, 0.0, 3.0 - EGO_GROUND_Z_M]))
+    np.testing.assert_allclose(
+        _ego_ground(np.array([2.0, 0.1, 0.0]), ego), [EGO_GROUND_Z_M, 0.0, -0.1], atol=1e-12
+    )
+
+
+@pytest.mark.parametrize("preset", ["urban", "highway"])
+def test_vehicles_stand_on_the_rendered_ground(tmp_path, preset):
+    # the ground returns just around each near vehicle lie at its cuboid's bottom, not below it
+    simulate_snippet(str(tmp_path), "snip", 11, preset=preset, duration_s=0.1)
+    log = AV2Log.open(str(tmp_path), "snip")
+    ts = int(log.lidar_timestamps_ns[0])
+    xyz, at = log.sweep(ts).xyz_m, log.annotations().at(ts)
+    near = (np.hypot(at.ego_boxes[:, 0], at.ego_boxes[:, 1]) < 25) & (at.num_interior_pts >= 20)
+    gaps = []
+    for box in at.ego_boxes[near]:
+        d = np.hypot(xyz[:, 0] - box[0], xyz[:, 1] - box[1])
+        ring = (d > np.hypot(box[3], box[4]) / 2 + 0.3) & (d < np.hypot(box[3], box[4]) / 2 + 2.0)
+        if ring.sum() >= 10:
+            gaps.append(np.percentile(xyz[ring, 2], 5) - (box[2] - box[5] / 2))
+    assert len(gaps) >= 2
+    assert abs(np.median(gaps)) < 0.12, gaps
