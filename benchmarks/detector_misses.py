@@ -125,9 +125,12 @@ def main() -> None:
                     & (range_m >= args.range_m[0])
                     & (range_m < args.range_m[1])
                 )
+                own = classify(boxes, scores, at.ego_boxes[counted], model_nms_iou, cfg)
                 for t in thresholds:
-                    counts[t].update(classify(boxes, scores, at.ego_boxes[counted], t, cfg))
-                own_kinds += classify(boxes, scores, at.ego_boxes[counted], model_nms_iou, cfg)
+                    counts[t].update(
+                        own if t == model_nms_iou else classify(boxes, scores, at.ego_boxes[counted], t, cfg)
+                    )
+                own_kinds += own
                 for name, v in attributes(at.ego_boxes[counted]).items():
                     own_values[name].append(v)
                 own_categories += list(at.category[counted].astype(str))
