@@ -13,8 +13,10 @@ Applied to one multi-frame sample before it is cropped to the detector's region,
 3. context dropout: each past / future sweep of the sample dropped with a probability, or now and
    then all of them (the start and end of a log, and single-sweep data, hold fewer neighbours);
 4. intensity randomisation: a per-sample log-uniform gain, then per-point noise;
-5. global transforms: flips of x and y, a rotation about z over the full circle, scaling, and a
-   small translation; boxes follow exactly.
+5. global transforms: a small tilt about a random horizontal axis (the ground under the far
+   vehicles rises or falls against the ego's, as on hills and crowned roads), flips of x and y, a
+   rotation about z over the full circle, scaling, and a small translation; boxes follow (their
+   centres and headings exactly; they stay upright, off by at most the tilt).
 
 Points are (P, 5) float32 x, y, z, intensity in [0, 1], dt (s); boxes (N, 7) x, y, z, l, w, h, yaw.
 """
@@ -43,6 +45,7 @@ class DetectorAugmentConfig:
     flip_x_prob: float = 0.5  # mirror x -> -x
     flip_y_prob: float = 0.5  # mirror y -> -y
     translation_std_m: tuple[float, float, float] = (0.2, 0.2, 0.2)
+    tilt_deg: float = 0.0  # tilt about a horizontal axis of random bearing, uniform in [0, t]
     paste_max_objects: int = 15  # ground-truth copy-paste: up to this many vehicles per sample
     paste_min_points: int = 10  # database objects hold at least this many points
     paste_occlusion: bool = True  # pasted vehicles cast their shadow and are hidden behind nearer returns
@@ -55,6 +58,8 @@ class DetectorAugmentConfig:
     intensity_noise: float = 0.02  # per-point Gaussian noise (intensity / 255 units)
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.tilt_deg <= 10.0:
+            raise ValueError(f"tilt_deg must be in [0, 10], got {self.tilt_deg}")
         if not 0.0 <= self.rotation_deg <= 180.0:
             raise ValueError(f"rotation_deg must be in [0, 180], got {self.rotation_deg}")
         if not 0.0 < self.scale[0] <= self.scale[1]:
@@ -264,12 +269,28 @@ def randomize_intensity(
     return out
 
 
+def tilt(xyz: np.ndarray, boxes: np.ndarray, bearing: float, angle: float) -> tuple[np.ndarray, np.ndarray]:
+    """Rotate (P, 3) points and (N, 7) boxes by ``angle`` (rad) about the horizontal axis through
+    the origin at ``bearing`` (rad from x). Box centres and headings (the heading vector's new
+    bearing) follow exactly; the boxes stay upright."""
+    ax = np.array([np.cos(bearing), np.sin(bearing), 0.0])
+    k = np.array([[0.0, -ax[2], ax[1]], [ax[2], 0.0, -ax[0]], [-ax[1], ax[0], 0.0]])
+    rot = np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * (k @ k)  # Rodrigues
+    b = boxes.copy()
+    b[:, :3] = boxes[:, :3] @ rot.T
+    heading = np.c_[np.cos(boxes[:, 6]), np.sin(boxes[:, 6]), np.zeros(len(boxes))] @ rot.T  # (N, 3)
+    b[:, 6] = np.arctan2(heading[:, 1], heading[:, 0])
+    return xyz @ rot.T, b
+
+
 def global_transform(
     points: np.ndarray, boxes: np.ndarray, rng: np.random.Generator, cfg: DetectorAugmentConfig
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Flips, rotation about z, scaling and translation of points and boxes alike."""
+    """Tilt, flips, rotation about z, scaling and translation of points and boxes alike."""
     p = points.astype(np.float64)  # (P, 5)
     b = boxes.astype(np.float64).copy()  # (N, 7)
+    if cfg.tilt_deg > 0:  # drawn only when on, so a config without it keeps its random stream
+        p[:, :3], b = tilt(p[:, :3], b, rng.uniform(-np.pi, np.pi), np.radians(rng.uniform(0, cfg.tilt_deg)))
     if rng.uniform() < cfg.flip_x_prob:
         p[:, 0] = -p[:, 0]
         b[:, 0] = -b[:, 0]

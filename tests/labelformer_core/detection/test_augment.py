@@ -13,6 +13,7 @@ from labelformer_core.detection.augment import (
     occluded,
     paste_objects,
     randomize_intensity,
+    tilt,
 )
 from labelformer_core.geometry.boxes import points_in_box_3d
 from labelformer_core.geometry.iou import bev_iou_matrix
@@ -42,16 +43,35 @@ def test_flip_x_of_a_box_at_yaw_half_pi_by_hand():
     np.testing.assert_allclose(p[0], [-10.0, 1.5, 0.0, 0.5, 0.0], atol=1e-6)
 
 
+def test_tilt_about_the_y_axis_by_hand():
+    # a tilt of 90 deg about the y axis (bearing 90 deg) takes +x to -z and +z to +x
+    box = np.array([[10.0, 0.0, 0.0, 4.0, 2.0, 1.5, np.pi / 2]])
+    xyz = np.array([[10.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 5.0, 0.0]])
+    p, b = tilt(xyz, box, np.pi / 2, np.pi / 2)
+    np.testing.assert_allclose(p, [[0.0, 0.0, -10.0], [1.0, 0.0, 0.0], [0.0, 5.0, 0.0]], atol=1e-12)
+    np.testing.assert_allclose(b[0], [0.0, 0.0, -10.0, 4.0, 2.0, 1.5, np.pi / 2], atol=1e-12)
+    # 2 deg: the ground 40 m ahead rises or falls by 40 sin(2 deg) = 1.40 m; a heading along x stays
+    p, b = tilt(
+        np.array([[40.0, 0.0, 0.0]]),
+        np.array([[40.0, 0.0, 0.0, 4.0, 2.0, 1.5, 0.0]]),
+        np.pi / 2,
+        np.radians(2),
+    )
+    np.testing.assert_allclose(p[0, 2], -40.0 * np.sin(np.radians(2)), atol=1e-12)
+    assert abs(b[0, 6]) < 1e-12
+
+
 @pytest.mark.parametrize("seed", range(5))
 def test_points_stay_inside_their_boxes_under_every_global_transform(seed):
     rng = np.random.default_rng(seed)
     boxes = np.array([[10.0, 3.0, 0.2, 4.5, 1.9, 1.6, 0.3], [-25.0, -8.0, 0.5, 11.0, 2.6, 3.2, 2.5]])
     pts = np.concatenate([_car_points(b, 200, rng) for b in boxes])
-    cfg = DetectorAugmentConfig(scale=(0.9, 1.1), translation_std_m=(1.0, 1.0, 0.5))
+    cfg = DetectorAugmentConfig(scale=(0.9, 1.1), translation_std_m=(1.0, 1.0, 0.5), tilt_deg=3.0)
     p, b = global_transform(pts, boxes, rng, cfg)
     for k in range(2):
         before = points_in_box_3d(pts[:, :3].astype(np.float64), boxes[k])
         after = points_in_box_3d(p[:, :3].astype(np.float64), b[k])
+        # the box stays upright under the tilt: points of the inner 90 % (the helper's) stay inside
         assert before.sum() == 200 and (before == after).all()
 
 
@@ -174,7 +194,13 @@ def test_no_augmentation_is_the_identity():
 
 @pytest.mark.parametrize(
     "bad",
-    [{"rotation_deg": 270.0}, {"scale": (1.1, 0.9)}, {"flip_x_prob": 1.5}, {"point_dropout": (0.0, 1.0)}],
+    [
+        {"rotation_deg": 270.0},
+        {"tilt_deg": -1.0},
+        {"scale": (1.1, 0.9)},
+        {"flip_x_prob": 1.5},
+        {"point_dropout": (0.0, 1.0)},
+    ],
 )
 def test_bad_settings_are_refused(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
