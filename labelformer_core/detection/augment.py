@@ -31,7 +31,7 @@ import numpy as np
 
 from labelformer_core.geometry.boxes import points_in_box_3d
 from labelformer_core.geometry.iou import bev_iou_matrix
-from labelformer_core.geometry.rotation import wrap_angle
+from labelformer_core.geometry.rotation import quat_to_mat, wrap_angle
 
 logger = logging.getLogger(__name__)
 
@@ -273,9 +273,8 @@ def tilt(xyz: np.ndarray, boxes: np.ndarray, bearing: float, angle: float) -> tu
     """Rotate (P, 3) points and (N, 7) boxes by ``angle`` (rad) about the horizontal axis through
     the origin at ``bearing`` (rad from x). Box centres and headings (the heading vector's new
     bearing) follow exactly; the boxes stay upright."""
-    ax = np.array([np.cos(bearing), np.sin(bearing), 0.0])
-    k = np.array([[0.0, -ax[2], ax[1]], [ax[2], 0.0, -ax[0]], [-ax[1], ax[0], 0.0]])
-    rot = np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * (k @ k)  # Rodrigues
+    axis = np.array([np.cos(bearing), np.sin(bearing), 0.0])
+    rot = quat_to_mat(np.r_[np.cos(angle / 2), np.sin(angle / 2) * axis])  # (3, 3)
     b = boxes.copy()
     b[:, :3] = boxes[:, :3] @ rot.T
     heading = np.c_[np.cos(boxes[:, 6]), np.sin(boxes[:, 6]), np.zeros(len(boxes))] @ rot.T  # (N, 3)
