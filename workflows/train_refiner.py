@@ -127,16 +127,23 @@ def model_config(cfg: TrainRefinerConfig) -> dict:
 
 
 def _require_same_model(path: str, have: dict, want: dict) -> None:
-    """``refiner.checkpoint`` must be the refiner this run would build (method, size and ablation settings)."""
+    """``refiner.checkpoint`` must be the refiner this run would build (method, size and ablation
+    settings). Settings the checkpoint predates (absent from its config) take this run's values,
+    with a warning: the run trains, and exports, the refiner ``want`` names."""
     have = {"method": "labelformer", **have}  # a config without ``method`` is LabelFormer's
-    if have != want:
-        diff = {
-            k: (have.get(k), want.get(k)) for k in sorted(set(have) | set(want)) if have.get(k) != want.get(k)
-        }
+    diff = {
+        k: (have.get(k), want.get(k))
+        for k in sorted(set(have) | set(want))
+        if k in have and have.get(k) != want.get(k)
+    }
+    if diff:
         raise ValueError(
             f"refiner.checkpoint={path} is another refiner than this run's method / model / ablation settings "
             f"(theirs, ours): {diff}"
         )
+    newer = {k: want[k] for k in sorted(set(want) - set(have))}
+    if newer:
+        logger.warning("refiner.checkpoint=%s predates the settings %s; this run trains with these values", path, newer)
 
 
 def run_train_refiner(cfg: TrainRefinerConfig) -> Path:

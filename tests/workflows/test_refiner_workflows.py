@@ -18,7 +18,14 @@ from labelformer_core.tracks import build_track_rows, city_ground_truth, write_t
 from workflows.ray_env import StageResources
 from workflows.refine import RefineConfig, run_refine
 from workflows.study_ablations import StudyAblationsConfig, run_study_ablations
-from workflows.train_refiner import Ablation, RefinerSetup, TrainRefinerConfig, run_train_refiner
+from workflows.train_refiner import (
+    Ablation,
+    RefinerSetup,
+    TrainRefinerConfig,
+    _require_same_model,
+    model_config,
+    run_train_refiner,
+)
 
 
 def noisy_ground_truth_tracks(log: AV2Log, rng: np.random.Generator) -> list[Track]:
@@ -123,6 +130,15 @@ def test_a_refiner_checkpoint_starts_a_new_run_from_exported_weights(local_ray, 
         torch.testing.assert_close(second["model"][key], value)
     with pytest.raises(ValueError, match="another refiner.*n_blocks"):
         run_train_refiner(dataclasses.replace(tuned, ablation=Ablation(n_blocks=2), name="c"))
+
+
+def test_a_checkpoint_that_predates_a_setting_fine_tunes_with_this_runs_value(caplog):
+    want = model_config(TrainRefinerConfig(method="auto4d"))
+    older = {k: v for k, v in want.items() if k != "max_points_per_frame"}  # saved before the setting
+    _require_same_model("old.pt", older, want)
+    assert "predates the settings {'max_points_per_frame': 1024}" in caplog.text
+    with pytest.raises(ValueError, match="another refiner.*max_points_per_frame.*0, 1024"):
+        _require_same_model("other.pt", {**want, "max_points_per_frame": 0}, want)
 
 
 def test_study_ablations_writes_the_table(local_ray, tmp_path):
