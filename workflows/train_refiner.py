@@ -143,7 +143,9 @@ def _require_same_model(path: str, have: dict, want: dict) -> None:
         )
     newer = {k: want[k] for k in sorted(set(want) - set(have))}
     if newer:
-        logger.warning("refiner.checkpoint=%s predates the settings %s; this run trains with these values", path, newer)
+        logger.warning(
+            "refiner.checkpoint=%s predates the settings %s; this run trains with these values", path, newer
+        )
 
 
 def run_train_refiner(cfg: TrainRefinerConfig) -> Path:
