@@ -131,11 +131,7 @@ def _require_same_model(path: str, have: dict, want: dict) -> None:
     settings). Settings the checkpoint predates (absent from its config) take this run's values,
     with a warning: the run trains, and exports, the refiner ``want`` names."""
     have = {"method": "labelformer", **have}  # a config without ``method`` is LabelFormer's
-    diff = {
-        k: (have.get(k), want.get(k))
-        for k in sorted(set(have) | set(want))
-        if k in have and have.get(k) != want.get(k)
-    }
+    diff = {k: (v, want.get(k)) for k, v in sorted(have.items()) if v != want.get(k)}
     if diff:
         raise ValueError(
             f"refiner.checkpoint={path} is another refiner than this run's method / model / ablation settings "
