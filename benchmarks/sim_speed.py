@@ -16,9 +16,10 @@ import numpy as np
 
 from labelformer_core.geometry.transforms import transform_boxes
 from labelformer_core.sim import raycast as rc
+from labelformer_core.sim.ground import EgoGround, fit_ground
 from labelformer_core.sim.scenes import make_scenario
 from labelformer_core.sim.sensor import av2_rig, highway128_rig
-from labelformer_core.sim.simulate import RigRays, actor_parts, fit_ground, render_sweep, world_parts
+from labelformer_core.sim.simulate import RigRays, actor_parts, render_sweep, world_parts
 
 
 def _cast_times(scenario, rig, frames):
@@ -29,7 +30,7 @@ def _cast_times(scenario, rig, frames):
         ego_SE3_city = scenario.poses.city_SE3_ego(ts).inverse()
         present = np.flatnonzero(scenario.actors.present[f])
         boxes = transform_boxes(ego_SE3_city, scenario.actors.city_boxes[f, present])
-        ground = fit_ground(boxes)
+        ground = EgoGround(fit_ground(boxes))
         prims = np.ascontiguousarray(
             np.vstack(
                 [
@@ -50,7 +51,9 @@ def _cast_times(scenario, rig, frames):
             prims,
             start,
             items,
-            ground,
+            ground.plane,
+            ground.residual_m,
+            ground.grid,
             sensor.max_range_m,
             np.uint64(f),
         )

@@ -1,6 +1,11 @@
-"""The ray caster: nearest hit of each LiDAR ray against a sloped ground plane and upright
-oriented boxes (world structure and actors), all in the ego frame of one sweep, with motion
-during the sweep (rolling shutter) and porous volumes (vegetation).
+"""The ray caster: nearest hit of each LiDAR ray against the ground and upright oriented boxes
+(world structure and actors), all in the ego frame of one sweep, with motion during the sweep
+(rolling shutter) and porous volumes (vegetation).
+
+The ground is a sloped plane, plus, where a map gives the terrain, a height field above it (the
+residual, bilinear on a square grid, its edge values beyond it): a ray is then marched cell by
+cell through the band of heights the residual spans, and its hit interpolated within the cell
+where it first passes below the terrain. Without a residual the plane's hit is exact.
 
 Boxes are rows of ``PRIM_FIELDS``; rays are culled through azimuth bins built per sensor origin,
 so each ray tests only the boxes whose azimuth span covers it. Numba-compiled, parallel over rays,
@@ -92,6 +97,52 @@ def build_bins(prims: np.ndarray, origin: np.ndarray, ego_v: np.ndarray, duratio
     return start, items
 
 
+@nb.njit(cache=True)
+def _residual_at(terrain: np.ndarray, origin_m: float, cell_m: float, x: float, y: float) -> float:
+    """Bilinear height of the residual grid at ego-frame (x, y); cell (i, j) sits at
+    (origin + j cell, origin + i cell); beyond the grid, its edge values."""
+    h, w = terrain.shape
+    fx = min(max((x - origin_m) / cell_m, 0.0), w - 1.0)
+    fy = min(max((y - origin_m) / cell_m, 0.0), h - 1.0)
+    j, i = min(int(fx), w - 2), min(int(fy), h - 2)
+    ax, ay = fx - j, fy - i
+    top = terrain[i, j] * (1 - ax) + terrain[i, j + 1] * ax
+    bottom = terrain[i + 1, j] * (1 - ax) + terrain[i + 1, j + 1] * ax
+    return top * (1 - ay) + bottom * ay
+
+
+@nb.njit(cache=True)
+def _terrain_hit(ox, oy, dx, dy, above0, den, terrain, grid, t_max) -> float:
+    """Ray parameter of the first hit on plane + residual (inf: none before ``t_max``).
+    ``above0``: the ray origin's height above the plane; ``den``: its rate along the ray."""
+    origin_m, cell_m, r_min, r_max = grid[0], grid[1], grid[2], grid[3]
+    t_end = np.inf  # where the ray is surely below the terrain
+    if den < -1e-12:  # falling: above the highest residual before t_a, below the lowest from t_end
+        t_a = max((r_max - above0) / den, 0.0)
+        t_end = (r_min - above0) / den
+        t_b = min(t_end, t_max)
+    elif above0 <= r_max:  # level or rising, still below the highest residual (terrain ahead rises)
+        t_a = 0.0
+        t_b = t_max if den <= 1e-12 else min((r_max - above0) / den, t_max)
+    else:
+        return np.inf
+    if t_a >= t_b:
+        return np.inf
+    step = cell_m / max(np.sqrt(dx * dx + dy * dy), 1e-6)
+    t_prev = t_a
+    f_prev = above0 + t_a * den - _residual_at(terrain, origin_m, cell_m, ox + t_a * dx, oy + t_a * dy)
+    if f_prev <= 0.0:
+        return t_a
+    t = t_a
+    while t < t_b:
+        t = min(t + step, t_b)
+        f = above0 + t * den - _residual_at(terrain, origin_m, cell_m, ox + t * dx, oy + t * dy)
+        if f <= 0.0:
+            return t_prev + (t - t_prev) * f_prev / (f_prev - f)
+        t_prev, f_prev = t, f
+    return t_end if t_end <= t_max else np.inf  # met at t_end itself (up to rounding)
+
+
 @nb.njit(parallel=True, cache=True)
 def cast_rays(
     origin: np.ndarray,  # (3,) sensor origin at the sweep start, ego frame
@@ -101,7 +152,9 @@ def cast_rays(
     prims: np.ndarray,  # (K, 13) PRIM_FIELDS rows
     bin_start: np.ndarray,
     bin_items: np.ndarray,
-    ground: np.ndarray,  # (3,) ground z = g0 + gx * x + gy * y
+    ground: np.ndarray,  # (3,) ground plane z = g0 + gx * x + gy * y
+    terrain: np.ndarray,  # (H, W) residual heights above the plane (m), >= 2 x 2
+    terrain_grid: np.ndarray,  # (4,) grid origin (m), cell (m), residual min, max; min == max: none
     max_range: float,
     seed: np.uint64,
 ):
@@ -119,7 +172,13 @@ def cast_rays(
         best = max_range
         best_id = HIT_NONE
         den = dz - ground[1] * dx - ground[2] * dy
-        if den < -1e-12:
+        if terrain_grid[3] > terrain_grid[2]:
+            above0 = oz - (ground[0] + ground[1] * ox + ground[2] * oy)
+            tg = _terrain_hit(ox, oy, dx, dy, above0, den, terrain, terrain_grid, best)
+            if 0.0 < tg < best:
+                best = tg
+                best_id = HIT_GROUND
+        elif den < -1e-12:
             tg = (ground[0] + ground[1] * ox + ground[2] * oy - oz) / den
             if 0.0 < tg < best:
                 best = tg

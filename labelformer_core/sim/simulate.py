@@ -19,10 +19,10 @@ import numpy as np
 from labelformer_core.geometry.boxes import count_points_in_boxes_3d
 from labelformer_core.geometry.transforms import SE3, transform_boxes
 from labelformer_core.io.av2 import Calibration, Cuboids, EgoPoses, LogWriter, Sweep
-from labelformer_core.io.av2_map import LogMap
 from labelformer_core.io.schemas import VEHICLE_CATEGORIES
 from labelformer_core.sim import raycast as rc
-from labelformer_core.sim.scenario import EGO_GROUND_Z_M, Scenario
+from labelformer_core.sim.ground import EgoGround, city_plane_in_ego, fit_ground, map_ground, map_terrain
+from labelformer_core.sim.scenario import Scenario
 from labelformer_core.sim.sensor import IntensityModel, LidarRig, LidarSensor, SensorNoise
 
 logger = logging.getLogger(__name__)
@@ -108,57 +108,6 @@ def _actor_velocities(scenario: Scenario, frame: int, present: np.ndarray, ego_S
     return v_city @ ego_SE3_city.rotation[:2, :2].T
 
 
-def fit_ground(ego_boxes: np.ndarray, prior_weight: float = 20.0, slope_scale_m: float = 50.0) -> np.ndarray:
-    """Ground plane ``z = g0 + gx x + gy y`` in the ego frame from cuboid bottoms, pulled towards
-    the flat ego-frame ground by a prior (so few or no cuboids still give a sane plane)."""
-    w = np.sqrt(prior_weight)
-    rows = [w * np.diag([1.0, slope_scale_m, slope_scale_m])]
-    rhs = [w * np.array([EGO_GROUND_Z_M, 0.0, 0.0])]
-    if len(ego_boxes):
-        rows.append(np.c_[np.ones(len(ego_boxes)), ego_boxes[:, 0], ego_boxes[:, 1]])
-        rhs.append(ego_boxes[:, 2] - ego_boxes[:, 5] / 2)
-    g, *_ = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)
-    return g
-
-
-def map_ground(
-    log_map: LogMap, city_SE3_ego: SE3, radius_m: float = 60.0, step_m: float = 2.0
-) -> np.ndarray | None:
-    """The ego-frame ground plane ``z = g0 + gx x + gy y`` fitted to the map's ground heights
-    within ``radius_m`` of the ego (nearer cells weigh more); None with too few mapped cells."""
-    g = np.arange(-radius_m, radius_m + step_m / 2, step_m)
-    gx, gy = np.meshgrid(g, g)
-    near = np.hypot(gx, gy) <= radius_m
-    ego_xy = np.c_[gx[near], gy[near]]  # (N, 2)
-    city_xy = transform_points_xy(city_SE3_ego, ego_xy)
-    h = log_map.ground_height_at(city_xy)
-    ok = np.isfinite(h)
-    if ok.sum() < 10:
-        return None
-    ego_pts = city_SE3_ego.inverse().transform_points(np.c_[city_xy[ok], h[ok]])  # (M, 3)
-    w = 1.0 / (1.0 + np.hypot(ego_pts[:, 0], ego_pts[:, 1]) / 20.0)
-    a = np.c_[np.ones(len(ego_pts)), ego_pts[:, 0], ego_pts[:, 1]] * w[:, None]
-    plane, *_ = np.linalg.lstsq(a, ego_pts[:, 2] * w, rcond=None)
-    return plane
-
-
-def transform_points_xy(dst_SE3_src: SE3, xy: np.ndarray) -> np.ndarray:
-    """(N, 2) xy on the source frame's z = 0 plane -> (N, 2) xy in the destination frame."""
-    return dst_SE3_src.transform_points(np.c_[xy, np.zeros(len(xy))])[:, :2]
-
-
-def _ego_ground(city_ground: np.ndarray, city_SE3_ego: SE3) -> np.ndarray:
-    """A city-frame ground plane ``z = g0 + gx x + gy y`` seen from a yaw-only ego frame."""
-    g, r, t = city_ground, city_SE3_ego.rotation, city_SE3_ego.translation
-    return np.array(
-        [
-            g[0] + g[1] * t[0] + g[2] * t[1] - t[2],
-            g[1] * r[0, 0] + g[2] * r[1, 0],
-            g[1] * r[0, 1] + g[2] * r[1, 1],
-        ]
-    )
-
-
 def actor_parts(
     ego_boxes: np.ndarray,
     categories: np.ndarray,
@@ -227,14 +176,14 @@ def actor_parts(
     return np.concatenate([p.reshape(-1, 13) for p in parts])
 
 
-def world_parts(scenario: Scenario, ego_SE3_city: SE3, ground: np.ndarray, max_range: float) -> np.ndarray:
+def world_parts(scenario: Scenario, ego_SE3_city: SE3, ground: EgoGround, max_range: float) -> np.ndarray:
     """Raycast primitives of the static world within ``max_range``, standing on the ego-frame ground."""
     w = scenario.world
     flat = np.c_[w.city_boxes[:, :2], np.zeros(len(w.city_boxes)), w.city_boxes[:, 3:]]
     ego = transform_boxes(ego_SE3_city, flat)
     keep = np.hypot(ego[:, 0], ego[:, 1]) - np.hypot(ego[:, 3], ego[:, 4]) / 2 < max_range
     ego = ego[keep]
-    z_bottom = ground[0] + ground[1] * ego[:, 0] + ground[2] * ego[:, 1] + w.city_boxes[keep, 2]
+    z_bottom = ground.height_at(ego[:, 0], ego[:, 1]) + w.city_boxes[keep, 2]
     return prim_rows(
         x=ego[:, 0],
         y=ego[:, 1],
@@ -330,6 +279,18 @@ def intensity(
     return np.clip(np.rint(value), 0, 255).astype(np.uint8)
 
 
+def _sweep_ground(scenario: Scenario, city_SE3_ego: SE3, vehicle_ego_boxes: np.ndarray) -> EgoGround:
+    """The ground of one sweep (``sim/ground.py``): the procedural plane; a mapped replay's terrain;
+    without a map, the plane through where the vehicles stand."""
+    if scenario.world.city_ground is not None:
+        return EgoGround(city_plane_in_ego(scenario.world.city_ground, city_SE3_ego))
+    if scenario.world.ground_map is not None:
+        plane = map_ground(scenario.world.ground_map, city_SE3_ego)
+        if plane is not None:
+            return map_terrain(scenario.world.ground_map, city_SE3_ego, plane)
+    return EgoGround(fit_ground(vehicle_ego_boxes))
+
+
 def render_sweep(scenario: Scenario, frame: int, rig: LidarRig, rays: RigRays) -> tuple[Sweep, np.ndarray]:
     """Ray-cast one sweep. Returns it and the (K_t, 7) ego-frame boxes of the actors present."""
     ts = int(scenario.timestamps_ns[frame])
@@ -339,13 +300,9 @@ def render_sweep(scenario: Scenario, frame: int, rig: LidarRig, rays: RigRays) -
     acts = scenario.actors
     present = np.flatnonzero(acts.present[frame])
     ego_boxes = transform_boxes(ego_SE3_city, acts.city_boxes[frame, present])
-    ground = None
-    if scenario.world.city_ground is not None:
-        ground = _ego_ground(scenario.world.city_ground, city_SE3_ego)
-    elif scenario.world.ground_map is not None:  # replay with a map: its ground-height raster
-        ground = map_ground(scenario.world.ground_map, city_SE3_ego)
-    if ground is None:  # replay without a map: the terrain is only known through where vehicles stand
-        ground = fit_ground(ego_boxes[np.isin(acts.category[present], VEHICLE_CATEGORIES)])
+    ground = _sweep_ground(
+        scenario, city_SE3_ego, ego_boxes[np.isin(acts.category[present], VEHICLE_CATEGORIES)]
+    )
     ego_body = prim_rows(
         x=rig.ego_center_x_m,
         y=0.0,
@@ -384,7 +341,18 @@ def render_sweep(scenario: Scenario, frame: int, rig: LidarRig, rays: RigRays) -
         start, items = rc.build_bins(prims, origin, ego_v, sensor.sweep_period_ns * 1e-9, rc.N_BINS)
         seed = np.uint64((scenario.seed * 1_000_003 + frame * 101 + k) % (2**63))
         r_m, hit = rc.cast_rays(
-            origin, rays.dirs[k], t_s, ego_v, prims, start, items, ground, sensor.max_range_m, seed
+            origin,
+            rays.dirs[k],
+            t_s,
+            ego_v,
+            prims,
+            start,
+            items,
+            ground.plane,
+            ground.residual_m,
+            ground.grid,
+            sensor.max_range_m,
+            seed,
         )
         keep = _returns(rig.noise, sensor, rng, r_m, hit, prims)
         n = int(keep.sum())

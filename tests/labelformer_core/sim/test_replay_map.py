@@ -5,10 +5,10 @@ import shapely
 
 from labelformer_core.geometry.transforms import SE3
 from labelformer_core.io.av2_map import LogMap
+from labelformer_core.sim.ground import map_ground, map_terrain
 from labelformer_core.sim.raycast import KIND_POROUS, KIND_SOLID
 from labelformer_core.sim.replay import fit_world_to_map
 from labelformer_core.sim.scenario import StaticWorld
-from labelformer_core.sim.simulate import map_ground
 from labelformer_core.sim.world import TREE_TRUNK_WIDTH_M
 
 
@@ -62,6 +62,23 @@ def test_map_ground_plane_by_hand():
     g = map_ground(_square_map(heights), ego)
     # ego x is city y (flat), ego y is city -x: z_ego = -0.3 + 0.1 * (-y_ego)
     np.testing.assert_allclose(g, [-0.3, 0.0, -0.1], atol=2e-3)
+
+
+def test_map_terrain_follows_the_raster_where_the_plane_cannot():
+    # flat city ground z = 0 with a 2 m plateau at city x in [20, 40) and nothing mapped at x >= 60;
+    # the ego at the city origin, its frame level and 0.3 m above that ground
+    heights = np.zeros((200, 200), np.float32)
+    heights[:, 120:140] = 2.0  # image column -> city x = col - 100
+    heights[:, 160:] = np.nan
+    ego = SE3.from_yaw_translation(0.0, np.array([0.0, 0.0, 0.3]))
+    log_map = _square_map(heights)
+    ground = map_terrain(log_map, ego, map_ground(log_map, ego), radius_m=80.0)
+    x = np.array([-30.0, 10.0, 25.0, 35.0, 50.0])
+    np.testing.assert_allclose(ground.height_at(x, np.zeros(5)), [-0.3, -0.3, 1.7, 1.7, -0.3], atol=1e-9)
+    # off the raster the residual is zero: the plane fitted to the mapped land (tilted by the plateau)
+    plane = ground.plane
+    assert ground.height_at(70.0, 5.0) == plane[0] + plane[1] * 70.0 + plane[2] * 5.0
+    assert ground.grid[3] > 1.0 and ground.grid[2] < 0.0  # the band a ray is marched through
 
 
 def test_canopies_overhang_the_road_and_street_trees_line_the_kerbs():

@@ -177,6 +177,8 @@ def test_a_ray_through_the_cabin_glass_lands_on_the_interior():
             start,
             items,
             np.array([0.0, 0.0, 0.0]),
+            np.zeros((2, 2)),
+            np.zeros(4),
             200.0,
             np.uint64(1),
         )
@@ -185,17 +187,17 @@ def test_a_ray_through_the_cabin_glass_lands_on_the_interior():
             np.testing.assert_allclose(origin + r[0] * d, target, atol=1e-9)
 
 
-def test_ego_ground_plane_by_hand():
+def test_city_plane_in_ego_by_hand():
     from labelformer_core.geometry.rotation import yaw_to_mat
     from labelformer_core.geometry.transforms import SE3
+    from labelformer_core.sim.ground import city_plane_in_ego
     from labelformer_core.sim.scenario import EGO_GROUND_Z_M
-    from labelformer_core.sim.simulate import _ego_ground
 
     # city ground z = 2 + 0.1 x; the ego at city (10, 0), yawed 90 deg, its origin 0.37 m above the
     # ground (z = 3 there): ego x is city +y (level), ego y is city -x (falling 0.1 per metre)
     ego = SE3(yaw_to_mat(np.pi / 2), np.array([10.0, 0.0, 3.0 - EGO_GROUND_Z_M]))
     np.testing.assert_allclose(
-        _ego_ground(np.array([2.0, 0.1, 0.0]), ego), [EGO_GROUND_Z_M, 0.0, -0.1], atol=1e-12
+        city_plane_in_ego(np.array([2.0, 0.1, 0.0]), ego), [EGO_GROUND_Z_M, 0.0, -0.1], atol=1e-12
     )
 
 
