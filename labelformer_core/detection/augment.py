@@ -13,7 +13,11 @@ Applied to one multi-frame sample before it is cropped to the detector's region,
 3. context dropout: each past / future sweep of the sample dropped with a probability, or now and
    then all of them (the start and end of a log, and single-sweep data, hold fewer neighbours);
 4. intensity randomisation: a per-sample log-uniform gain, then per-point noise;
-5. global transforms: a small tilt about a random horizontal axis (the ground under the far
+5. a grade change: beyond a line across the scene at a random bearing and distance from the ego,
+   everything rises or falls with a new grade (a parabolic vertical curve into it, as where a
+   street climbs or dips ahead or at a cross street), the ground under the ego level as before;
+   boxes follow their centres;
+6. global transforms: a small tilt about a random horizontal axis (the ground under the far
    vehicles rises or falls against the ego's, as on hills and crowned roads), flips of x and y, a
    rotation about z over the full circle, scaling, and a small translation; boxes follow (their
    centres and headings exactly; they stay upright, off by at most the tilt).
@@ -46,6 +50,11 @@ class DetectorAugmentConfig:
     flip_y_prob: float = 0.5  # mirror y -> -y
     translation_std_m: tuple[float, float, float] = (0.2, 0.2, 0.2)
     tilt_deg: float = 0.0  # tilt about a horizontal axis of random bearing, uniform in [0, t]
+    # grade change (rise per metre) beyond a line at grade_start_m from the ego, uniform in [-g, g];
+    # the vertical curve into it spans grade_curve_m
+    grade_change: float = 0.0
+    grade_start_m: tuple[float, float] = (5.0, 30.0)
+    grade_curve_m: float = 10.0
     paste_max_objects: int = 15  # ground-truth copy-paste: up to this many vehicles per sample
     paste_min_points: int = 10  # database objects hold at least this many points
     paste_occlusion: bool = True  # pasted vehicles cast their shadow and are hidden behind nearer returns
@@ -60,6 +69,13 @@ class DetectorAugmentConfig:
     def __post_init__(self) -> None:
         if not 0.0 <= self.tilt_deg <= 10.0:
             raise ValueError(f"tilt_deg must be in [0, 10], got {self.tilt_deg}")
+        if not 0.0 <= self.grade_change <= 0.2:
+            raise ValueError(f"grade_change must be in [0, 0.2] (rise per metre), got {self.grade_change}")
+        if not 0.0 <= self.grade_start_m[0] <= self.grade_start_m[1] or not self.grade_curve_m > 0:
+            raise ValueError(
+                f"grade_start_m must be 0 <= low <= high and grade_curve_m > 0, got "
+                f"{self.grade_start_m} and {self.grade_curve_m}"
+            )
         if not 0.0 <= self.rotation_deg <= 180.0:
             raise ValueError(f"rotation_deg must be in [0, 180], got {self.rotation_deg}")
         if not 0.0 < self.scale[0] <= self.scale[1]:
@@ -282,6 +298,30 @@ def tilt(xyz: np.ndarray, boxes: np.ndarray, bearing: float, angle: float) -> tu
     return xyz @ rot.T, b
 
 
+def grade_rise_m(xy: np.ndarray, bearing: float, start_m: float, grade: float, curve_m: float) -> np.ndarray:
+    """(N,) height added at ego-frame xy (N, 2) by a grade change: zero up to ``start_m`` along the
+    bearing (rad from x), then a parabolic vertical curve over ``curve_m`` into ``grade`` (rise per
+    metre), so the added height and its slope are continuous."""
+    s = xy @ np.array([np.cos(bearing), np.sin(bearing)]) - start_m  # (N,) metres beyond the line
+    into = np.clip(s, 0.0, curve_m)
+    return grade * (into**2 / (2 * curve_m) + np.maximum(s - curve_m, 0.0))
+
+
+def grade_change(
+    points: np.ndarray, boxes: np.ndarray, rng: np.random.Generator, cfg: DetectorAugmentConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points (P, 5) and boxes (N, 7) with a random grade change (module docstring, 5.)."""
+    if cfg.grade_change <= 0:  # drawn only when on, so a config without it keeps its random stream
+        return points, boxes
+    bearing = rng.uniform(-np.pi, np.pi)
+    start_m = rng.uniform(*cfg.grade_start_m)
+    grade = rng.uniform(-cfg.grade_change, cfg.grade_change)
+    p, b = points.copy(), boxes.copy()
+    p[:, 2] += grade_rise_m(points[:, :2].astype(np.float64), bearing, start_m, grade, cfg.grade_curve_m)
+    b[:, 2] += grade_rise_m(boxes[:, :2].astype(np.float64), bearing, start_m, grade, cfg.grade_curve_m)
+    return p, b
+
+
 def global_transform(
     points: np.ndarray, boxes: np.ndarray, rng: np.random.Generator, cfg: DetectorAugmentConfig
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -327,4 +367,5 @@ def augment_sample(
         )
     points = drop_points(points, rng, cfg)
     points = randomize_intensity(points, rng, cfg)
+    points, boxes = grade_change(points, boxes, rng, cfg)
     return global_transform(points, boxes, rng, cfg)

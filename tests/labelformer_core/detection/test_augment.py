@@ -10,6 +10,8 @@ from labelformer_core.detection.augment import (
     augment_sample,
     drop_points,
     global_transform,
+    grade_change,
+    grade_rise_m,
     occluded,
     paste_objects,
     randomize_intensity,
@@ -30,6 +32,31 @@ def _car_points(box: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray
 def _ground(rng: np.random.Generator, radius_m: float = 60.0, n: int = 20000, z: float = -0.4) -> np.ndarray:
     xy = rng.uniform(-radius_m, radius_m, (n, 2))
     return np.c_[xy, np.full(n, z), np.full(n, 0.05), np.zeros(n)].astype(np.float32)
+
+
+def test_grade_rise_by_hand():
+    # the line 10 m out along +x, a 10 m parabolic curve into a 10 % grade
+    xy = np.array([[5.0, 3.0], [15.0, -2.0], [20.0, 0.0], [30.0, 7.0]])
+    np.testing.assert_allclose(grade_rise_m(xy, 0.0, 10.0, 0.1, 10.0), [0.0, 0.125, 0.5, 1.5], atol=1e-12)
+    # along -y instead (bearing -90 deg): x no longer matters
+    np.testing.assert_allclose(grade_rise_m(np.array([[50.0, -30.0]]), -np.pi / 2, 10.0, -0.1, 10.0), [-1.5])
+
+
+def test_grade_change_moves_far_boxes_with_their_points_and_keeps_the_ego_level():
+    rng = np.random.default_rng(3)
+    box = np.array([[40.0, 0.0, 0.35, 4.0, 2.0, 1.5, 0.3]])
+    pts = np.concatenate([_car_points(box[0], 200, rng), _ground(rng, radius_m=3.5, n=200)])
+    cfg = DetectorAugmentConfig(grade_change=0.05, grade_start_m=(5.0, 5.0))
+    moved = []
+    for seed in range(20):
+        p, b = grade_change(pts, box, np.random.default_rng(seed), cfg)
+        np.testing.assert_array_equal(p[200:], pts[200:])  # within 5 m of the ego: before the line
+        np.testing.assert_array_equal(p[:, :2], pts[:, :2])  # heights only
+        assert points_in_box_3d(p[:200, :3], b[0]).mean() > 0.95  # the box stays around its car
+        moved.append(b[0, 2] - box[0, 2])
+    assert np.abs(moved).max() > 0.5 and min(moved) < 0 < max(moved)  # rises and dips up to ~1.6 m
+    same = grade_change(pts, box, np.random.default_rng(0), DetectorAugmentConfig())
+    assert same[0] is pts and same[1] is box  # off: untouched, no random draw
 
 
 def test_flip_x_of_a_box_at_yaw_half_pi_by_hand():
@@ -197,6 +224,8 @@ def test_no_augmentation_is_the_identity():
     [
         {"rotation_deg": 270.0},
         {"tilt_deg": -1.0},
+        {"grade_change": -0.02},
+        {"grade_start_m": (30.0, 5.0)},
         {"scale": (1.1, 0.9)},
         {"flip_x_prob": 1.5},
         {"point_dropout": (0.0, 1.0)},
