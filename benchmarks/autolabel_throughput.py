@@ -6,7 +6,10 @@ stages in one process (no Ray), on the same input and checkpoints.
         [--mirror-average]
 
 Prints seconds per snippet per stage (from the manifests), the wall time of each run and the ratio
-Ray / in-process. Both runs give each stage ``--threads`` torch threads (the refine stage
+Ray / in-process; for the Ray run also the steady rate, the time between the first and the last
+snippet's commit record over the snippets between them (what a long job sees: a short run's wall
+time holds the pipeline's fill, the first snippet detected before any refinement starts, and its
+drain). Both runs give each stage ``--threads`` torch threads (the refine stage
 ``--refine-threads``, where given); the Ray run overlaps the
 stages across its actor pools, the in-process run does one snippet after the other.
 """
@@ -16,6 +19,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
+import os
 import shutil
 import time
 from pathlib import Path
@@ -24,6 +28,7 @@ import numpy as np
 
 from labelformer_core.io import list_logs
 from labelformer_core.io.labelled_dataset import ManifestRow
+from labelformer_core.io.schemas import COMMIT_RECORD_FILE
 from labelformer_core.refinement.refine import RefinerChoice
 from labelformer_core.tracking.tracker import TrackerConfig
 from workflows.autolabel import AutolabelConfig, autolabel_in_process, run_autolabel
@@ -40,6 +45,12 @@ def per_stage(manifest: list[ManifestRow]) -> str:
         )
         + f" per snippet ({len(ok)}/{len(manifest)} ok, {sum(r.n_tracks for r in ok)} tracks)"
     )
+
+
+def steady_seconds_per_snippet(output: str, log_ids: list[str]) -> float | None:
+    """(last - first commit record time) / (snippets - 1), from the records' modification times."""
+    stamps = sorted(os.path.getmtime(Path(output) / log_id / COMMIT_RECORD_FILE) for log_id in log_ids)
+    return (stamps[-1] - stamps[0]) / (len(stamps) - 1) if len(stamps) > 1 else None
 
 
 def main() -> None:
@@ -115,6 +126,9 @@ def main() -> None:
         f"ray ({args.detect_actors} detect + {args.refine_actors} refine actors): {t_ray:.1f} s wall "
         f"({t_ray / len(got):.2f} s per snippet; Ray start-up {t_start:.1f} s more); {per_stage(got)}"
     )
+    steady = steady_seconds_per_snippet(f"{args.out}/ray", [r.log_id for r in got if r.ok])
+    if steady is not None:
+        print(f"ray steady rate: {steady:.2f} s per snippet (first to last commit record)")
     if ref:
         print(f"ratio ray / in-process wall: {t_ray / t_ref:.3f}")
         stage = {
