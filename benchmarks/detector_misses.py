@@ -15,7 +15,8 @@ A vehicle may share a detection with a neighbour here (no one-to-one matching, u
 benchmark's recall), and the map's region of interest is not applied: the shares say where the
 misses come from, the benchmark says how many there are. For the detector's own NMS, the shares are
 also broken down by range, by the vehicle's heading to the line of sight (0 deg: seen end-on), by the
-height of its cuboid's bottom in the ego frame (the ego's ground is at -0.37 m in AV2) and by category.
+height of its cuboid's bottom and of its top in the ego frame (the ego's ground is at -0.37 m in AV2;
+the detector's region ends at ``roi_z_m``) and by category.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ BREAKDOWN = {  # name -> bin edges of the per-vehicle value
     "range (m)": (0.0, 20.0, 30.0, 40.0, 60.0, 300.0),
     "heading to the line of sight (deg)": (0.0, 20.0, 45.0, 70.0, 90.01),
     "cuboid bottom z, ego frame (m)": (-9.0, -1.2, -0.7, -0.1, 0.3, 9.0),
+    "cuboid top z, ego frame (m)": (-9.0, 2.0, 3.0, 4.0, 99.0),  # the detector's region ends at 4 m
 }
 
 
@@ -73,6 +75,7 @@ def attributes(gt: np.ndarray) -> dict[str, np.ndarray]:
         "range (m)": np.hypot(gt[:, 0], gt[:, 1]),
         "heading to the line of sight (deg)": np.degrees(to_sight),
         "cuboid bottom z, ego frame (m)": gt[:, 2] - gt[:, 5] / 2,
+        "cuboid top z, ego frame (m)": gt[:, 2] + gt[:, 5] / 2,
     }
 
 
