@@ -3,7 +3,7 @@ stages in one process (no Ray), on the same input and checkpoints.
 
     python benchmarks/autolabel_throughput.py [--snippets 20] [--duration-s 15] [--data out/bench/snippets]
         [--detect-actors 1] [--refine-actors 1] [--threads 1] [--refine-threads N] [--max-trim-frames N]
-        [--mirror-average]
+        [--mirror-average] [--detector CHECKPOINT]
 
 Prints seconds per snippet per stage (from the manifests), the wall time of each run and the ratio
 Ray / in-process; for the Ray run also the steady rate, the time between the first and the last
@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from labelformer_core.detection.infer import DetectorChoice
 from labelformer_core.io import list_logs
 from labelformer_core.io.labelled_dataset import ManifestRow
 from labelformer_core.io.schemas import COMMIT_RECORD_FILE
@@ -76,6 +77,7 @@ def main() -> None:
     ap.add_argument(
         "--mirror-average", action="store_true", help="refiner.mirror_average=true (each track refined twice)"
     )
+    ap.add_argument("--detector", default="", help="detector.checkpoint (default: the shipped one)")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     ray_cfg = RayConfig()
@@ -101,6 +103,7 @@ def main() -> None:
         refine=StageResources(
             num_actors=args.refine_actors, threads_per_actor=args.refine_threads or args.threads
         ),
+        detector=DetectorChoice(checkpoint=args.detector),
         refiner=RefinerChoice(mirror_average=args.mirror_average),
         ray=ray_cfg,
     )
