@@ -15,6 +15,7 @@ import numpy as np
 
 from labelformer_core.geometry.transforms import SE3
 from labelformer_core.io.av2_map import LogMap
+from labelformer_core.sim import raycast as rc
 from labelformer_core.sim.scenario import EGO_GROUND_Z_M
 
 # the residual grid of a mapped replay: cells of TERRAIN_CELL_M out to TERRAIN_RADIUS_M from the
@@ -26,7 +27,7 @@ TERRAIN_RADIUS_M = 100.0
 @dataclass(frozen=True)
 class EgoGround:
     """``z = plane[0] + plane[1] x + plane[2] y + residual(x, y)`` in the ego frame; the residual
-    is bilinear on a square grid (cell (i, j) at x = origin + j cell, y = origin + i cell), zero
+    is bilinear on a square grid (``raycast._residual_at``, the surface the rays meet) (cell (i, j) at x = origin + j cell, y = origin + i cell), zero
     everywhere when ``residual_m`` is all zeros (the plane alone)."""
 
     plane: np.ndarray  # (3,)
@@ -56,15 +57,10 @@ class EgoGround:
         z = self.plane[0] + self.plane[1] * x + self.plane[2] * y
         if not self.residual_m.any():
             return z
-        h, w = self.residual_m.shape
-        fx = np.clip((x - self.origin_m) / self.cell_m, 0.0, w - 1.0)
-        fy = np.clip((y - self.origin_m) / self.cell_m, 0.0, h - 1.0)
-        j, i = np.minimum(fx.astype(np.int64), w - 2), np.minimum(fy.astype(np.int64), h - 2)
-        ax, ay = fx - j, fy - i
-        r = self.residual_m
-        top = r[i, j] * (1 - ax) + r[i, j + 1] * ax
-        bottom = r[i + 1, j] * (1 - ax) + r[i + 1, j + 1] * ax
-        return z + top * (1 - ay) + bottom * ay
+        shape = np.broadcast(x, y).shape
+        xs, ys = (np.ascontiguousarray(np.broadcast_to(v, shape), dtype=np.float64).ravel() for v in (x, y))
+        r = rc.residual_heights(self.residual_m, float(self.origin_m), float(self.cell_m), xs, ys)
+        return z + r.reshape(shape)
 
 
 def fit_ground(ego_boxes: np.ndarray, prior_weight: float = 20.0, slope_scale_m: float = 50.0) -> np.ndarray:

@@ -112,6 +112,15 @@ def _residual_at(terrain: np.ndarray, origin_m: float, cell_m: float, x: float, 
 
 
 @nb.njit(cache=True)
+def residual_heights(terrain: np.ndarray, origin_m: float, cell_m: float, x: np.ndarray, y: np.ndarray):
+    """(N,) ``_residual_at`` at each of the ego-frame points (x, y) (N,): the surface rays meet."""
+    out = np.empty(x.shape[0])
+    for k in range(x.shape[0]):
+        out[k] = _residual_at(terrain, origin_m, cell_m, x[k], y[k])
+    return out
+
+
+@nb.njit(cache=True)
 def _terrain_hit(ox, oy, dx, dy, above0, den, terrain, grid, t_max) -> float:
     """Ray parameter of the first hit on plane + residual (inf: none before ``t_max``).
     ``above0``: the ray origin's height above the plane; ``den``: its rate along the ray."""
