@@ -4,7 +4,8 @@ sweep, recalled, suppressed by the NMS, found at a low score, or not found at al
     python benchmarks/detector_misses.py DATA [DATA ...] [--detector models/detector_urban.pt]
         [--range-m 20 60] [--frame-step 3] [--nms-iou 0.1 0.2 0.3] [--threads 2]
 
-DATA: labelled logs. Vehicles as ``benchmarks/generalization.py``'s recall counts them (the
+DATA: labelled logs. Vehicles as ``benchmarks/generalization.py``'s recall counts them (but one annotated
+twice counts twice here; the
 detector's region, >= ``recall_min_points`` interior points), here those ``--range-m`` away. The
 detector's peaks are decoded once without NMS; then, per ``--nms-iou``, a vehicle is
 - recalled: a detection kept by the NMS, of score >= ``recall_min_score``, at BEV IoU >= ``recall_iou``;
@@ -14,7 +15,7 @@ detector's peaks are decoded once without NMS; then, per ``--nms-iou``, a vehicl
 A vehicle may share a detection with a neighbour here (no one-to-one matching, unlike the
 benchmark's recall), and the map's region of interest is not applied: the shares say where the
 misses come from, the benchmark says how many there are. For the detector's own NMS, the shares are
-also broken down by range, by the vehicle's heading to the line of sight (0 deg: seen end-on), by the
+also broken down by range, by the lateral offset, by the vehicle's heading to the line of sight (0 deg: seen end-on), by the
 height of its cuboid's bottom and of its top in the ego frame (the ego's ground is at -0.37 m in AV2;
 the detector's region ends at ``roi_z_m``) and by category.
 """
@@ -40,6 +41,7 @@ _BEV = [0, 1, 3, 4, 6]
 KINDS = ("recalled", "suppressed by the NMS", "low score", "not found")
 BREAKDOWN = {  # name -> bin edges of the per-vehicle value
     "range (m)": (0.0, 20.0, 30.0, 40.0, 60.0, 300.0),
+    "lateral |y|, ego frame (m)": (0.0, 10.0, 20.0, 30.0, 35.0, 40.01),  # the region ends at 40 m
     "heading to the line of sight (deg)": (0.0, 20.0, 45.0, 70.0, 90.01),
     "cuboid bottom z, ego frame (m)": (-9.0, -1.2, -0.7, -0.1, 0.3, 9.0),
     "cuboid top z, ego frame (m)": (-9.0, 2.0, 3.0, 4.0, 99.0),  # the detector's region ends at 4 m
@@ -73,6 +75,7 @@ def attributes(gt: np.ndarray) -> dict[str, np.ndarray]:
     to_sight = np.abs((gt[:, 6] - bearing + np.pi / 2) % np.pi - np.pi / 2)  # 0: seen end-on
     return {
         "range (m)": np.hypot(gt[:, 0], gt[:, 1]),
+        "lateral |y|, ego frame (m)": np.abs(gt[:, 1]),
         "heading to the line of sight (deg)": np.degrees(to_sight),
         "cuboid bottom z, ego frame (m)": gt[:, 2] - gt[:, 5] / 2,
         "cuboid top z, ego frame (m)": gt[:, 2] + gt[:, 5] / 2,

@@ -8,7 +8,7 @@ as in ``workflows/ray_train.py``.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import ClassVar, Literal
 
@@ -46,6 +46,10 @@ class DetectorSetup:
 
     config: Literal["weak", "strong"] | None = None  # None: weak, or the checkpoint's own config
     checkpoint: str = ""
+    # set: the input's heights relative to the local ground over this window (m; 0: off), in place
+    # of the config's or the checkpoint's own (the weights keep their shapes, so a run can start
+    # from a checkpoint of either)
+    ground_window_m: float | None = None
 
     @property
     def preset(self) -> str:
@@ -88,8 +92,10 @@ def _train_loop(config: dict) -> None:
 
 
 def _require_same_config(path: str, have: dict, want: dict) -> None:
-    if have != want:
-        diff = {k: (have.get(k), v) for k, v in want.items() if have.get(k) != v}
+    """The checkpoint's config must be ``want`` but for how the input reads the ground (``ground_*``:
+    the same weights either way; the checkpoint's own, unless ``detector.ground_window_m`` is set)."""
+    diff = {k: (have.get(k), v) for k, v in want.items() if have.get(k) != v and not k.startswith("ground_")}
+    if diff:
         raise ValueError(f"detector.checkpoint={path} is another detector config (theirs, ours): {diff}")
 
 
@@ -119,6 +125,10 @@ def run_train_detector(cfg: TrainDetectorConfig) -> Path:
             _require_same_config(init_from, detector, config_to_dict(detector_config(cfg.detector.config)))
     else:
         detector = config_to_dict(detector_config(cfg.detector.preset))
+    if cfg.detector.ground_window_m is not None:
+        detector = config_to_dict(
+            replace(config_from_dict(detector), ground_window_m=cfg.detector.ground_window_m)
+        )
     init_ray(cfg.ray)
     loop_config = {"logs": logs, "detector": detector, "train": cfg.train, "init_from": init_from}
     return fit_and_export(

@@ -15,6 +15,11 @@ with its time offset ``dt`` (s) as a feature (paper supp. A), go through:
                       sin yaw > 0); ``"sincos"`` (the earlier checkpoints) regresses (sin, cos yaw),
                       which averages to nothing when headings come from the full circle
 
+With ``ground_window_m`` > 0 (``ground_shift``), every height the network sees is relative to the
+local ground, the lowest returns around each pillar (referred to the ego's own ground, so a level
+scene reads as before): a car on a street that climbs or dips ahead looks as it would on level
+ground, and the box's z is regressed above that ground and the ground added back.
+
 Decoding takes heatmap peaks (3x3 max-pool), then rotated NMS. The BEV grid is x forward
 (rows of W) and y left (rows of H) over ``roi_x_m`` x ``roi_y_m``.
 """
@@ -57,10 +62,20 @@ class DetectorConfig:
     max_detections: int = 200
     nms_iou: float = 0.1
     yaw_head: str = "sincos"  # "axis_dir" for the shipped detectors; "sincos": earlier checkpoints
+    # > 0: heights relative to the local ground (``ground_shift``): the lowest returns within this
+    # square window (m) around each pillar; 0: the ego frame's z as it is (earlier checkpoints)
+    ground_window_m: float = 0.0
+    ground_ref_z_m: float = -0.37  # the ego frame's ground under the ego (AV2: below the rear axle)
+    ground_max_shift_m: float = 3.0  # the local ground's shift from it is clamped to +- this
 
     def __post_init__(self) -> None:
         if self.yaw_head not in ("sincos", "axis_dir"):
             raise ValueError(f"yaw_head must be 'sincos' or 'axis_dir', got {self.yaw_head!r}")
+        if not 0.0 <= self.ground_window_m <= 20.0 or not self.ground_max_shift_m > 0:
+            raise ValueError(
+                f"ground_window_m must be in [0, 20] and ground_max_shift_m > 0, got "
+                f"{self.ground_window_m} and {self.ground_max_shift_m}"
+            )
 
     @property
     def head_channels(self) -> int:
@@ -79,6 +94,8 @@ class DetectorConfig:
 
 # The two first-stage detectors of every refinement table (the paper's PointPillars and VoxelNeXt roles).
 # Weak: the CPU default, coarse grid, every 3rd point of the context sweeps (benchmarks/detector_speed.py).
+# Both read heights above the local ground over 8.5 m (the knee of the recall on the procedural
+# tuning snippets over windows of 3.5-12.5 m; docs/results.md).
 WEAK = DetectorConfig(
     pillar_m=0.5,
     pillar_channels=24,
@@ -87,6 +104,7 @@ WEAK = DetectorConfig(
     neck_channels=32,
     context_stride=3,
     yaw_head="axis_dir",
+    ground_window_m=8.5,
 )
 # Strong: finer grid, wider and deeper, denser context.
 STRONG = DetectorConfig(
@@ -97,6 +115,7 @@ STRONG = DetectorConfig(
     neck_channels=48,
     context_stride=2,
     yaw_head="axis_dir",
+    ground_window_m=8.5,
 )
 
 
@@ -115,6 +134,55 @@ def _conv(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
     )
 
 
+def _window(x: torch.Tensor, k: int, reduce: str) -> torch.Tensor:
+    """(B, H, W) -> the ``reduce`` ("amax" or "amin") over the k x k window around each cell, what lies
+    beyond the edges left out: a column pass, then a row pass over strided views (2k comparisons a
+    cell; ``max_pool2d`` over one channel is several times slower on a CPU)."""
+    fill = float("-inf") if reduce == "amax" else float("inf")
+    p = k // 2
+    cols = F.pad(x, (0, 0, p, p), value=fill).unfold(1, k, 1)  # (B, H, W, k)
+    x = cols.amax(-1) if reduce == "amax" else cols.amin(-1)
+    rows = F.pad(x, (p, p), value=fill).unfold(2, k, 1)  # (B, H, W, k)
+    return rows.amax(-1) if reduce == "amax" else rows.amin(-1)
+
+
+def ground_shift(
+    z: torch.Tensor, cell: torch.Tensor, batch_size: int, cfg: DetectorConfig
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Points' z (P,) and pillars (P,) (``pillar_cells``) -> per pillar (B, 1, H, W) and per point
+    (P,): the local ground's height above ``cfg.ground_ref_z_m`` (0 where no point lies within the
+    window), clamped to +- ``cfg.ground_max_shift_m``.
+
+    The local ground is the lowest return within ``cfg.ground_window_m`` (a square of pillars)
+    around the pillar: wide enough to reach past a car's sides to the ground beside it, where the
+    car hides the ground under itself. Each pillar's lowest return is first lifted to the highest
+    of those in its 3 x 3 neighbourhood, so an isolated low return (a stray point below the
+    ground) does not pull a whole window down.
+    """
+    h, w = cfg.grid_hw
+    low = z.new_full((batch_size * h * w,), float("-inf"))  # empty: -inf, ignored by the max
+    low.scatter_reduce_(0, cell, z, reduce="amin", include_self=False)
+    lifted = _window(low.view(batch_size, h, w), 3, "amax")  # (B, H, W); -inf where the 3 x 3 is empty
+    lifted.masked_fill_(lifted == float("-inf"), float("inf"))
+    k = max(1, int(round(cfg.ground_window_m / cfg.pillar_m))) | 1  # pillars across, odd
+    ground = _window(lifted, k, "amin")  # (B, H, W); +inf where the window is empty
+    shift = (ground - cfg.ground_ref_z_m).masked_fill_(~torch.isfinite(ground), 0.0)
+    shift = shift.clamp_(-cfg.ground_max_shift_m, cfg.ground_max_shift_m).unsqueeze(1)  # (B, 1, H, W)
+    return shift, shift.reshape(-1)[cell]
+
+
+def pillar_cells(points: torch.Tensor, batch_index: torch.Tensor, cfg: DetectorConfig) -> tuple:
+    """Points (P, F), (P,) -> (points, batch_index, ix, iy, cell) of those inside the grid, each
+    point's pillar column, row and flat index ``(b * H + iy) * W + ix``."""
+    h, w = cfg.grid_hw
+    ix = torch.floor((points[:, 0] - cfg.roi_x_m[0]) / cfg.pillar_m).long()
+    iy = torch.floor((points[:, 1] - cfg.roi_y_m[0]) / cfg.pillar_m).long()
+    inside = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)  # callers crop to the ROI; this guards the edges
+    if not bool(inside.all()):
+        points, ix, iy, batch_index = points[inside], ix[inside], iy[inside], batch_index[inside]
+    return points, batch_index, ix, iy, (batch_index * h + iy) * w + ix
+
+
 class PillarFeatureNet(nn.Module):
     """Per-point Linear + BN + ReLU, then a max over the points of each pillar, scattered to the BEV grid.
 
@@ -131,16 +199,18 @@ class PillarFeatureNet(nn.Module):
         self.register_buffer("frozen_w_p", None, persistent=False)
         self.register_buffer("frozen_centre_term", None, persistent=False)
 
-    def forward(self, points: torch.Tensor, batch_index: torch.Tensor, batch_size: int) -> torch.Tensor:
-        """points (P, 5) x, y, z, intensity, dt; batch_index (P,) -> BEV (B, C, H, W)."""
+    def forward(
+        self, points: torch.Tensor, batch_index: torch.Tensor, batch_size: int
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """points (P, 5) x, y, z, intensity, dt; batch_index (P,) -> BEV (B, C, H, W) and, with
+        ``cfg.ground_window_m``, the local ground its heights are taken above (``ground_shift``,
+        (B, 1, H, W)), else None."""
         cfg = self.cfg
         h, w = cfg.grid_hw
-        ix = torch.floor((points[:, 0] - cfg.roi_x_m[0]) / cfg.pillar_m).long()
-        iy = torch.floor((points[:, 1] - cfg.roi_y_m[0]) / cfg.pillar_m).long()
-        inside = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)  # callers crop to the ROI; this guards the edges
-        if not bool(inside.all()):
-            points, ix, iy, batch_index = points[inside], ix[inside], iy[inside], batch_index[inside]
-        cell = (batch_index * h + iy) * w + ix  # (P,)
+        points, batch_index, ix, iy, cell = pillar_cells(points, batch_index, cfg)
+        shift, z_shift = None, None
+        if cfg.ground_window_m > 0:
+            shift, z_shift = ground_shift(points[:, 2].contiguous(), cell, batch_size, cfg)
         if self.training:
             cx = cfg.roi_x_m[0] + (ix.to(points.dtype) + 0.5) * cfg.pillar_m
             cy = cfg.roi_y_m[0] + (iy.to(points.dtype) + 0.5) * cfg.pillar_m
@@ -148,14 +218,20 @@ class PillarFeatureNet(nn.Module):
                 [points, points[:, 4:5].abs(), (points[:, 0] - cx)[:, None], (points[:, 1] - cy)[:, None]],
                 dim=1,
             )  # (P, 8)
+            if z_shift is not None:
+                feats[:, 2] -= z_shift
             f = self.norm(self.linear(feats))  # (P, C); the ReLU happens in the scatter below
             bev = f.new_zeros(batch_size * h * w, f.shape[1])
             bev.scatter_reduce_(0, cell[:, None].expand_as(f), f, reduce="amax", include_self=True)
         else:
-            bev = self._eval_scatter(points, cell, batch_size * h * w)
-        return bev.view(batch_size, h, w, -1).permute(0, 3, 1, 2)  # (B, C, H, W), channels-last in memory
+            bev = self._eval_scatter(points, cell, batch_size * h * w, z_shift)
+        return bev.view(batch_size, h, w, -1).permute(
+            0, 3, 1, 2
+        ), shift  # (B, C, H, W), channels-last in memory
 
-    def _eval_scatter(self, points: torch.Tensor, cell: torch.Tensor, n_cells: int) -> torch.Tensor:
+    def _eval_scatter(
+        self, points: torch.Tensor, cell: torch.Tensor, n_cells: int, z_shift: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """The same pillar features with BN folded into the linear and the pillar-centre terms moved out.
 
         With BN as ``a * y + b`` folded into ``W``: ``W [p, p_xy - c] = (W_p + W_xy) p - W_xy c``, and
@@ -169,6 +245,8 @@ class PillarFeatureNet(nn.Module):
         h, w = self.cfg.grid_hw
         bev = points.new_full((n_cells, w_p.shape[0]), float("-inf"))
         feats = torch.cat([points, points[:, 4:5].abs()], dim=1)  # (P, 6)
+        if z_shift is not None:
+            feats[:, 2] -= z_shift  # heights above the local ground
         for start in range(0, len(points), EVAL_CHUNK_POINTS):
             f = feats[start : start + EVAL_CHUNK_POINTS] @ w_p.t()  # (p, 6) @ (6, C) -> (p, C)
             idx = cell[start : start + EVAL_CHUNK_POINTS, None].expand_as(f)
@@ -237,8 +315,11 @@ class PointPillars(nn.Module):
     def forward(
         self, points: torch.Tensor, batch_index: torch.Tensor, batch_size: int
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """-> heatmap logits (B, 1, H/2, W/2), regression (B, cfg.head_channels, H/2, W/2)."""
-        x = self.pfn(points, batch_index, batch_size)  # (B, C, H, W)
+        """-> heatmap logits (B, 1, H/2, W/2), regression (B, cfg.head_channels, H/2, W/2).
+
+        With ``cfg.ground_window_m``, the pillars see heights above the local ground and the z
+        regressed is the box's above it, the local ground (at the output's stride) added back."""
+        x, shift = self.pfn(points, batch_index, batch_size)  # (B, C, H, W), (B, 1, H, W) or None
         feats = []
         for stage in self.stages:
             x = stage(x)
@@ -248,7 +329,13 @@ class PointPillars(nn.Module):
             [up(f)[..., : size[0], : size[1]] for up, f in zip(self.ups, feats)], dim=1
         )  # (B, 3N, H/2, W/2)
         shared = self.shared(neck)
-        return self.heatmap(shared), self.regression(shared)
+        reg = self.regression(shared)  # (B, head_channels, H/2, W/2)
+        if shift is not None:
+            s = F.avg_pool2d(shift, self.cfg.out_stride)[
+                ..., : reg.shape[-2], : reg.shape[-1]
+            ]  # (B, 1, H/2, W/2)
+            reg = torch.cat([reg[:, :2], reg[:, 2:3] + s, reg[:, 3:]], dim=1)
+        return self.heatmap(shared), reg
 
     def fused(self) -> PointPillars:
         """An inference copy: every BatchNorm folded into the conv before it, channels-last convs (same outputs)."""

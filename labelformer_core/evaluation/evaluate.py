@@ -26,6 +26,7 @@ from labelformer_core.evaluation.metrics import (
     best_ious,
     calibration_bins,
     detection_ap,
+    duplicate_boxes,
     expected_calibration_error,
     identity_matches,
     identity_summary,
@@ -106,6 +107,7 @@ def evaluate_log(labels: Cuboids, truth_log: AV2Log, cfg: EvalConfig) -> LogResu
     for ts in np.unique(gt_all.timestamp_ns):
         d = labels.at(int(ts))
         at = gt.at(int(ts))
+        at = at.select(np.flatnonzero(~duplicate_boxes(at.ego_boxes)))  # one object annotated twice: once
         identity.append(identity_matches(d.track_uuid, d.ego_boxes, at.track_uuid, at.ego_boxes))
         d_keep = _in_roi(d.ego_boxes, cfg)
         frames.append((d.ego_boxes[d_keep], d.score[d_keep], _ap_truth(gt, int(ts), cfg)))
@@ -128,9 +130,12 @@ def _vehicles(gt_all: Cuboids) -> Cuboids:
 
 
 def _ap_truth(vehicles: Cuboids, timestamp_ns: int, cfg: EvalConfig) -> np.ndarray:
-    """The ground-truth boxes AP counts at one timestamp: vehicles in the region with enough points."""
+    """The ground-truth boxes AP counts at one timestamp: vehicles in the region with enough points,
+    one annotated twice once (``duplicate_boxes``)."""
     g = vehicles.at(timestamp_ns)
-    return g.ego_boxes[_in_roi(g.ego_boxes, cfg) & (g.num_interior_pts >= cfg.min_gt_points)]
+    keep = _in_roi(g.ego_boxes, cfg) & (g.num_interior_pts >= cfg.min_gt_points)
+    keep[keep] = ~duplicate_boxes(g.ego_boxes[keep])
+    return g.ego_boxes[keep]
 
 
 def evaluate_detector(

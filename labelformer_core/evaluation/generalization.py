@@ -2,7 +2,9 @@
 
 All boxes are ``(x, y, z, l, w, h, yaw)`` in the ego frame of the frame's sweep; IoU is the rotated
 BEV IoU. Only the detector's region counts: box centres with x in [-60, 80] m and |y| <= 40 m, for
-ground truth and detections alike. Vehicles are ground-truth categories in ``VEHICLE_CATEGORIES``.
+ground truth and detections alike. Vehicles are ground-truth categories in ``VEHICLE_CATEGORIES``;
+one annotated twice in a sweep (two vehicles at BEV IoU >= ``duplicate_iou``,
+``metrics.duplicate_boxes``) counts once.
 
 - recall by range: vehicles with >= 20 interior points, matched one-to-one (detections by
   descending score take the free vehicle of highest IoU) by detections of score >= 0.3 at IoU >= 0.3,
@@ -26,7 +28,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from labelformer_core.evaluation.metrics import average_precision, greedy_match
+from labelformer_core.evaluation.metrics import (
+    DUPLICATE_IOU,
+    average_precision,
+    duplicate_boxes,
+    greedy_match,
+)
 from labelformer_core.geometry.iou import bev_iou_matrix
 from labelformer_core.io.av2 import Cuboids
 from labelformer_core.io.schemas import VEHICLE_CATEGORIES
@@ -51,6 +58,7 @@ class GeneralizationConfig:
     fp_min_score: float = 0.3
     fp_iou: float = 0.1
     offset_max_range_m: float = 30.0
+    duplicate_iou: float = DUPLICATE_IOU  # > 1: every annotation counts, duplicates too
 
 
 @dataclass(frozen=True)
@@ -138,6 +146,7 @@ def score_frame(
     keep = in_region(det, cfg)
     det, scores = det[keep], scores[keep]
     vehicle = np.isin(truth.category.astype(str), VEHICLE_CATEGORIES) & in_region(truth.ego_boxes, cfg)
+    vehicle[vehicle] = ~duplicate_boxes(truth.ego_boxes[vehicle], cfg.duplicate_iou)
     gt = truth.ego_boxes[vehicle]  # (G, 7)
     pts = truth.num_interior_pts[vehicle]  # (G,)
     iou = bev_iou_matrix(det[:, _BEV], gt[:, _BEV])  # (D, G)

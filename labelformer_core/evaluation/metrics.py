@@ -71,6 +71,22 @@ def average_precision(scores: np.ndarray, is_tp: np.ndarray, num_gt: int) -> flo
     return float(np.sum((recall - prev_recall) * precision))
 
 
+DUPLICATE_IOU = 0.9  # two ground-truth vehicles this close in BEV are one object annotated twice
+
+
+def duplicate_boxes(boxes: np.ndarray, iou_min: float = DUPLICATE_IOU) -> np.ndarray:
+    """(G,) True for each ground-truth box of one sweep (G, 7) whose BEV IoU with a box listed before
+    it is >= ``iou_min``: two vehicles cannot share a footprint, so that is one object annotated
+    twice (real logs hold such tracks: two track ids, the same cuboid), counted once."""
+    dup = np.zeros(len(boxes), dtype=bool)
+    if len(boxes) < 2:
+        return dup
+    bev = np.asarray(boxes)[:, [0, 1, 3, 4, 6]]
+    iou = np.triu(bev_iou_matrix(bev, bev), k=1)  # (G, G), each pair once: i listed before j
+    dup[(iou >= iou_min).any(axis=0)] = True
+    return dup
+
+
 def greedy_match(iou: np.ndarray, scores: np.ndarray, threshold: float) -> np.ndarray:
     """(D, G) IoU, (D,) scores -> (D,) matched ground-truth index or -1: detections by descending
     score (stable) take the free ground truth of highest IoU >= threshold."""

@@ -61,3 +61,13 @@ def test_fine_tune_starts_a_new_run_from_exported_weights(local_ray, tmp_path):
             torch.testing.assert_close(second["model"][key], value)
     with pytest.raises(ValueError, match="another detector config"):
         run_train_detector(dataclasses.replace(tuned, detector=DetectorSetup("strong", cfg.output), name="c"))
+    # the same weights, now reading the ego frame's heights as they are
+    absolute = dataclasses.replace(
+        tuned,
+        detector=DetectorSetup(checkpoint=cfg.output, ground_window_m=0.0),
+        output=str(tmp_path / "d.pt"),
+        name="d",
+    )
+    third = torch.load(run_train_detector(absolute), weights_only=True)
+    assert first["config"]["ground_window_m"] == 8.5 and third["config"]["ground_window_m"] == 0.0
+    torch.testing.assert_close(third["model"]["heatmap.weight"], first["model"]["heatmap.weight"])

@@ -22,6 +22,8 @@ from labelformer_core.detection.pointpillars import (
     crop_to_roi,
     decode,
     decode_yaw,
+    ground_shift,
+    pillar_cells,
 )
 from labelformer_core.geometry.iou import bev_iou_matrix
 from labelformer_core.io import AV2Log
@@ -145,7 +147,7 @@ def test_points_outside_the_grid_are_ignored():
             [0.0, -20.0, 0.5, 0.5, 0.0],
         ]
     )
-    bev = model.pfn(pts, torch.zeros(4, dtype=torch.long), 1)
+    bev, _ = model.pfn(pts, torch.zeros(4, dtype=torch.long), 1)
     h, w = SMALL.grid_hw
     assert bev.shape == (1, SMALL.pillar_channels, h, w)
     assert int((bev.abs().sum(1) > 0).sum()) <= 2  # (0, 0) and (0, -20) fall inside; the others are dropped
@@ -165,8 +167,8 @@ def _randomise_batchnorm(model: torch.nn.Module) -> None:
 @pytest.mark.parametrize("n_points", [3000, 2 * EVAL_CHUNK_POINTS + 17])  # one chunk; three, the last short
 def test_eval_pillar_features_match_the_per_point_formula(n_points, frozen):
     """The eval path (BN folded, pillar-centre terms per cell, points in chunks; the terms precomputed
-    when frozen) equals ReLU(BN(Linear([p, |dt|, p_xy - c]))) maxed per pillar."""
-    model = PointPillars(SMALL)
+    when frozen) equals ReLU(BN(Linear([p, |dt|, p_xy - c]))) maxed per pillar (heights as they are)."""
+    model = PointPillars(dataclasses.replace(SMALL, ground_window_m=0.0))
     _randomise_batchnorm(model)
     pfn = model.pfn.eval()
     if frozen:
@@ -187,7 +189,9 @@ def test_eval_pillar_features_match_the_per_point_formula(n_points, frozen):
         ref = torch.zeros(2 * h * w, f.shape[1])
         ref.scatter_reduce_(0, ((idx * h + iy) * w + ix)[:, None].expand_as(f), f, reduce="amax")
         ref = ref.view(2, h, w, -1).permute(0, 3, 1, 2)
-        torch.testing.assert_close(pfn(pts, idx, 2), ref, atol=1e-5, rtol=1e-5)
+        bev, shift = pfn(pts, idx, 2)
+        assert shift is None
+        torch.testing.assert_close(bev, ref, atol=1e-5, rtol=1e-5)
 
 
 def test_fused_model_matches_the_unfused_one():
@@ -227,3 +231,79 @@ def test_crop_to_roi_keeps_the_region_in_order_and_its_bounds():
     assert got.dtype == torch.float32
     np.testing.assert_array_equal(got.numpy(), pts[[0, 1, 3]])
     assert crop_to_roi(np.zeros((0, 5), np.float32), SMALL).shape == (0, 5)
+
+
+# ground-relative heights: a 16 x 16 grid of 0.5 m pillars
+GROUND = dataclasses.replace(WEAK, roi_x_m=(-4.0, 4.0), roi_y_m=(-4.0, 4.0), ground_window_m=1.5)
+
+
+def _pillar_centres(cfg, z_of_x):
+    """(P, 5) one point at each pillar centre, z = z_of_x(x)."""
+    h, w = cfg.grid_hw
+    x = cfg.roi_x_m[0] + (np.arange(w) + 0.5) * cfg.pillar_m
+    y = cfg.roi_y_m[0] + (np.arange(h) + 0.5) * cfg.pillar_m
+    gx, gy = np.meshgrid(x, y)
+    pts = np.zeros((gx.size, 5), dtype=np.float32)
+    pts[:, 0], pts[:, 1] = gx.ravel(), gy.ravel()
+    pts[:, 2] = z_of_x(pts[:, 0])
+    return torch.from_numpy(pts)
+
+
+def _shift(pts, cfg):
+    pts, _, _, _, cell = pillar_cells(pts, torch.zeros(len(pts), dtype=torch.long), cfg)
+    grid, per_point = ground_shift(pts[:, 2].contiguous(), cell, 1, cfg)
+    np.testing.assert_array_equal(per_point.numpy(), grid.reshape(-1)[cell].numpy())
+    return grid[0, 0].numpy()  # (H, W)
+
+
+def test_ground_shift_by_hand_keeps_a_step_and_ignores_a_stray_low_return():
+    # level ground (the ego's, -0.37 m) for x < 0, a terrace 1 m higher for x > 0
+    pts = _pillar_centres(GROUND, lambda x: np.where(x < 0, -0.37, 0.63))
+    want = np.where(np.arange(16) < 8, 0.0, 1.0)[None, :].repeat(16, axis=0)
+    np.testing.assert_allclose(_shift(pts, GROUND), want, atol=1e-6)
+    stray = torch.tensor([[2.25, 1.25, -3.0, 0.0, 0.0]])  # one return 3.6 m below the terrace
+    np.testing.assert_allclose(_shift(torch.cat([pts, stray]), GROUND), want, atol=1e-6)
+
+
+def test_ground_shift_reaches_past_a_car_to_the_ground_beside_it():
+    cfg = dataclasses.replace(GROUND, ground_window_m=5.5)
+    ground = _pillar_centres(cfg, lambda x: np.full_like(x, 0.63))
+    footprint = (ground[:, 0].abs() < 2.3) & (ground[:, 1].abs() < 1.0)  # the car hides the ground under it
+    body = ground[footprint].clone()
+    body[:, 2] = 0.93  # its lowest returns, 0.3 m above the ground
+    roof = body.clone()
+    roof[:, 2] = 2.13
+    shift = _shift(torch.cat([ground[~footprint], body, roof]), cfg)
+    np.testing.assert_allclose(shift, 1.0, atol=1e-6)
+
+
+def test_ground_shift_is_zero_without_points_and_clamped():
+    cfg = dataclasses.replace(GROUND, roi_x_m=(-10.0, 10.0))
+    pts = torch.tensor([[-8.25, 0.25, 9.0, 0.0, 0.0]])  # a plateau far above: clamped
+    shift = _shift(pts, cfg)
+    assert shift[8, 3] == pytest.approx(cfg.ground_max_shift_m)
+    assert shift[8, 30] == 0.0  # no return within the window
+    with pytest.raises(ValueError, match="ground_window_m"):
+        dataclasses.replace(WEAK, ground_window_m=-1.0)
+
+
+@pytest.mark.parametrize("train", [False, True])
+def test_ground_relative_detector_is_invariant_to_raising_the_scene(train):
+    """With a window over the whole grid, the scene 0.7 m higher: the same heatmap and boxes, z + 0.7."""
+    torch.manual_seed(0)
+    cfg = dataclasses.replace(GROUND, ground_window_m=20.0)
+    model = PointPillars(cfg).train(train)
+    pts = torch.rand(800, 5) * torch.tensor([8.0, 8.0, 2.0, 1.0, 0.0]) - torch.tensor(
+        [4.0, 4.0, 0.4, 0.0, 0.0]
+    )
+    raised = pts + torch.tensor([0.0, 0.0, 0.7, 0.0, 0.0])
+    idx = torch.zeros(len(pts), dtype=torch.long)
+    heat, reg = model(pts, idx, 1)
+    heat2, reg2 = model(raised, idx, 1)
+    torch.testing.assert_close(heat2, heat)
+    torch.testing.assert_close(reg2[:, 2], reg[:, 2] + 0.7)
+    torch.testing.assert_close(reg2[:, 3:], reg[:, 3:])
+    if not train:
+        fused_heat, fused_reg = model.fused()(raised, idx, 1)
+        torch.testing.assert_close(fused_heat, heat2, rtol=1e-4, atol=1e-4)
+        torch.testing.assert_close(fused_reg, reg2, rtol=1e-4, atol=1e-4)

@@ -62,6 +62,22 @@ def test_shifted_1m_along_length_is_tp_at_05_fp_at_07():
     assert res.false_positives_per_sweep == 0.0  # IoU 0.6 >= 0.1
 
 
+def test_a_vehicle_annotated_twice_counts_once():
+    # two track ids, the same cuboid 1 cm apart (as in a real AV2 log), and a car beside them
+    truth = _truth([_box(10, 0), _box(10.01, 0), _box(10, 3)], [100, 100, 100])
+    res = _score([_box(10, 0), _box(10, 3)], [0.9, 0.8], truth)
+    assert res.recall_by_range[0].count == 2 and res.recall_by_range[0].recall == 1.0
+    assert res.num_ap_gt == 2 and res.ap_at(0.5) == 1.0
+    every = summarize(
+        [
+            score_frame(
+                np.array([_box(10, 0)]), np.array([0.9]), truth, GeneralizationConfig(duplicate_iou=1.01)
+            )
+        ]
+    )
+    assert every.recall_by_range[0].count == 3 and every.recall_by_range[0].recall == pytest.approx(1 / 3)
+
+
 def test_yaw_quarter_turn():
     truth = _truth([_box(10, 0, yaw=np.pi / 2)], [100])  # 4 m along y
     # shifted 1 m along y, its length: IoU 0.6

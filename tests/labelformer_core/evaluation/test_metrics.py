@@ -8,7 +8,7 @@ from labelformer_core.evaluation import (
     summarize_tracks,
     track_iou,
 )
-from labelformer_core.evaluation.metrics import identity_matches, identity_summary
+from labelformer_core.evaluation.metrics import duplicate_boxes, identity_matches, identity_summary
 from labelformer_core.tracking.association import GroundTruthFrames, associate
 
 
@@ -134,3 +134,17 @@ def test_identity_summary_counts_switches_and_fragments():
     assert identity_summary(frames) == {"id_switches": 2, "fragments_per_vehicle": 1.5, "n_vehicles": 2}
     empty = identity_summary([])
     assert empty["id_switches"] == 0 and empty["n_vehicles"] == 0 and np.isnan(empty["fragments_per_vehicle"])
+
+
+def test_duplicate_boxes_by_hand():
+    car = [0.0, 0.0, 0.8, 4.0, 2.0, 1.6, 0.0]
+    boxes = np.array(
+        [
+            car,
+            [0.01, 0.0, 0.8, 4.0, 2.0, 1.6, 0.0],  # the same car annotated again
+            [3.0, 0.0, 0.8, 4.0, 2.0, 1.6, 0.0],  # its neighbour, 1 m of overlap: IoU 1/7
+            [0.0, 0.0, 0.8, 4.0, 2.0, 1.6, np.pi / 2],  # crossing it: IoU 4/12
+        ]
+    )
+    np.testing.assert_array_equal(duplicate_boxes(boxes), [False, True, False, False])
+    assert duplicate_boxes(boxes[:0]).shape == (0,) and not duplicate_boxes(boxes[:1]).any()
