@@ -4,9 +4,9 @@ sweep, recalled, suppressed by the NMS, found at a low score, or not found at al
     python benchmarks/detector_misses.py DATA [DATA ...] [--detector models/detector_urban.pt]
         [--range-m 20 60] [--frame-step 3] [--nms-iou 0.1 0.2 0.3] [--threads 2]
 
-DATA: labelled logs. Vehicles as ``benchmarks/generalization.py``'s recall counts them (but one annotated
-twice counts twice here; the
-detector's region, >= ``recall_min_points`` interior points), here those ``--range-m`` away. The
+DATA: labelled logs. Vehicles as ``benchmarks/generalization.py``'s recall counts them (the
+detector's region, >= ``recall_min_points`` interior points; but one annotated twice counts twice
+here), those ``--range-m`` away. The
 detector's peaks are decoded once without NMS; then, per ``--nms-iou``, a vehicle is
 - recalled: a detection kept by the NMS, of score >= ``recall_min_score``, at BEV IoU >= ``recall_iou``;
 - suppressed by the NMS: not recalled, but a peak of such a score and IoU existed before it;
