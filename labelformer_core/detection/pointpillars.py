@@ -225,9 +225,8 @@ class PillarFeatureNet(nn.Module):
             bev.scatter_reduce_(0, cell[:, None].expand_as(f), f, reduce="amax", include_self=True)
         else:
             bev = self._eval_scatter(points, cell, batch_size * h * w, z_shift)
-        return bev.view(batch_size, h, w, -1).permute(
-            0, 3, 1, 2
-        ), shift  # (B, C, H, W), channels-last in memory
+        bev = bev.view(batch_size, h, w, -1).permute(0, 3, 1, 2)  # (B, C, H, W), channels-last in memory
+        return bev, shift
 
     def _eval_scatter(
         self, points: torch.Tensor, cell: torch.Tensor, n_cells: int, z_shift: torch.Tensor | None = None
@@ -331,9 +330,8 @@ class PointPillars(nn.Module):
         shared = self.shared(neck)
         reg = self.regression(shared)  # (B, head_channels, H/2, W/2)
         if shift is not None:
-            s = F.avg_pool2d(shift, self.cfg.out_stride)[
-                ..., : reg.shape[-2], : reg.shape[-1]
-            ]  # (B, 1, H/2, W/2)
+            s = F.avg_pool2d(shift, self.cfg.out_stride)  # (B, 1, H/2, W/2)
+            s = s[..., : reg.shape[-2], : reg.shape[-1]]
             reg = torch.cat([reg[:, :2], reg[:, 2:3] + s, reg[:, 3:]], dim=1)
         return self.heatmap(shared), reg
 

@@ -106,11 +106,10 @@ def evaluate_log(labels: Cuboids, truth_log: AV2Log, cfg: EvalConfig) -> LogResu
     frames, box_scores, box_ious, identity = [], [], [], []
     for ts in np.unique(gt_all.timestamp_ns):
         d = labels.at(int(ts))
-        at = gt.at(int(ts))
-        at = at.select(np.flatnonzero(~duplicate_boxes(at.ego_boxes)))  # one object annotated twice: once
+        at = _distinct_at(gt, int(ts))
         identity.append(identity_matches(d.track_uuid, d.ego_boxes, at.track_uuid, at.ego_boxes))
         d_keep = _in_roi(d.ego_boxes, cfg)
-        frames.append((d.ego_boxes[d_keep], d.score[d_keep], _ap_truth(gt, int(ts), cfg)))
+        frames.append((d.ego_boxes[d_keep], d.score[d_keep], _ap_truth(at, cfg)))
         box_scores.append(d.score[d_keep])
         box_ious.append(best_ious(d.ego_boxes[d_keep], at.ego_boxes))
     return LogResult(
@@ -129,13 +128,16 @@ def _vehicles(gt_all: Cuboids) -> Cuboids:
     return gt_all.select(np.flatnonzero(np.isin(gt_all.category, VEHICLE_CATEGORIES)))
 
 
-def _ap_truth(vehicles: Cuboids, timestamp_ns: int, cfg: EvalConfig) -> np.ndarray:
-    """The ground-truth boxes AP counts at one timestamp: vehicles in the region with enough points,
-    one annotated twice once (``duplicate_boxes``)."""
-    g = vehicles.at(timestamp_ns)
-    keep = _in_roi(g.ego_boxes, cfg) & (g.num_interior_pts >= cfg.min_gt_points)
-    keep[keep] = ~duplicate_boxes(g.ego_boxes[keep])
-    return g.ego_boxes[keep]
+def _distinct_at(vehicles: Cuboids, timestamp_ns: int) -> Cuboids:
+    """The vehicles of one timestamp, one annotated twice once (``duplicate_boxes``)."""
+    at = vehicles.at(timestamp_ns)
+    return at.select(np.flatnonzero(~duplicate_boxes(at.ego_boxes)))
+
+
+def _ap_truth(at: Cuboids, cfg: EvalConfig) -> np.ndarray:
+    """The ground-truth boxes AP counts among one timestamp's vehicles: those in the region with
+    enough points."""
+    return at.ego_boxes[_in_roi(at.ego_boxes, cfg) & (at.num_interior_pts >= cfg.min_gt_points)]
 
 
 def evaluate_detector(
@@ -153,7 +155,7 @@ def evaluate_detector(
         vehicles = _vehicles(log.annotations())
         for ts, ego_boxes, scores in detect_frames(detector, log, frame_stride=frame_stride):
             keep = _in_roi(ego_boxes, cfg)
-            frames.append((ego_boxes[keep], scores[keep], _ap_truth(vehicles, ts, cfg)))
+            frames.append((ego_boxes[keep], scores[keep], _ap_truth(_distinct_at(vehicles, ts), cfg)))
     logger.info("evaluated the detector on %d logs, %d frames", len(log_ids), len(frames))
     return {**detection_ap(frames), "n_logs": len(log_ids), "n_frames": len(frames)}
 
